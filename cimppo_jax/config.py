@@ -1,0 +1,110 @@
+"""Typed configuration of the policy penalty, validated before anything is traced.
+
+Static fields (names, counts, switches) are ``pytree_node=False``; rates and sizes such as
+``alpha``, ``sigma``, ``epsilon`` are pytree leaves, so a sweep can ``jax.vmap`` over a
+:class:`PenaltyConfig` whose numeric fields are arrays.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+from flax import struct
+
+from cimppo_jax.cim import ESTIMATORS
+from cimppo_jax.kernels import KERNELS, SIGMA_RULES
+
+PENALTIES = ("clip", "kl", "cim")
+
+
+def check_choice(name: str, value, choices) -> None:
+    """Raises ``ValueError`` naming ``value`` and the valid ``choices`` unless it is one of them."""
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"invalid {name} {value!r}; valid choices are {list(choices)}")
+
+
+def _concrete(value):
+    # Only plain numbers and NumPy arrays are checked: inside jit/vmap the fields hold
+    # tracers (or tree-util placeholders) that have no value to check.
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, numbers.Real):
+        return np.asarray(float(value))
+    if isinstance(value, np.ndarray) and np.issubdtype(value.dtype, np.number):
+        return value
+    return None
+
+
+def check_number(name: str, value, *, positive=False, nonnegative=False, below=None) -> None:
+    """Raises ``ValueError`` naming ``value`` if a concrete number breaks its bound."""
+    v = _concrete(value)
+    if v is None:
+        return
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if positive and not np.all(v > 0):
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    if nonnegative and not np.all(v >= 0):
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    if below is not None and not np.all(v < below):
+        raise ValueError(f"{name} must be < {below}, got {value!r}")
+
+
+@struct.dataclass
+class PenaltyConfig:
+    """Which PPO surrogate to use and its constants (Table III defaults).
+
+    Attributes:
+      penalty: ``"clip"`` (eq. 25-26), ``"kl"`` (eq. 24, Algorithm 1) or ``"cim"``
+        (Section IV.C, Algorithm 2).
+      kernel: a name from :data:`cimppo_jax.KERNELS` (CIM only).
+      sigma_rule: ``"fixed"`` (use ``sigma``) or ``"silverman"`` (estimate from the old
+        policy's values, floored at ``sigma_floor``; NOTES.md section 3).
+      estimator: ``"params"`` or ``"samples"`` (see :func:`cimppo_jax.policy_cim`).
+      num_samples: K for the samples estimator.
+      squared: penalise CIM^2 instead of CIM.
+      beta_min, beta_max: bounds on KL-PPO's adaptive beta.
+      alpha: CIM penalty weight (Table III: 1).
+      sigma: fixed kernel size (Algorithm 2: 1), or the scale of the Silverman estimate.
+      sigma_floor: lower bound of the estimated kernel size.
+      epsilon: clip range (Table III: 0.2); also sets the clip-fraction diagnostic.
+      d_targ: KL target (Table III: 0.1).
+      init_beta: initial KL coefficient (Table III: 0.5).
+    """
+
+    penalty: str = struct.field(pytree_node=False, default="cim")
+    kernel: str = struct.field(pytree_node=False, default="gaussian")
+    sigma_rule: str = struct.field(pytree_node=False, default="fixed")
+    estimator: str = struct.field(pytree_node=False, default="params")
+    num_samples: int = struct.field(pytree_node=False, default=8)
+    squared: bool = struct.field(pytree_node=False, default=False)
+    beta_min: float = struct.field(pytree_node=False, default=1e-4)
+    beta_max: float = struct.field(pytree_node=False, default=10.0)
+    alpha: float = 1.0
+    sigma: float = 1.0
+    sigma_floor: float = 0.1
+    epsilon: float = 0.2
+    d_targ: float = 0.1
+    init_beta: float = 0.5
+
+    def __post_init__(self):
+        check_choice("penalty", self.penalty, PENALTIES)
+        check_choice("kernel", self.kernel, tuple(KERNELS))
+        check_choice("sigma_rule", self.sigma_rule, SIGMA_RULES)
+        check_choice("estimator", self.estimator, ESTIMATORS)
+        if not isinstance(self.num_samples, int) or self.num_samples < 1:
+            raise ValueError(f"num_samples must be a positive int, got {self.num_samples!r}")
+        if not isinstance(self.squared, bool):
+            raise ValueError(f"squared must be a bool, got {self.squared!r}")
+        if not (0 < self.beta_min <= self.beta_max):
+            raise ValueError(
+                f"need 0 < beta_min <= beta_max, got beta_min={self.beta_min!r}, "
+                f"beta_max={self.beta_max!r}"
+            )
+        check_number("alpha", self.alpha, nonnegative=True)
+        check_number("sigma", self.sigma, positive=True)
+        check_number("sigma_floor", self.sigma_floor, positive=True)
+        check_number("epsilon", self.epsilon, positive=True, below=1.0)
+        check_number("d_targ", self.d_targ, positive=True)
+        check_number("init_beta", self.init_beta, positive=True)

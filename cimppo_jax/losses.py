@@ -1,0 +1,108 @@
+"""One policy loss that dispatches on a :class:`PenaltyConfig`, the value loss and the entropy."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+
+from cimppo_jax.cim import policy_cim
+from cimppo_jax.config import PenaltyConfig
+from cimppo_jax.kernels import silverman_sigma
+from cimppo_jax.kl import gaussian_kl, kl_asymmetry, theorem1_term
+from cimppo_jax.objectives import cim_objective, clip_objective, kl_objective
+
+
+def kernel_size(config: PenaltyConfig, mean_old, std_old):
+    """The kernel size used by CIM: fixed, or Silverman's rule on the old policy's values."""
+    if config.sigma_rule == "fixed":
+        return jnp.asarray(config.sigma)
+    values = jnp.concatenate([mean_old, std_old], axis=-1)
+    return silverman_sigma(values, floor=config.sigma_floor, scale=config.sigma)
+
+
+def policy_loss(
+    config: PenaltyConfig,
+    log_prob_new,
+    log_prob_old,
+    advantages,
+    mean_old,
+    std_old,
+    mean_new,
+    std_new,
+    beta=None,
+    key=None,
+):
+    """Negated PPO surrogate of the configured penalty, and its diagnostics.
+
+    * ``clip``: ``-clip_objective`` (eq. 25-26).
+    * ``kl``: ``-kl_objective`` with ``KL(pi_old || pi_new)`` (eq. 24); ``beta`` is KL-PPO's
+      current coefficient (defaults to ``config.init_beta``).
+    * ``cim``: ``-cim_objective`` with ``policy_cim(old, new)`` (Algorithm 2).
+
+    The old policy's parameters are treated as constants. Args are per-sample: log-probs
+    and advantages ``[B]``, Gaussian parameters ``[B, d]``.
+
+    Returns:
+      ``(loss, diagnostics)``; diagnostics hold ``approx_kl`` (the ``(r - 1) - log r``
+      estimator), ``clip_fraction``, ``kl`` (analytic, old||new), ``cim``, ``sigma``,
+      ``beta``, ``kl_asymmetry`` (``KL(old||new) - KL(new||old)``) and ``theorem1_term``
+      (printed term, old over new std), all batch means without gradient.
+    """
+    mean_old, std_old = jax.lax.stop_gradient(mean_old), jax.lax.stop_gradient(std_old)
+    log_prob_old = jax.lax.stop_gradient(log_prob_old)
+    log_ratio = log_prob_new - log_prob_old
+    ratio = jnp.exp(log_ratio)
+    beta = jnp.asarray(config.init_beta if beta is None else beta)
+
+    kl = gaussian_kl(mean_old, std_old, mean_new, std_new)
+    sigma = kernel_size(config, mean_old, std_old)
+    if config.estimator == "samples" and key is None:
+        if config.penalty == "cim":
+            raise ValueError("penalty 'cim' with estimator 'samples' needs a PRNG `key`")
+        key = jax.random.PRNGKey(0)  # the CIM is only a diagnostic here
+    cim_values = policy_cim(
+        mean_old, std_old, mean_new, std_new, config.kernel, sigma,
+        config.estimator, key, config.num_samples, config.squared,
+    )  # fmt: skip
+
+    if config.penalty == "clip":
+        objective = clip_objective(ratio, advantages, config.epsilon)
+    elif config.penalty == "kl":
+        objective = kl_objective(ratio, advantages, kl, beta)
+    else:
+        objective = cim_objective(ratio, advantages, cim_values, config.alpha)
+
+    sg = jax.lax.stop_gradient
+    diagnostics = {
+        "approx_kl": jnp.mean(sg((ratio - 1.0) - log_ratio)),
+        "clip_fraction": jnp.mean(sg(jnp.abs(ratio - 1.0) > config.epsilon).astype(jnp.float32)),
+        "kl": jnp.mean(sg(kl)),
+        "cim": jnp.mean(sg(cim_values)),
+        "sigma": sg(sigma),
+        "beta": sg(beta),
+        "kl_asymmetry": jnp.mean(sg(kl_asymmetry(mean_old, std_old, mean_new, std_new))),
+        "theorem1_term": jnp.mean(sg(theorem1_term(std_old, std_new))),
+    }
+    return -objective, diagnostics
+
+
+def value_loss(values, returns, old_values=None, clip_epsilon=None):
+    """Critic loss ``1/2 E[(V(s) - R)^2]``, optionally clipped as in PPO implementations.
+
+    With ``clip_epsilon``, ``V_clip = old + clip(V - old, -eps, eps)`` and the loss is
+    ``1/2 E[max((V - R)^2, (V_clip - R)^2)]``.
+    """
+    err = (values - returns) ** 2
+    if clip_epsilon is not None:
+        if old_values is None:
+            raise ValueError("a clipped value loss needs old_values")
+        clipped = old_values + jnp.clip(values - old_values, -clip_epsilon, clip_epsilon)
+        err = jnp.maximum(err, (clipped - returns) ** 2)
+    return 0.5 * jnp.mean(err)
+
+
+def gaussian_entropy(std):
+    """Entropy of a diagonal Gaussian over the last axis: ``sum_i log(s_i sqrt(2 pi e))``."""
+    return jnp.sum(jnp.log(std) + 0.5 * math.log(2.0 * math.pi * math.e), axis=-1)
