@@ -39,7 +39,10 @@ def cim_squared(x, y, kernel="gaussian", sigma=1.0):
     """
     k = get_kernel(kernel)
     x, y = jnp.asarray(x), jnp.asarray(y)
-    k0 = k(jnp.zeros((), dtype=jnp.result_type(x, y, float)), sigma)
+    # kappa_sigma(0) averaged like the correntropy, so an array `sigma` broadcasts the same
+    # way in both terms (a scalar kappa(0) of shape `sigma.shape` would not).
+    zeros = jnp.zeros(jnp.broadcast_shapes(x.shape, y.shape), dtype=jnp.result_type(x, y, float))
+    k0 = jnp.mean(k(zeros, sigma), axis=-1)
     return jnp.maximum(k0 - correntropy(x, y, kernel, sigma), 0.0)
 
 

@@ -1,0 +1,61 @@
+"""The agent: network parameters with the observation normaliser, and acting.
+
+Shared by the fused Brax trainer and the Gymnasium host adapter.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from cimppo_jax.networks import ActorCritic, policy_distribution
+from cimppo_jax.normalizer import RunningStats, init_running_stats, normalize
+from cimppo_jax.ppo.config import PPOConfig
+
+
+@struct.dataclass
+class AgentParams:
+    """Everything a policy needs to act: network weights and observation statistics."""
+
+    network: dict
+    obs_stats: RunningStats
+
+
+def make_network(config: PPOConfig, action_dim: int) -> ActorCritic:
+    """The actor-critic described by ``config``."""
+    return ActorCritic(
+        action_dim=action_dim,
+        actor_widths=tuple(config.actor_widths),
+        critic_widths=tuple(config.critic_widths),
+        activation=config.activation,
+        shared_torso=config.shared_torso,
+        state_dependent_std=config.state_dependent_std,
+        init_log_std=config.init_log_std,
+    )
+
+
+def init_agent(network: ActorCritic, obs_size: int, key) -> AgentParams:
+    """Fresh parameters and empty observation statistics."""
+    net = network.init(key, jnp.zeros((1, obs_size)))
+    return AgentParams(network=net, obs_stats=init_running_stats(obs_size))
+
+
+def apply_agent(network: ActorCritic, params: AgentParams, obs, normalize_obs: bool):
+    """``(mean, std, value)`` for raw observations ``obs [..., obs_size]``."""
+    if normalize_obs:
+        obs = normalize(params.obs_stats, obs)
+    return network.apply(params.network, obs)
+
+
+def act(network, params: AgentParams, obs, key, normalize_obs: bool, deterministic=False):
+    """Samples an (unclipped) action; ``deterministic`` returns the mean action.
+
+    Returns ``(action, log_prob)``. Actions are clipped to the env's bounds only when
+    stepping, so the log-probability is that of the sampled Gaussian action.
+    """
+    mean, std, _ = apply_agent(network, params, obs, normalize_obs)
+    if deterministic:
+        return mean, policy_distribution(mean, std).log_prob(mean)
+    action = mean + std * jax.random.normal(key, mean.shape, mean.dtype)
+    return action, policy_distribution(mean, std).log_prob(action)

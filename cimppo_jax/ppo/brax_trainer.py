@@ -1,0 +1,285 @@
+"""Fused PPO on Brax: env stepping (vmapped), rollout, GAE and the update in one jit.
+
+``train(config, key)`` is a whole training run as one pure function of an RNG key
+(PureJaxRL style): ``jax.jit(train)`` compiles it end to end, ``jax.vmap(train,
+in_axes=(None, 0))`` runs several seeds in one program, and because the traced
+hyper-parameters are pytree leaves of :class:`TrainConfig`, ``jax.vmap(train)`` over a
+stacked config sweeps them. :func:`make_train_step` exposes the jitted step that the
+runner (:mod:`cimppo_jax.ppo.runner`) calls in chunks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+from brax import envs
+from brax.envs.base import Wrapper
+from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
+from flax import struct
+
+from cimppo_jax.config import check_choice
+from cimppo_jax.ppo.agent import act, make_network
+from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
+
+BACKENDS = ("generalized", "positional", "spring", "mjx")
+
+
+def brax_env_names():
+    """Names ``brax.envs.get_environment`` accepts."""
+    return sorted(envs._envs)  # brax keeps its registry private; there is no public list
+
+
+class AutoResetKeepFinalObs(Wrapper):
+    """Brax's auto-reset (to each env's first state) that keeps the true final observation.
+
+    Brax's own ``AutoResetWrapper`` overwrites ``obs`` with the reset observation, so a
+    time-limit bootstrap would use the wrong state. This one stores the observation the
+    step produced in ``info["final_obs"]`` before resetting.
+    """
+
+    def reset(self, rng):
+        state = self.env.reset(rng)
+        state.info["first_pipeline_state"] = state.pipeline_state
+        state.info["first_obs"] = state.obs
+        state.info["final_obs"] = state.obs
+        return state
+
+    def step(self, state, action):
+        steps = jnp.where(state.done, jnp.zeros_like(state.info["steps"]), state.info["steps"])
+        state.info.update(steps=steps)
+        state = state.replace(done=jnp.zeros_like(state.done))
+        state = self.env.step(state, action)
+        done = state.done
+
+        def where_done(first, current):
+            d = jnp.reshape(done, done.shape + (1,) * (current.ndim - done.ndim))
+            return jnp.where(d, first, current)
+
+        state.info["final_obs"] = state.obs
+        pipeline_state = jax.tree.map(
+            where_done, state.info["first_pipeline_state"], state.pipeline_state
+        )
+        obs = where_done(state.info["first_obs"], state.obs)
+        return state.replace(pipeline_state=pipeline_state, obs=obs)
+
+
+@struct.dataclass
+class TrainConfig:
+    """One training run on a Brax environment.
+
+    Static fields (env, shapes, counts, :class:`PPOConfig`) are compiled in; ``hparams``
+    is a pytree of traced numbers. Validated at construction, before anything compiles.
+
+    Attributes:
+      env: a Brax environment name (see :func:`brax_env_names`).
+      backend: Brax physics backend.
+      episode_length: time limit (a truncation, bootstrapped in GAE).
+      action_repeat: env steps per policy step.
+      num_envs: parallel environments (vmapped).
+      unroll_length: policy steps per env per update; batch = num_envs x unroll_length.
+      total_steps: env steps of the run (rounded down to whole updates).
+      num_eval_envs: episodes per deterministic evaluation.
+      ppo: static PPO settings.
+      hparams: traced hyper-parameters, the penalty among them.
+    """
+
+    env: str = struct.field(pytree_node=False, default="inverted_pendulum")
+    backend: str = struct.field(pytree_node=False, default="generalized")
+    episode_length: int = struct.field(pytree_node=False, default=1000)
+    action_repeat: int = struct.field(pytree_node=False, default=1)
+    num_envs: int = struct.field(pytree_node=False, default=2048)
+    unroll_length: int = struct.field(pytree_node=False, default=16)
+    total_steps: int = struct.field(pytree_node=False, default=2_000_000)
+    num_eval_envs: int = struct.field(pytree_node=False, default=128)
+    ppo: PPOConfig = struct.field(pytree_node=False, default_factory=PPOConfig)
+    hparams: Hyperparams = dataclasses.field(default_factory=Hyperparams)
+
+    def __post_init__(self):
+        check_choice("env", self.env, brax_env_names())
+        check_choice("backend", self.backend, BACKENDS)
+        for name in ("episode_length", "action_repeat", "num_envs", "unroll_length"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"{name} must be a positive int, got {v!r}")
+        if not isinstance(self.num_eval_envs, int) or self.num_eval_envs < 1:
+            raise ValueError(f"num_eval_envs must be a positive int, got {self.num_eval_envs!r}")
+        if not isinstance(self.ppo, PPOConfig):
+            raise ValueError(f"ppo must be a PPOConfig, got {type(self.ppo).__name__}")
+        self.ppo.check_batch(self.num_envs * self.unroll_length)
+        if self.total_steps < self.steps_per_update:
+            raise ValueError(
+                f"total_steps={self.total_steps} is less than one update "
+                f"(num_envs x unroll_length x action_repeat = {self.steps_per_update})"
+            )
+
+    @property
+    def steps_per_update(self) -> int:
+        return self.num_envs * self.unroll_length * self.action_repeat
+
+    @property
+    def num_updates(self) -> int:
+        return self.total_steps // self.steps_per_update
+
+
+@struct.dataclass
+class TrainState:
+    """The complete state of a fused training run (what a checkpoint holds)."""
+
+    learner: LearnerState
+    env_state: envs.State
+    episode_return: jax.Array
+    episode_length: jax.Array
+    env_steps: jax.Array
+
+
+@functools.cache
+def make_env(name: str, backend: str, episode_length: int, action_repeat: int):
+    """The training env: vmapped, with time limit and auto-reset keeping the final obs."""
+    env = envs.get_environment(name, backend=backend)
+    return AutoResetKeepFinalObs(EpisodeWrapper(VmapWrapper(env), episode_length, action_repeat))
+
+
+@functools.cache
+def make_eval_env(name: str, backend: str, episode_length: int, action_repeat: int):
+    """The evaluation env: vmapped, with time limit, no auto-reset."""
+    env = envs.get_environment(name, backend=backend)
+    return EpisodeWrapper(VmapWrapper(env), episode_length, action_repeat)
+
+
+def _network(config: TrainConfig):
+    env = make_env(config.env, config.backend, config.episode_length, config.action_repeat)
+    return env, make_network(config.ppo, env.action_size)
+
+
+def init_train_state(config: TrainConfig, key) -> TrainState:
+    """Resets ``num_envs`` envs and initialises the learner from ``key``."""
+    env, network = _network(config)
+    key, env_key, learner_key = jax.random.split(key, 3)
+    env_state = env.reset(jax.random.split(env_key, config.num_envs))
+    learner = init_learner(network, config.ppo, config.hparams, env.observation_size, learner_key)
+    zeros = jnp.zeros(config.num_envs)
+    return TrainState(learner, env_state, zeros, zeros, jnp.zeros((), jnp.int32))
+
+
+def make_rollout(config: TrainConfig):
+    """``rollout(state) -> (state, transitions, episode_stats)``: ``unroll_length`` steps."""
+    env, network = _network(config)
+    norm = config.ppo.normalize_obs
+
+    def env_step(carry, _):
+        env_state, ep_ret, ep_len, key, params = carry
+        key, act_key = jax.random.split(key)
+        obs = env_state.obs
+        action, _ = act(network, params, obs, act_key, norm)
+        next_state = env.step(env_state, jnp.clip(action, -1.0, 1.0))
+        done = next_state.done
+        truncated = next_state.info["truncation"]
+        transition = Transition(
+            obs=obs,
+            action=action,
+            reward=next_state.reward,
+            terminated=done * (1.0 - truncated),
+            truncated=truncated,
+            next_obs=next_state.info["final_obs"],
+        )
+        ep_ret = ep_ret + next_state.reward
+        ep_len = ep_len + config.action_repeat
+        stats = (jnp.sum(done * ep_ret), jnp.sum(done * ep_len), jnp.sum(done))
+        ep_ret, ep_len = ep_ret * (1.0 - done), ep_len * (1.0 - done)
+        return (next_state, ep_ret, ep_len, key, params), (transition, stats)
+
+    def rollout(state: TrainState):
+        learner = state.learner
+        key, rollout_key = jax.random.split(learner.key)
+        carry = (state.env_state, state.episode_return, state.episode_length, rollout_key,
+                 learner.params)  # fmt: skip
+        (env_state, ep_ret, ep_len, _, _), (batch, stats) = jax.lax.scan(
+            env_step, carry, None, length=config.unroll_length
+        )
+        ret_sum, len_sum, count = jax.tree.map(jnp.sum, stats)
+        episode_stats = {
+            "episode_return": jnp.where(count > 0, ret_sum / jnp.maximum(count, 1), jnp.nan),
+            "episode_length": jnp.where(count > 0, len_sum / jnp.maximum(count, 1), jnp.nan),
+            "episodes": count,
+        }
+        state = state.replace(
+            learner=learner.replace(key=key),
+            env_state=env_state,
+            episode_return=ep_ret,
+            episode_length=ep_len,
+            env_steps=state.env_steps + config.steps_per_update,
+        )
+        return state, batch, episode_stats
+
+    return rollout
+
+
+def make_train_step(config: TrainConfig):
+    """``train_step(state, hparams) -> (state, metrics)``: one rollout and one PPO update.
+
+    The update is :func:`cimppo_jax.ppo.update.make_update`, the same function the
+    Gymnasium host adapter calls.
+    """
+    _, network = _network(config)
+    rollout = make_rollout(config)
+    update = make_update(network, config.ppo)
+
+    def train_step(state: TrainState, hparams: Hyperparams):
+        state, batch, metrics = rollout(state)
+        learner, update_metrics = update(state.learner, batch, hparams)
+        metrics.update(update_metrics)
+        metrics["env_steps"] = state.env_steps
+        return state.replace(learner=learner), metrics
+
+    return train_step
+
+
+def train(config: TrainConfig, key):
+    """A whole training run as one pure function: ``(final_state, metrics[num_updates])``.
+
+    Jittable end to end (``jax.jit(train)``); vmappable over keys
+    (``jax.vmap(train, in_axes=(None, 0))``) and over a stacked config whose ``hparams``
+    leaves are arrays (``jax.vmap(train)``).
+    """
+    train_step = make_train_step(config)
+    state = init_train_state(config, key)
+
+    def body(state, _):
+        return train_step(state, config.hparams)
+
+    return jax.lax.scan(body, state, None, length=config.num_updates)
+
+
+def make_evaluate(config: TrainConfig):
+    """``evaluate(params, key) -> {"eval_return", "eval_length"}``: deterministic policy.
+
+    Runs ``num_eval_envs`` episodes to their end (or the time limit) with the mean action.
+    """
+    env = make_eval_env(config.env, config.backend, config.episode_length, config.action_repeat)
+    network = make_network(config.ppo, env.action_size)
+    norm = config.ppo.normalize_obs
+    num_steps = -(-config.episode_length // config.action_repeat)
+
+    def evaluate(params, key):
+        state = env.reset(jax.random.split(key, config.num_eval_envs))
+
+        def step(carry, _):
+            state, ret, length, alive = carry
+            action, _ = act(network, params, state.obs, None, norm, deterministic=True)
+            state = env.step(state, jnp.clip(action, -1.0, 1.0))
+            ret = ret + alive * state.reward
+            length = length + alive * config.action_repeat
+            alive = alive * (1.0 - state.done)
+            return (state, ret, length, alive), None
+
+        zeros = jnp.zeros(config.num_eval_envs)
+        (_, ret, length, _), _ = jax.lax.scan(
+            step, (state, zeros, zeros, jnp.ones_like(zeros)), None, length=num_steps
+        )
+        return {"eval_return": ret.mean(), "eval_length": length.mean()}
+
+    return evaluate
