@@ -1,0 +1,229 @@
+"""The paper's Gymnasium tasks, their ids then and now, and vector-env construction.
+
+Episode boundaries. Gymnasium 1.x vector envs auto-reset by default in ``NEXT_STEP``
+mode: the step after an episode ends returns the reset observation with a dummy reward of
+0 and no action taken, a transition that never happened. This module builds vector envs in
+``SAME_STEP`` mode instead: the step that ends an episode returns the real reward, the
+reset observation as ``obs`` and the true final observation in ``info["final_obs"]``.
+:func:`true_next_obs` puts that final observation back, so a collected transition is
+always ``(s_t, a_t, r_t, s'_t)`` of one real step, and a time-limit truncation bootstraps
+from the state it ended in.
+
+Actions. The policy acts in ``[-1, 1]^d`` for every task (as in the Brax trainer): a sampled
+action is clipped to ``[-1, 1]`` and mapped affinely onto the env's ``Box`` bounds
+(:func:`to_env_action`). The log-probabilities are those of the unclipped sample.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+
+from cimppo_jax.config import check_choice
+
+AUTORESET = gym.vector.AutoresetMode.SAME_STEP
+VECTOR_MODES = ("sync", "async")
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """One of the paper's tasks.
+
+    Attributes:
+      name: the name used here (configs, output folders): a current Gymnasium id.
+      gym_id: the id passed to ``gymnasium.make``.
+      kwargs: keyword arguments for ``gymnasium.make``, as sorted ``(key, value)`` pairs.
+      paper_id: the id the paper uses (Table II).
+      paper_kernel: the CIM kernel the paper uses for this task (Section V).
+      obs_size, action_dim: Table II's dimensions (checked against the env in the tests).
+    """
+
+    name: str
+    gym_id: str
+    kwargs: tuple
+    paper_id: str
+    paper_kernel: str
+    obs_size: int
+    action_dim: int
+
+
+TASKS = {
+    t.name: t
+    for t in (
+        Task("Pendulum-v1", "Pendulum-v1", (), "Pendulum-v0", "triangular", 3, 1),
+        Task(
+            "LunarLanderContinuous-v3", "LunarLander-v3", (("continuous", True),),
+            "LunarLanderContinuous-v2", "triangular", 8, 2,
+        ),
+        Task("BipedalWalker-v3", "BipedalWalker-v3", (), "BipedalWalker-v3", "biweight", 24, 4),
+        Task(
+            "BipedalWalkerHardcore-v3", "BipedalWalker-v3", (("hardcore", True),),
+            "BipedalWalkerHardcore-v3", "biweight", 24, 4,
+        ),
+    )
+}  # fmt: skip
+PAPER_TASKS = tuple(TASKS)
+PAPER_ALIAS = "paper"
+PAPER_IDS = {t.paper_id: t.name for t in TASKS.values()}
+DEFAULT_KERNEL = "gaussian"
+
+
+def resolve_env(name: str, notify=print) -> str:
+    """The name this package uses for ``name``: a paper id becomes its current id.
+
+    Accepts the four task names, the paper's ids (``Pendulum-v0``,
+    ``LunarLanderContinuous-v2``, ...; mapped with a one-line ``notify`` notice), and any
+    other registered Gymnasium id (used as is; it must have a ``Box`` action space).
+    Raises ``ValueError`` naming the valid choices otherwise.
+    """
+    if name in TASKS:
+        return name
+    if name in PAPER_IDS:
+        task = TASKS[PAPER_IDS[name]]
+        if notify is not None:
+            kw = ", ".join(f"{k}={v}" for k, v in task.kwargs)
+            made = f"{task.gym_id}({kw})" if kw else task.gym_id
+            notify(f"note: paper env id {name!r} is {task.name!r} in Gymnasium 1.x ({made})")
+        return task.name
+    if isinstance(name, str) and name in gym.envs.registry:
+        return name
+    raise ValueError(
+        f"invalid env {name!r}; valid choices are {list(TASKS)}, the paper's ids "
+        f"{list(PAPER_IDS)}, {PAPER_ALIAS!r} (all four) or another registered Gymnasium id"
+    )
+
+
+def expand_envs(names, notify=print) -> list[str]:
+    """Resolves a list of env names; ``"paper"`` expands to the four paper tasks."""
+    if isinstance(names, str):
+        names = [names]
+    out = []
+    for name in names:
+        for resolved in PAPER_TASKS if name == PAPER_ALIAS else (resolve_env(name, notify),):
+            if resolved not in out:
+                out.append(resolved)
+    return out
+
+
+def is_gym_env(name: str) -> bool:
+    """True if :func:`resolve_env` accepts ``name`` (or it is ``"paper"``)."""
+    try:
+        expand_envs(name, notify=None)
+    except ValueError:
+        return False
+    return True
+
+
+def paper_kernel(name: str) -> str:
+    """The paper's CIM kernel for a task (``"gaussian"`` for an env outside the paper)."""
+    name = resolve_env(name, notify=None)
+    return TASKS[name].paper_kernel if name in TASKS else DEFAULT_KERNEL
+
+
+def make_env(name: str, max_episode_steps: int | None = None, **kwargs) -> gym.Env:
+    """``gymnasium.make`` for a task name (the paper's kwargs added), one env."""
+    name = resolve_env(name, notify=None)
+    if name in TASKS:
+        task = TASKS[name]
+        kwargs = {**dict(task.kwargs), **kwargs}
+        name = task.gym_id
+    if max_episode_steps is not None:
+        kwargs["max_episode_steps"] = max_episode_steps
+    return gym.make(name, **kwargs)
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvSpec:
+    """What the learner needs to know about an env: sizes and action bounds."""
+
+    obs_size: int
+    action_dim: int
+    action_low: tuple
+    action_high: tuple
+
+
+def env_spec(name: str, max_episode_steps: int | None = None) -> EnvSpec:
+    """Sizes and bounds of ``name``; ``ValueError`` unless it has a 1-D ``Box`` action space."""
+    env = make_env(name, max_episode_steps)
+    try:
+        obs_space, act_space = env.observation_space, env.action_space
+    finally:
+        env.close()
+    if not isinstance(act_space, gym.spaces.Box) or len(act_space.shape) != 1:
+        raise ValueError(f"env {name!r} needs a 1-D Box action space, got {act_space}")
+    if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
+        raise ValueError(f"env {name!r} needs a 1-D Box observation space, got {obs_space}")
+    low, high = act_space.low.astype(np.float64), act_space.high.astype(np.float64)
+    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
+        raise ValueError(f"env {name!r} has unbounded actions {act_space}; need finite bounds")
+    return EnvSpec(obs_space.shape[0], act_space.shape[0], tuple(low), tuple(high))
+
+
+def sub_env_seeds(seeds, num_envs: int, epoch: int = 0, stream: int = 0) -> list[int]:
+    """Reset seeds of the ``len(seeds) x num_envs`` sub-envs, seed-major.
+
+    Depends on each seed's value (not its position), the sub-env index, ``epoch`` (for
+    training: the update count at which the envs were started) and ``stream`` (training,
+    evaluation, video), so equal seeds see equal envs and the streams never overlap.
+    """
+    out = []
+    for seed in seeds:
+        for i in range(num_envs):
+            ss = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, i, int(epoch), int(stream)])
+            out.append(int(ss.generate_state(1)[0]))
+    return out
+
+
+def make_vector_env(
+    name: str,
+    num_envs: int,
+    vector: str = "sync",
+    max_episode_steps: int | None = None,
+    **kwargs,
+) -> gym.vector.VectorEnv:
+    """``num_envs`` copies of ``name`` in one vector env with ``SAME_STEP`` auto-reset.
+
+    ``vector="async"`` steps them in worker processes (worth it for the slower Box2D
+    tasks when there are spare cores).
+    """
+    check_choice("vector", vector, VECTOR_MODES)
+    name = resolve_env(name, notify=None)
+    fns = [lambda: make_env(name, max_episode_steps, **kwargs) for _ in range(num_envs)]
+    if vector == "async":
+        return gym.vector.AsyncVectorEnv(fns, autoreset_mode=AUTORESET, copy=False)
+    return gym.vector.SyncVectorEnv(fns, autoreset_mode=AUTORESET, copy=False)
+
+
+def check_autoreset(envs: gym.vector.VectorEnv) -> None:
+    """Raises ``ValueError`` unless ``envs`` auto-resets in ``SAME_STEP`` mode."""
+    mode = envs.metadata.get("autoreset_mode", getattr(envs, "autoreset_mode", None))
+    if mode != AUTORESET:
+        raise ValueError(
+            f"vector env autoreset_mode is {mode}; this host loop needs {AUTORESET} "
+            "(NEXT_STEP would insert a dummy reset transition after every episode end)"
+        )
+
+
+def true_next_obs(next_obs, terminated, truncated, infos, out=None):
+    """``next_obs`` with each finished sub-env's row replaced by ``infos["final_obs"]``.
+
+    In ``SAME_STEP`` mode the vector env already returns the reset observation for a
+    sub-env whose episode just ended; the transition's next state is the final one.
+    """
+    out = np.array(next_obs, copy=True) if out is None else out
+    if out is not next_obs:
+        np.copyto(out, next_obs)
+    done = np.flatnonzero(np.logical_or(terminated, truncated))
+    if done.size:
+        final = infos["final_obs"]
+        for i in done:
+            out[i] = final[i]
+    return out
+
+
+def to_env_action(action, low, high):
+    """Clips a policy action to ``[-1, 1]`` and maps it onto ``[low, high]``."""
+    a = np.clip(action, -1.0, 1.0)
+    return low + (a + 1.0) * 0.5 * (high - low)

@@ -1,0 +1,437 @@
+"""PPO on Gymnasium vector envs: a thin host loop around the shared jitted update.
+
+The host steps ``S x E`` Gymnasium envs on the CPU (``S`` seeds, ``E`` envs each, one
+vector env), calls one jitted, seed-vmapped policy per env step for the actions, and hands
+the collected ``[T, S x E]`` batch to one jitted call of
+``jax.vmap(make_update(network, ppo), in_axes=(0, 0, None))``, the update the fused Brax
+trainer uses, over the seed axis. The host does stepping and bookkeeping (episode returns,
+lengths, counters); every learning computation (action sampling, advantages, the PPO
+epochs, observation and reward normalisation) happens in jitted JAX.
+
+Episode boundaries are handled by ``SAME_STEP`` auto-reset (see :mod:`cimppo_jax.gym.envs`):
+no dummy reset transitions, and ``next_obs`` is the true final observation, from which a
+truncated episode bootstraps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from cimppo_jax.config import check_choice
+from cimppo_jax.gym.envs import (
+    VECTOR_MODES,
+    check_autoreset,
+    env_spec,
+    make_env,
+    make_vector_env,
+    resolve_env,
+    sub_env_seeds,
+    true_next_obs,
+)
+from cimppo_jax.normalizer import RunningStats, init_running_stats, update_running_stats
+from cimppo_jax.ppo.agent import act, make_network
+from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
+
+TRAIN_STREAM, EVAL_STREAM, VIDEO_STREAM = 0, 1, 2
+
+
+def _positive_int(name, v):
+    if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+        raise ValueError(f"{name} must be a positive int, got {v!r}")
+
+
+@struct.dataclass
+class GymTrainConfig:
+    """One training run on a Gymnasium task (per seed; seeds are given to the trainer).
+
+    Static fields are compiled in or shape the host loop; ``hparams`` is traced.
+    Validated at construction.
+
+    Attributes:
+      env: a task name, a paper id or another registered Gymnasium id (see
+        :func:`cimppo_jax.gym.envs.resolve_env`); stored as the resolved name.
+      num_envs: envs per seed.
+      unroll_length: steps per env between updates; batch = num_envs x unroll_length.
+      total_steps: env steps per seed (rounded down to whole updates).
+      max_episode_steps: time limit override (``None``: the env's own).
+      normalize_reward: divide rewards by a running std of the discounted return
+        (per seed, in JAX; as Gymnasium's ``NormalizeReward``) before the update.
+      vector: ``"sync"`` (one process) or ``"async"`` (worker processes).
+      num_eval_episodes: episodes per deterministic evaluation, per seed.
+      ppo: static PPO settings.
+      hparams: traced hyper-parameters, the penalty among them.
+    """
+
+    env: str = struct.field(pytree_node=False, default="Pendulum-v1")
+    num_envs: int = struct.field(pytree_node=False, default=4)
+    unroll_length: int = struct.field(pytree_node=False, default=256)
+    total_steps: int = struct.field(pytree_node=False, default=100_000)
+    max_episode_steps: int | None = struct.field(pytree_node=False, default=None)
+    normalize_reward: bool = struct.field(pytree_node=False, default=False)
+    vector: str = struct.field(pytree_node=False, default="sync")
+    num_eval_episodes: int = struct.field(pytree_node=False, default=10)
+    ppo: PPOConfig = struct.field(pytree_node=False, default_factory=PPOConfig)
+    hparams: Hyperparams = dataclasses.field(default_factory=Hyperparams)
+
+    def __post_init__(self):
+        object.__setattr__(self, "env", resolve_env(self.env, notify=None))
+        for name in ("num_envs", "unroll_length", "total_steps", "num_eval_episodes"):
+            _positive_int(name, getattr(self, name))
+        if self.max_episode_steps is not None:
+            _positive_int("max_episode_steps", self.max_episode_steps)
+        if not isinstance(self.normalize_reward, bool):
+            raise ValueError(f"normalize_reward must be a bool, got {self.normalize_reward!r}")
+        check_choice("vector", self.vector, VECTOR_MODES)
+        if not isinstance(self.ppo, PPOConfig):
+            raise ValueError(f"ppo must be a PPOConfig, got {type(self.ppo).__name__}")
+        if not isinstance(self.hparams, Hyperparams):
+            raise ValueError(f"hparams must be a Hyperparams, got {type(self.hparams).__name__}")
+        self.ppo.check_batch(self.num_envs * self.unroll_length)
+        if self.total_steps < self.steps_per_update:
+            raise ValueError(
+                f"total_steps={self.total_steps} is less than one update "
+                f"(num_envs x unroll_length = {self.steps_per_update})"
+            )
+
+    @property
+    def steps_per_update(self) -> int:
+        """Env steps per seed per update."""
+        return self.num_envs * self.unroll_length
+
+    @property
+    def num_updates(self) -> int:
+        return self.total_steps // self.steps_per_update
+
+
+@struct.dataclass
+class GymTrainState:
+    """The device-side state of ``S`` seeds (leading axis ``S`` everywhere).
+
+    This is what a checkpoint holds. The envs themselves live on the host and are not
+    part of it: after a restore they restart with fresh episodes (see
+    :meth:`GymTrainer.start_envs`).
+    """
+
+    learner: LearnerState
+    act_key: jax.Array
+    reward_stats: RunningStats
+    return_acc: jax.Array
+    episodes: jax.Array
+
+
+@functools.cache
+def _compiled(ppo: PPOConfig, action_dim: int, low: tuple, high: tuple, normalize_reward: bool):
+    """Jitted functions shared by every trainer with the same static settings."""
+    network = make_network(ppo, action_dim)
+    update = make_update(network, ppo)
+    norm = ppo.normalize_obs
+    low_a = np.asarray(low, np.float32)
+    high_a = np.asarray(high, np.float32)
+
+    def env_action(a):
+        return low_a + (jnp.clip(a, -1.0, 1.0) + 1.0) * 0.5 * (high_a - low_a)
+
+    @jax.jit
+    def policy(params, obs, act_key, t):
+        """``[S x E, 2d]``: the sampled action and its env-space version, side by side."""
+        num_seeds = act_key.shape[0]
+        obs = obs.reshape((num_seeds, -1, obs.shape[-1]))
+        keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(act_key, t)
+        action, _ = jax.vmap(lambda p, o, k: act(network, p, o, k, norm))(params, obs, keys)
+        out = jnp.concatenate([action, env_action(action)], axis=-1)
+        return out.reshape((-1, out.shape[-1]))
+
+    @jax.jit
+    def mean_policy(params, obs):
+        """Deterministic env-space actions ``[S x N, d]`` for ``obs [S x N, obs_size]``."""
+        num_seeds = jax.tree.leaves(params)[0].shape[0]
+        obs = obs.reshape((num_seeds, -1, obs.shape[-1]))
+        action, _ = jax.vmap(lambda p, o: act(network, p, o, None, norm, deterministic=True))(
+            params, obs
+        )
+        return env_action(action).reshape((-1, action.shape[-1]))
+
+    def scale_rewards(reward_stats, return_acc, reward, done, gamma):
+        # One seed: reward, done [T, E]. Gymnasium NormalizeReward's estimator, per batch.
+        def step(acc, xs):
+            r, d = xs
+            acc = acc * gamma + r
+            return acc * (1.0 - d), acc
+
+        return_acc, returns = jax.lax.scan(step, return_acc, (reward, done))
+        reward_stats = update_running_stats(reward_stats, returns)
+        return reward_stats, return_acc, reward / jnp.sqrt(reward_stats.var + 1e-8)
+
+    @jax.jit
+    def train_update(state: GymTrainState, batch: Transition, episodes, hparams: Hyperparams):
+        num_seeds = state.act_key.shape[0]
+
+        def per_seed(x):  # [T, S x E, ...] -> [S, T, E, ...]
+            x = x.reshape((x.shape[0], num_seeds, -1) + x.shape[2:])
+            return jnp.moveaxis(x, 1, 0)
+
+        batch = jax.tree.map(per_seed, batch)
+        reward_stats, return_acc = state.reward_stats, state.return_acc
+        if normalize_reward:
+            done = jnp.maximum(batch.terminated, batch.truncated)
+            reward_stats, return_acc, reward = jax.vmap(scale_rewards, in_axes=(0, 0, 0, 0, None))(
+                reward_stats, return_acc, batch.reward, done, hparams.gamma
+            )
+            batch = batch.replace(reward=reward)
+        learner, metrics = jax.vmap(update, in_axes=(0, 0, None))(state.learner, batch, hparams)
+        act_key = jax.vmap(lambda k: jax.random.split(k)[0])(state.act_key)
+        state = GymTrainState(learner, act_key, reward_stats, return_acc, state.episodes + episodes)
+        return state, metrics
+
+    @functools.partial(jax.jit, static_argnums=(2, 3))
+    def init(hparams, keys, obs_size, num_envs):
+        def one(key):
+            learner_key, act_key = jax.random.split(key)
+            learner = init_learner(network, ppo, hparams, obs_size, learner_key)
+            zero = jnp.zeros((), jnp.int32)
+            return GymTrainState(
+                learner, act_key, init_running_stats(()), jnp.zeros(num_envs), zero
+            )
+
+        return jax.vmap(one)(keys)
+
+    return network, policy, mean_policy, train_update, init
+
+
+def seed_keys(seeds):
+    """One PRNG key per seed, stacked: ``[S, 2]``."""
+    return jnp.stack([jax.random.PRNGKey(int(s)) for s in seeds])
+
+
+class GymTrainer:
+    """Trains ``len(seeds)`` seeds of one :class:`GymTrainConfig` in this process.
+
+    Usage::
+
+        trainer = GymTrainer(config, seeds=[0, 1, 2])
+        state = trainer.init_state()
+        for _ in range(config.num_updates):
+            state, metrics = trainer.train_step(state)   # metrics: numpy, one value per seed
+        returns, lengths = trainer.evaluate(state.learner.params)
+        trainer.close()
+
+    Seeds are independent runs: each has its own parameters, optimiser, RNG stream and
+    ``num_envs`` envs (seeded from the seed's value), so equal seeds give equal results.
+    """
+
+    def __init__(self, config: GymTrainConfig, seeds: Sequence[int] = (0,)):
+        if not isinstance(config, GymTrainConfig):
+            raise ValueError(f"config must be a GymTrainConfig, got {type(config).__name__}")
+        seeds = [int(s) for s in seeds]
+        if not seeds:
+            raise ValueError("need at least one seed")
+        self.config = config
+        self.seeds = seeds
+        self.spec = env_spec(config.env, config.max_episode_steps)
+        fns = _compiled(
+            config.ppo, self.spec.action_dim, self.spec.action_low, self.spec.action_high,
+            config.normalize_reward,
+        )  # fmt: skip
+        self.network, self._policy, self._mean_policy, self._update, self._init = fns
+        self.envs = None
+        self._envs_at = None  # the update count at which the envs were (re)started
+        n, d, a = len(seeds) * config.num_envs, self.spec.obs_size, self.spec.action_dim
+        t = config.unroll_length
+        self._buf = Transition(
+            obs=np.zeros((t, n, d), np.float32),
+            action=np.zeros((t, n, a), np.float32),
+            reward=np.zeros((t, n), np.float32),
+            terminated=np.zeros((t, n), np.float32),
+            truncated=np.zeros((t, n), np.float32),
+            next_obs=np.zeros((t, n, d), np.float32),
+        )
+        self.completed = []  # (seed index, return, length, env step at its end), all episodes
+
+    @property
+    def num_seeds(self) -> int:
+        return len(self.seeds)
+
+    def init_state(self) -> GymTrainState:
+        """Fresh learners for every seed (from ``PRNGKey(seed)``)."""
+        c = self.config
+        return self._init(c.hparams, seed_keys(self.seeds), self.spec.obs_size, c.num_envs)
+
+    def num_updates_done(self, state: GymTrainState) -> int:
+        return int(np.asarray(state.learner.num_updates)[0])
+
+    def start_envs(self, state: GymTrainState) -> GymTrainState:
+        """(Re)creates the envs and resets them, seeded from the seeds and the update count.
+
+        Called automatically by :meth:`collect` when the envs were not started at
+        ``state``'s update count (a fresh run, or a resume from a checkpoint). Episodes in
+        progress are dropped: a Box2D simulation cannot be saved, so a resumed run continues
+        the learner exactly and restarts its envs with new episodes.
+        """
+        c = self.config
+        if self.envs is None:
+            self.envs = make_vector_env(
+                c.env, self.num_seeds * c.num_envs, c.vector, c.max_episode_steps
+            )
+            check_autoreset(self.envs)
+        done = self.num_updates_done(state)
+        obs, _ = self.envs.reset(seed=sub_env_seeds(self.seeds, c.num_envs, done, TRAIN_STREAM))
+        self._obs = np.asarray(obs, np.float32).copy()
+        n = self.num_seeds * c.num_envs
+        self._ep_return = np.zeros(n)
+        self._ep_length = np.zeros(n, np.int64)
+        self._envs_at = done
+        return state.replace(return_acc=jnp.zeros_like(state.return_acc))
+
+    def collect(self, state: GymTrainState):
+        """Steps the envs ``unroll_length`` times with the current policy.
+
+        Returns ``(state, batch, episodes)``: the ``[T, S x E]`` :class:`Transition` (host
+        buffers, reused by the next call) and per-seed episode statistics of the episodes
+        that ended in this rollout.
+        """
+        c = self.config
+        if self._envs_at != self.num_updates_done(state):
+            state = self.start_envs(state)
+        buf, envs, params, act_key = self._buf, self.envs, state.learner.params, state.act_key
+        a = self.spec.action_dim
+        env_step0 = self.num_updates_done(state) * c.steps_per_update
+        rets = [[] for _ in self.seeds]
+        lens = [[] for _ in self.seeds]
+        obs = self._obs
+        for t in range(c.unroll_length):
+            out = np.asarray(self._policy(params, obs, act_key, t))
+            buf.obs[t] = obs
+            buf.action[t] = out[:, :a]
+            next_obs, reward, terminated, truncated, infos = envs.step(out[:, a:])
+            buf.reward[t] = reward
+            buf.terminated[t] = terminated
+            buf.truncated[t] = truncated
+            true_next_obs(next_obs, terminated, truncated, infos, out=buf.next_obs[t])
+            self._ep_return += reward
+            self._ep_length += 1
+            done = np.flatnonzero(np.logical_or(terminated, truncated))
+            for i in done:
+                s = i // c.num_envs
+                ret, length = float(self._ep_return[i]), int(self._ep_length[i])
+                rets[s].append(ret)
+                lens[s].append(length)
+                self.completed.append((s, ret, length, env_step0 + (t + 1) * c.num_envs))
+            self._ep_return[done] = 0.0
+            self._ep_length[done] = 0
+            obs = np.asarray(next_obs, np.float32).copy()
+        self._obs = obs
+        self._envs_at += 1
+        nan = float("nan")
+        episodes = {
+            "episode_return": np.array([np.mean(r) if r else nan for r in rets]),
+            "episode_length": np.array([np.mean(n) if n else nan for n in lens]),
+            "episodes": np.array([len(r) for r in rets], np.int32),
+        }
+        return state, buf, episodes
+
+    def update(self, state: GymTrainState, batch: Transition, episodes):
+        """The shared PPO update, vmapped over seeds, on a collected batch."""
+        return self._update(state, batch, episodes["episodes"], self.config.hparams)
+
+    def train_step(self, state: GymTrainState):
+        """One rollout and one update: ``(state, metrics)``, metrics as numpy ``[S]``."""
+        state, batch, episodes = self.collect(state)
+        state, metrics = self.update(state, batch, episodes)
+        metrics = {k: np.asarray(v) for k, v in metrics.items()}
+        metrics.update(episodes)
+        metrics["total_episodes"] = np.asarray(state.episodes)
+        steps = self.num_updates_done(state) * self.config.steps_per_update
+        metrics["env_steps"] = np.full(self.num_seeds, steps, np.int64)
+        return state, metrics
+
+    def evaluate(self, params, num_episodes: int | None = None, round_: int = 0):
+        """Deterministic (mean-action) returns and lengths, ``[S, num_episodes]`` each.
+
+        Each seed's policy plays ``num_episodes`` episodes (default
+        ``config.num_eval_episodes``) to their end or time limit, on envs seeded from the
+        seed and ``round_`` apart from the training envs.
+        """
+        c = self.config
+        n = num_episodes or c.num_eval_episodes
+        _positive_int("num_episodes", n)
+        envs = make_vector_env(c.env, self.num_seeds * n, "sync", c.max_episode_steps)
+        try:
+            obs, _ = envs.reset(seed=sub_env_seeds(self.seeds, n, round_, EVAL_STREAM))
+            ret = np.zeros(self.num_seeds * n)
+            length = np.zeros(self.num_seeds * n, np.int64)
+            alive = np.ones(self.num_seeds * n, bool)
+            while alive.any():
+                action = np.asarray(self._mean_policy(params, np.asarray(obs, np.float32)))
+                obs, reward, terminated, truncated, _ = envs.step(action)
+                ret += alive * reward
+                length += alive
+                alive &= ~np.logical_or(terminated, truncated)
+        finally:
+            envs.close()
+        return ret.reshape(self.num_seeds, n), length.reshape(self.num_seeds, n)
+
+    def record_episode(self, params, path, seed_index: int = 0, fps: int = 30, every: int = 1):
+        """Saves one deterministic episode of seed ``seed_index`` as a GIF (or ``.mp4``).
+
+        Renders with ``render_mode="rgb_array"``. GIFs are written with Pillow; other
+        suffixes need ``imageio`` (``pip install cimppo-jax[video]``). ``every`` keeps one
+        frame in ``every``. Returns ``(path, episode return, episode length)``.
+        """
+        c = self.config
+        one = jax.tree.map(lambda x: x[seed_index : seed_index + 1], params)
+        env = make_env(c.env, c.max_episode_steps, render_mode="rgb_array")
+        seed = sub_env_seeds([self.seeds[seed_index]], 1, 0, VIDEO_STREAM)[0]
+        frames, ret, length = [], 0.0, 0
+        try:
+            obs, _ = env.reset(seed=seed)
+            frames.append(env.render())
+            done = False
+            while not done:
+                action = np.asarray(self._mean_policy(one, np.asarray(obs, np.float32)[None]))
+                obs, reward, terminated, truncated, _ = env.step(action[0])
+                ret += float(reward)
+                length += 1
+                done = terminated or truncated
+                if length % every == 0 or done:
+                    frames.append(env.render())
+        finally:
+            env.close()
+        save_frames(frames, path, fps=max(1, round(fps / every)))
+        return path, ret, length
+
+    def close(self):
+        if self.envs is not None:
+            self.envs.close()
+            self.envs = None
+            self._envs_at = None
+
+
+def save_frames(frames, path, fps: int = 30):
+    """Writes RGB frames ``[H, W, 3]`` to ``path``: GIF via Pillow, else via imageio."""
+    path = str(path)
+    if path.lower().endswith(".gif"):
+        from PIL import Image
+
+        images = [Image.fromarray(np.asarray(f, np.uint8)) for f in frames]
+        images[0].save(
+            path, save_all=True, append_images=images[1:], duration=math.ceil(1000 / fps), loop=0
+        )
+        return path
+    try:
+        import imageio.v2 as imageio
+    except ImportError as e:  # pragma: no cover - depends on the optional extra
+        raise ImportError(
+            f"writing {path!r} needs imageio (pip install 'cimppo-jax[video]'); "
+            "or use a .gif path, which only needs Pillow"
+        ) from e
+    imageio.mimwrite(path, [np.asarray(f, np.uint8) for f in frames], fps=fps)
+    return path

@@ -1,0 +1,71 @@
+"""Gymnasium host loop: seeds vmapped, reward normalisation, evaluation, video."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+from cimppo_jax.config import PenaltyConfig
+from cimppo_jax.gym.trainer import GymTrainConfig, GymTrainer
+from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+
+PPO = PPOConfig(num_epochs=2, num_minibatches=4, actor_widths=(16,), critic_widths=(16,))
+
+
+def pendulum_config(penalty="cim", **kw):
+    hp = Hyperparams(actor_lr=1e-3, critic_lr=1e-3, gamma=0.9,
+                     penalty=PenaltyConfig(penalty=penalty, kernel="triangular"))  # fmt: skip
+    base = dict(env="Pendulum-v1", num_envs=2, unroll_length=32, total_steps=256, ppo=PPO,
+                hparams=hp, num_eval_episodes=2, max_episode_steps=50)  # fmt: skip
+    return GymTrainConfig(**{**base, **kw})
+
+
+@pytest.fixture(scope="module")
+def three_seeds():
+    """Seeds [0, 1, 0] for two updates; normalize_reward exercises the reward scaler."""
+    trainer = GymTrainer(pendulum_config(normalize_reward=True), seeds=[0, 1, 0])
+    state = trainer.init_state()
+    history = []
+    for _ in range(2):
+        state, metrics = trainer.train_step(state)
+        history.append(metrics)
+    yield trainer, state, history
+    trainer.close()
+
+
+def test_seeds_equal_and_different(three_seeds):
+    _, state, history = three_seeds
+    leaves = jax.tree.leaves(state)
+    for leaf in leaves:
+        np.testing.assert_array_equal(np.asarray(leaf)[0], np.asarray(leaf)[2])
+    params = jax.tree.leaves(state.learner.params.network)
+    assert any(not np.allclose(np.asarray(p)[0], np.asarray(p)[1]) for p in params)
+    for m in history:
+        for k in ("policy_loss", "value_loss", "beta"):
+            assert m[k].shape == (3,)
+            assert m[k][0] == m[k][2]
+        assert m["policy_loss"][0] != m["policy_loss"][1]
+    assert list(history[-1]["env_steps"]) == [128, 128, 128]
+    assert np.asarray(state.learner.num_updates).tolist() == [2, 2, 2]
+    # 50-step time limit, 2 envs x 64 steps: one episode each, counted per seed
+    assert history[-1]["total_episodes"].tolist() == [2, 2, 2]
+    assert np.all(np.isfinite(history[-1]["episode_return"]))
+    assert float(np.asarray(state.reward_stats.count)[0]) == 128
+
+
+def test_evaluate_and_gif(three_seeds, tmp_path):
+    trainer, state, _ = three_seeds
+    returns, lengths = trainer.evaluate(state.learner.params)
+    assert returns.shape == lengths.shape == (3, 2)
+    np.testing.assert_array_equal(lengths, 50)
+    np.testing.assert_array_equal(returns[0], returns[2])  # same seed, same policy and envs
+    again, _ = trainer.evaluate(state.learner.params)
+    np.testing.assert_array_equal(returns, again)  # deterministic
+    path, ret, length = trainer.record_episode(state.learner.params, tmp_path / "ep.gif",
+                                               every=5)  # fmt: skip
+    assert length == 50 and np.isfinite(ret)
+    from PIL import Image
+
+    with Image.open(path) as gif:
+        assert gif.n_frames == 11
