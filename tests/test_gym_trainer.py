@@ -46,10 +46,10 @@ def test_seeds_equal_and_different(three_seeds):
             assert m[k].shape == (3,)
             assert m[k][0] == m[k][2]
         assert m["policy_loss"][0] != m["policy_loss"][1]
-    assert list(history[-1]["env_steps"]) == [128, 128, 128]
+    assert list(history[-1]["step"]) == [128, 128, 128]
     assert np.asarray(state.learner.num_updates).tolist() == [2, 2, 2]
     # 50-step time limit, 2 envs x 64 steps: one episode each, counted per seed
-    assert history[-1]["total_episodes"].tolist() == [2, 2, 2]
+    assert history[-1]["episodes"].tolist() == [2, 2, 2]
     assert np.all(np.isfinite(history[-1]["episode_return"]))
     assert float(np.asarray(state.reward_stats.count)[0]) == 128
 

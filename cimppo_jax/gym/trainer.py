@@ -343,14 +343,22 @@ class GymTrainer:
         return self._update(state, batch, episodes["episodes"], self.config.hparams)
 
     def train_step(self, state: GymTrainState):
-        """One rollout and one update: ``(state, metrics)``, metrics as numpy ``[S]``."""
+        """One rollout and one update: ``(state, metrics)``, metrics as numpy ``[S]``.
+
+        Besides the update's metrics: ``episode_return`` and ``episode_length`` (means over
+        the episodes that ended in this rollout, NaN if none), ``episodes_ended`` (their
+        number), ``episodes`` (episodes ended so far) and ``step`` (env steps so far), per
+        seed, as the Brax trainer names them.
+        """
         state, batch, episodes = self.collect(state)
         state, metrics = self.update(state, batch, episodes)
         metrics = {k: np.asarray(v) for k, v in metrics.items()}
-        metrics.update(episodes)
-        metrics["total_episodes"] = np.asarray(state.episodes)
+        metrics["episode_return"] = episodes["episode_return"]
+        metrics["episode_length"] = episodes["episode_length"]
+        metrics["episodes_ended"] = episodes["episodes"]
+        metrics["episodes"] = np.asarray(state.episodes)
         steps = self.num_updates_done(state) * self.config.steps_per_update
-        metrics["env_steps"] = np.full(self.num_seeds, steps, np.int64)
+        metrics["step"] = np.full(self.num_seeds, steps, np.int64)
         return state, metrics
 
     def evaluate(self, params, num_episodes: int | None = None, round_: int = 0):
