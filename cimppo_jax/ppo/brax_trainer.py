@@ -134,19 +134,27 @@ class TrainState:
     episode_return: jax.Array
     episode_length: jax.Array
     env_steps: jax.Array
+    episodes: jax.Array
+
+
+def _load_env(name: str, backend: str):
+    # Envs are cached and may first be built inside a jit trace: their arrays must be
+    # concrete constants, not tracers of that trace.
+    with jax.ensure_compile_time_eval():
+        return envs.get_environment(name, backend=backend)
 
 
 @functools.cache
 def make_env(name: str, backend: str, episode_length: int, action_repeat: int):
     """The training env: vmapped, with time limit and auto-reset keeping the final obs."""
-    env = envs.get_environment(name, backend=backend)
+    env = _load_env(name, backend)
     return AutoResetKeepFinalObs(EpisodeWrapper(VmapWrapper(env), episode_length, action_repeat))
 
 
 @functools.cache
 def make_eval_env(name: str, backend: str, episode_length: int, action_repeat: int):
     """The evaluation env: vmapped, with time limit, no auto-reset."""
-    env = envs.get_environment(name, backend=backend)
+    env = _load_env(name, backend)
     return EpisodeWrapper(VmapWrapper(env), episode_length, action_repeat)
 
 
@@ -162,7 +170,8 @@ def init_train_state(config: TrainConfig, key) -> TrainState:
     env_state = env.reset(jax.random.split(env_key, config.num_envs))
     learner = init_learner(network, config.ppo, config.hparams, env.observation_size, learner_key)
     zeros = jnp.zeros(config.num_envs)
-    return TrainState(learner, env_state, zeros, zeros, jnp.zeros((), jnp.int32))
+    count = jnp.zeros((), jnp.int32)
+    return TrainState(learner, env_state, zeros, zeros, count, count)
 
 
 def make_rollout(config: TrainConfig):
@@ -204,7 +213,6 @@ def make_rollout(config: TrainConfig):
         episode_stats = {
             "episode_return": jnp.where(count > 0, ret_sum / jnp.maximum(count, 1), jnp.nan),
             "episode_length": jnp.where(count > 0, len_sum / jnp.maximum(count, 1), jnp.nan),
-            "episodes": count,
         }
         state = state.replace(
             learner=learner.replace(key=key),
@@ -212,6 +220,7 @@ def make_rollout(config: TrainConfig):
             episode_return=ep_ret,
             episode_length=ep_len,
             env_steps=state.env_steps + config.steps_per_update,
+            episodes=state.episodes + count.astype(jnp.int32),
         )
         return state, batch, episode_stats
 
@@ -232,7 +241,8 @@ def make_train_step(config: TrainConfig):
         state, batch, metrics = rollout(state)
         learner, update_metrics = update(state.learner, batch, hparams)
         metrics.update(update_metrics)
-        metrics["env_steps"] = state.env_steps
+        metrics["step"] = state.env_steps
+        metrics["episodes"] = state.episodes
         return state.replace(learner=learner), metrics
 
     return train_step

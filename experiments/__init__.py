@@ -1,0 +1,1 @@
+"""Experiment scripts: sweeps, benchmarks, statistics and plots."""

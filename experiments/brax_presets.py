@@ -1,0 +1,73 @@
+"""Settings for the fused trainer on Brax tasks, the same for all three penalties of a task.
+
+Chosen to learn quickly on a CPU (see docs/RESULTS.md for what they reach); adapted from
+Brax's published PPO settings (discount 0.97, Adam 3e-4, 4 epochs, normalised
+observations) with fewer environments and longer unrolls.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from cimppo_jax.config import PenaltyConfig
+from cimppo_jax.ppo.brax_trainer import TrainConfig
+from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+
+_DEFAULT = dict(
+    num_envs=2048, unroll_length=16, episode_length=1000, total_steps=20_000_000,
+    ppo=PPOConfig(num_minibatches=32, num_epochs=4),
+    hparams=dict(gamma=0.97, gae_lambda=0.95, actor_lr=3e-4, critic_lr=3e-4, ent_coef=1e-3),
+)  # fmt: skip
+
+PRESETS = {
+    "inverted_pendulum": dict(
+        num_envs=512, unroll_length=16, total_steps=2_000_000,
+        ppo=PPOConfig(num_minibatches=8, num_epochs=4),
+        hparams=dict(gamma=0.97, gae_lambda=0.95, actor_lr=3e-4, critic_lr=3e-4),
+    ),
+    "inverted_double_pendulum": dict(
+        num_envs=1024, unroll_length=16, total_steps=20_000_000,
+        ppo=PPOConfig(num_minibatches=16, num_epochs=4),
+        hparams=dict(gamma=0.97, gae_lambda=0.95, actor_lr=3e-4, critic_lr=3e-4),
+    ),
+    "ant": dict(
+        num_envs=2048, unroll_length=16, total_steps=50_000_000,
+        ppo=PPOConfig(num_minibatches=32, num_epochs=4, actor_widths=(128, 128),
+                      critic_widths=(256, 256), activation="swish"),
+        hparams=dict(gamma=0.97, gae_lambda=0.95, actor_lr=3e-4, critic_lr=3e-4,
+                     reward_scale=0.1, ent_coef=1e-3),
+    ),
+}  # fmt: skip
+
+
+def brax_config(
+    env: str,
+    penalty: PenaltyConfig,
+    *,
+    total_steps: int | None = None,
+    num_envs: int | None = None,
+    unroll_length: int | None = None,
+    backend: str = "generalized",
+    num_eval_envs: int = 128,
+) -> TrainConfig:
+    """The preset :class:`TrainConfig` of ``env`` with ``penalty``; flags override it."""
+    preset = dict(PRESETS.get(env, _DEFAULT))
+    hp = Hyperparams(penalty=penalty, **preset.pop("hparams"))
+    preset.setdefault("episode_length", 1000)
+    if total_steps is not None:
+        preset["total_steps"] = total_steps
+    if num_envs is not None:
+        preset["num_envs"] = num_envs
+        ppo = preset["ppo"]
+        batch = num_envs * (unroll_length or preset["unroll_length"])
+        if batch % ppo.num_minibatches:
+            preset["ppo"] = dataclasses.replace(ppo, num_minibatches=_divisor(batch, ppo))
+    if unroll_length is not None:
+        preset["unroll_length"] = unroll_length
+    return TrainConfig(env=env, backend=backend, num_eval_envs=num_eval_envs, hparams=hp,
+                       **preset)  # fmt: skip
+
+
+def _divisor(batch: int, ppo: PPOConfig) -> int:
+    # The largest minibatch count <= the preset's that divides the new batch.
+    return max(m for m in range(1, ppo.num_minibatches + 1) if batch % m == 0)

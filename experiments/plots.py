@@ -1,0 +1,80 @@
+"""Learning curves: mean and 95% band over seeds, one curve per penalty, one panel per env."""
+
+from __future__ import annotations
+
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from experiments.stats import mean_ci95  # noqa: E402
+
+COLORS = {"cim": "tab:red", "clip": "tab:blue", "kl": "tab:green"}
+
+
+def _smooth(y, window):
+    # NaN-aware moving average over the last `window` logged points.
+    out = np.full_like(y, np.nan, dtype=float)
+    for i in range(len(y)):
+        w = y[max(0, i - window + 1) : i + 1]
+        w = w[np.isfinite(w)]
+        if w.size:
+            out[i] = w.mean()
+    return out
+
+
+def seed_curves(rows, x="step", y="episode_return", smooth=5):
+    """``{(env, penalty, kernel): (xs, [S, len(xs)] values)}`` from metric rows."""
+    groups = {}
+    for r in rows:
+        key = (r["env"], r["penalty"], r["kernel"])
+        groups.setdefault(key, {}).setdefault(int(r["seed"]), []).append(
+            (float(r[x]), float(r[y]) if r.get(y) not in (None, "") else np.nan)
+        )
+    curves = {}
+    for key, by_seed in groups.items():
+        xs = sorted({p[0] for pts in by_seed.values() for p in pts})
+        index = {v: i for i, v in enumerate(xs)}
+        mat = np.full((len(by_seed), len(xs)), np.nan)
+        for s, pts in enumerate(by_seed.values()):
+            for px, py in pts:
+                mat[s, index[px]] = py
+            mat[s] = _smooth(mat[s], smooth)
+        curves[key] = (np.asarray(xs), mat)
+    return curves
+
+
+def plot_curves(rows, path, x="step", y="episode_return", title=None, smooth=5):
+    """Saves a figure with one panel per env (Fig. 5 layout for the paper's four tasks)."""
+    curves = seed_curves(rows, x, y, smooth)
+    envs = list(dict.fromkeys(k[0] for k in curves))
+    cols = min(len(envs), 2 if len(envs) == 4 else 3)
+    nrows = math.ceil(len(envs) / cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(5.5 * cols, 4 * nrows), squeeze=False)
+    for ax, env in zip(axes.flat, envs, strict=False):
+        for (e, pen, kern), (xs, mat) in curves.items():
+            if e != env:
+                continue
+            stats = [mean_ci95(mat[:, i]) for i in range(mat.shape[1])]
+            mean = np.array([m for m, _ in stats])
+            half = np.nan_to_num(np.array([h for _, h in stats]))
+            label = f"{pen.upper()}-PPO" + (f" ({kern})" if pen == "cim" else "")
+            color = COLORS.get(pen)
+            ax.plot(xs, mean, label=label, color=color)
+            ax.fill_between(xs, mean - half, mean + half, alpha=0.2, color=color)
+        ax.set_title(env)
+        ax.set_xlabel({"step": "environment steps", "episodes": "episodes"}.get(x, x))
+        ax.set_ylabel(y.replace("_", " "))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    for ax in list(axes.flat)[len(envs) :]:
+        ax.set_visible(False)
+    n_seeds = max((m.shape[0] for _, m in curves.values()), default=0)
+    fig.suptitle(title or f"mean and 95% CI over {n_seeds} seeds")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
