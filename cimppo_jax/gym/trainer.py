@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import os
 from collections.abc import Sequence
 
 import jax
@@ -387,16 +388,24 @@ class GymTrainer:
             envs.close()
         return ret.reshape(self.num_seeds, n), length.reshape(self.num_seeds, n)
 
-    def record_episode(self, params, path, seed_index: int = 0, fps: int = 30, every: int = 1):
+    def record_episode(
+        self, params, path, seed_index: int = 0, fps: int = 30, every: int | None = None,
+        max_frames: int = 300,
+    ):  # fmt: skip
         """Saves one deterministic episode of seed ``seed_index`` as a GIF (or ``.mp4``).
 
         Renders with ``render_mode="rgb_array"``. GIFs are written with Pillow; other
         suffixes need ``imageio`` (``pip install cimppo-jax[video]``). ``every`` keeps one
-        frame in ``every``. Returns ``(path, episode return, episode length)``.
+        frame in ``every`` (default: enough to keep a full-length episode within
+        ``max_frames``). Returns ``(path, episode return, episode length)``.
         """
         c = self.config
         one = jax.tree.map(lambda x: x[seed_index : seed_index + 1], params)
+        os.environ.setdefault("SDL_AUDIODRIVER", "dummy")  # pygame renders off-screen
         env = make_env(c.env, c.max_episode_steps, render_mode="rgb_array")
+        if every is None:
+            limit = c.max_episode_steps or getattr(env.spec, "max_episode_steps", None) or 1000
+            every = max(1, math.ceil(limit / max_frames))
         seed = sub_env_seeds([self.seeds[seed_index]], 1, 0, VIDEO_STREAM)[0]
         frames, ret, length = [], 0.0, 0
         try:
