@@ -1,0 +1,139 @@
+"""The fused Brax trainer: learning, seeds, truncation, resume, config errors."""
+
+import csv
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cimppo_jax import PenaltyConfig
+from cimppo_jax.ppo.brax_trainer import (
+    TrainConfig,
+    init_train_state,
+    make_env,
+    make_rollout,
+    train,
+)
+from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.runner import run_brax
+from cimppo_jax.runs.loop import RunOptions
+
+SMALL_PPO = PPOConfig(num_minibatches=4, num_epochs=4, actor_widths=(32, 32),
+                      critic_widths=(32, 32))  # fmt: skip
+
+
+def small_config(penalty="clip", **kw):
+    base = dict(env="inverted_pendulum", num_envs=128, unroll_length=16, total_steps=128 * 16 * 30,
+                episode_length=200, num_eval_envs=8, ppo=SMALL_PPO,
+                hparams=Hyperparams(gamma=0.97, actor_lr=1e-3, critic_lr=1e-3,
+                                    penalty=PenaltyConfig(penalty=penalty)))  # fmt: skip
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+@pytest.fixture(scope="module", params=["clip", "kl", "cim"])
+def trained(request):
+    """Seeds [0, 1, 0] of each penalty trained in one vmapped, jitted program."""
+    config = small_config(request.param, total_steps=128 * 16 * 50)
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in (0, 1, 0)])
+    state, metrics = jax.jit(jax.vmap(train, in_axes=(None, 0)))(config, keys)
+    return request.param, config, state, jax.tree.map(np.asarray, metrics)
+
+
+def test_each_penalty_learns_inverted_pendulum(trained):
+    penalty, config, _, metrics = trained
+    returns = metrics["episode_return"]  # [seeds, updates], NaN where no episode ended
+    first = np.nanmean(returns[:, :3])
+    last = np.nanmean(returns[:, -5:], axis=1)
+    # A random policy balances the pole for about 5 steps; 40 is out of its reach. (CIM
+    # with the paper's alpha = 1 learns slowest: it ends near 60-70 here, clip and kl > 150.)
+    assert first < 15, (penalty, first)
+    assert np.all(last > 40), (penalty, last)
+    assert metrics["step"][0, -1] == config.num_updates * config.steps_per_update
+
+
+def test_vmapped_seeds_differ_and_repeat(trained):
+    _, _, state, metrics = trained
+    np.testing.assert_array_equal(metrics["policy_loss"][0], metrics["policy_loss"][2])
+    assert not np.array_equal(metrics["policy_loss"][0], metrics["policy_loss"][1])
+    leaves = jax.tree.leaves(state.learner.params)
+    assert all(np.array_equal(x[0], x[2]) for x in leaves)
+    assert any(not np.array_equal(x[0], x[1]) for x in leaves)
+
+
+def test_penalty_diagnostics_are_logged(trained):
+    penalty, _, _, metrics = trained
+    for name in ("approx_kl", "clip_fraction", "kl", "cim", "beta", "kl_asymmetry",
+                 "theorem1_term", "explained_variance", "entropy", "value_loss"):  # fmt: skip
+        assert np.all(np.isfinite(metrics[name])), name
+    if penalty == "kl":
+        assert np.any(metrics["beta"] != 0.5)  # Algorithm 1 adapted beta
+        assert np.all(np.isfinite(metrics["kl_after_update"]))
+    else:
+        assert np.all(metrics["beta"] == 0.5)
+    assert np.nanmean(metrics["explained_variance"][:, -5:]) > 0.2
+
+
+def test_truncation_keeps_the_true_final_observation():
+    # Episodes of 3 steps: step 3 is a time limit, its next_obs the state after the
+    # third action, and the following obs the reset state.
+    config = small_config(num_envs=4, unroll_length=8, episode_length=3, total_steps=4 * 8)
+    state = init_train_state(config, jax.random.PRNGKey(3))
+    env = make_env(config.env, config.backend, config.episode_length, config.action_repeat)
+    first_obs = state.env_state.obs
+    _, batch, _ = jax.jit(make_rollout(config))(state)
+    term, trunc = np.asarray(batch.terminated), np.asarray(batch.truncated)
+    assert np.all(term + trunc <= 1)
+    # Replay the same actions by hand, without auto-reset.
+    s = state.env_state
+    for t in range(3):
+        s = env.env.step(s, jnp.clip(batch.action[t], -1.0, 1.0))  # EpisodeWrapper only
+        np.testing.assert_allclose(batch.next_obs[t], s.obs, rtol=1e-5, atol=1e-5)
+    alive = term[:3].sum(axis=0) == 0  # envs whose pole did not fall in 3 steps
+    assert alive.any()
+    np.testing.assert_array_equal(trunc[2][alive], 1.0)
+    np.testing.assert_array_equal(trunc[:2][:, alive], 0.0)
+    # After the time limit the env restarts from its first state.
+    np.testing.assert_allclose(batch.obs[3][alive], first_obs[alive], atol=1e-6)
+    assert not np.allclose(batch.next_obs[2][alive], batch.obs[3][alive])
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return [{k: v for k, v in r.items() if k not in ("sps", "wall_time")}
+                for r in csv.DictReader(f)]  # fmt: skip
+
+
+def test_resume_is_exact(tmp_path):
+    config = small_config("cim", num_envs=32, unroll_length=8, total_steps=32 * 8 * 6,
+                          episode_length=50)  # fmt: skip
+    opts = dict(chunk_updates=2, eval_every=4, progress=False)
+    run_brax(config, [0, 1], out_dir=tmp_path / "a", options=RunOptions(**opts))
+    part = run_brax(config, [0, 1], out_dir=tmp_path / "b",
+                    options=RunOptions(stop_after=2, **opts))  # fmt: skip
+    assert not part.complete and part.updates_done == 2
+    with pytest.raises(FileExistsError, match="resume"):
+        run_brax(config, [0, 1], out_dir=tmp_path / "b", options=RunOptions(**opts))
+    rest = run_brax(config, [0, 1], out_dir=tmp_path / "b", resume=True,
+                    options=RunOptions(**opts))  # fmt: skip
+    assert rest.complete
+    a, b = _rows(tmp_path / "a" / "metrics.csv"), _rows(tmp_path / "b" / "metrics.csv")
+    assert len(a) == len(b) == 2 * 6
+    assert a == b
+    assert [r["eval_return"] != "" for r in a] == [int(r["update"]) in (4, 6) for r in a]
+
+
+def test_config_errors_before_compiling():
+    with pytest.raises(ValueError, match=r"num_minibatches=32 does not divide .* 300"):
+        small_config(num_envs=100, unroll_length=3, ppo=PPOConfig(num_minibatches=32))
+    with pytest.raises(ValueError, match=r"invalid env 'no_such_env'.*inverted_pendulum"):
+        small_config(env="no_such_env")
+    with pytest.raises(ValueError, match="actor_lr must be > 0"):
+        Hyperparams(actor_lr=0.0)
+    with pytest.raises(ValueError, match="num_envs must be a positive int"):
+        small_config(num_envs=0)
+    with pytest.raises(ValueError, match="total_steps=10 is less than one update"):
+        small_config(total_steps=10)
+    with pytest.raises(ValueError, match="invalid backend"):
+        small_config(backend="bullet")
