@@ -1,6 +1,7 @@
 """Correntropy and the Correntropy Induced Metric (eq. 33-36; Liu et al. 2007).
 
-The sample correntropy of paired samples is ``V = mean_i kappa(x_i - y_i)`` (eq. 35) and
+The sample correntropy of paired samples is ``V = mean_i kappa(x_i - y_i)`` (eq. 34's
+sample estimator; eq. 35 is the Gaussian kernel's Taylor series) and
 ``CIM(x, y) = sqrt(kappa(0) - V)`` (eq. 36, whose ``V_sigma(0)`` means ``kappa(0)``).
 
 The square root has an infinite slope at 0, and the new policy equals the old one at the
@@ -27,7 +28,7 @@ def _safe_sqrt(z):
 
 
 def correntropy(x, y, kernel="gaussian", sigma=1.0):
-    """Sample correntropy over the last axis (eq. 35): ``mean_i kappa_sigma(x_i - y_i)``."""
+    """Sample correntropy (eq. 34) over the last axis: ``mean_i kappa_sigma(x_i - y_i)``."""
     k = get_kernel(kernel)
     return jnp.mean(k(x - y, sigma), axis=-1)
 
@@ -38,12 +39,12 @@ def cim_squared(x, y, kernel="gaussian", sigma=1.0):
     Clamped at 0 against round-off; smooth wherever the kernel is.
     """
     k = get_kernel(kernel)
-    x, y = jnp.asarray(x), jnp.asarray(y)
-    # kappa_sigma(0) averaged like the correntropy, so an array `sigma` broadcasts the same
-    # way in both terms (a scalar kappa(0) of shape `sigma.shape` would not).
-    zeros = jnp.zeros(jnp.broadcast_shapes(x.shape, y.shape), dtype=jnp.result_type(x, y, float))
-    k0 = jnp.mean(k(zeros, sigma), axis=-1)
-    return jnp.maximum(k0 - correntropy(x, y, kernel, sigma), 0.0)
+    d = jnp.asarray(x) - jnp.asarray(y)
+    # mean_i [kappa(0) - kappa(d_i)] = kappa(0) - V: element-wise, so an array `sigma`
+    # broadcasts the same way in both terms, and the result is exactly 0 wherever
+    # kappa(d_i) == kappa(0) (no rounding of the mean to cancel).
+    gap = k(jnp.zeros_like(d, dtype=jnp.result_type(d, float)), sigma) - k(d, sigma)
+    return jnp.maximum(jnp.mean(gap, axis=-1), 0.0)
 
 
 def cim(x, y, kernel="gaussian", sigma=1.0):

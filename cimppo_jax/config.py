@@ -7,6 +7,7 @@ Static fields (names, counts, switches) are ``pytree_node=False``; rates and siz
 
 from __future__ import annotations
 
+import dataclasses
 import numbers
 
 import numpy as np
@@ -108,3 +109,22 @@ class PenaltyConfig:
         check_number("epsilon", self.epsilon, positive=True, below=1.0)
         check_number("d_targ", self.d_targ, positive=True)
         check_number("init_beta", self.init_beta, positive=True)
+
+    def vmap_axes(self, **axes) -> PenaltyConfig:
+        """A ``PenaltyConfig``-shaped ``in_axes`` prefix for ``jax.vmap`` over this config.
+
+        ``config.vmap_axes(alpha=0, sigma=0)`` maps the named numeric fields over axis 0 and
+        leaves the others unbatched (``None``); the static fields are copied, since they are
+        the pytree's aux data and must match. Built without ``__post_init__``, whose checks
+        would reject an axis ``0`` for ``sigma`` or ``epsilon``.
+        """
+        fields = dataclasses.fields(self)
+        numeric = [f.name for f in fields if f.metadata.get("pytree_node", True)]
+        unknown = sorted(set(axes) - set(numeric))
+        if unknown:
+            raise ValueError(f"unknown numeric fields {unknown}; valid fields are {numeric}")
+        spec = object.__new__(type(self))
+        for f in fields:
+            value = axes.get(f.name) if f.name in numeric else getattr(self, f.name)
+            object.__setattr__(spec, f.name, value)
+        return spec

@@ -35,6 +35,13 @@ Kernel = Callable[[jax.Array, jax.Array | float], jax.Array]
 _EPANECHNIKOV_C = 3.0 / (4.0 * math.sqrt(5.0))
 
 
+def _abs(u):
+    # |u| with derivative sign(u), i.e. 0 at u == 0 (jnp.abs has derivative 1 there). The
+    # kernels peak at 0, so 0 is the right subgradient: without it the squared CIM of the
+    # triangular and Laplace kernels pushes equal policies apart in an arbitrary direction.
+    return u * jnp.sign(u)
+
+
 def epanechnikov(d, sigma=1.0):
     """Epanechnikov kernel (Table I): ``3/(4 sqrt 5) max(1 - u^2/5, 0)``."""
     u = d / sigma
@@ -50,13 +57,13 @@ def biweight(d, sigma=1.0):
 def triangular(d, sigma=1.0):
     """Triangular kernel (Table I): ``max(1 - |u|, 0)``."""
     u = d / sigma
-    return jnp.maximum(1.0 - jnp.abs(u), 0.0)
+    return jnp.maximum(1.0 - _abs(u), 0.0)
 
 
 def laplace(d, sigma=1.0):
     """Laplace kernel (Table I): ``exp(-|u|)``."""
     u = d / sigma
-    return jnp.exp(-jnp.abs(u))
+    return jnp.exp(-_abs(u))
 
 
 def gaussian(d, sigma=1.0):
