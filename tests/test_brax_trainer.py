@@ -72,7 +72,10 @@ def test_penalty_diagnostics_are_logged(trained):
         assert np.all(np.isfinite(metrics["kl_after_update"]))
     else:
         assert np.all(metrics["beta"] == 0.5)
-    assert np.nanmean(metrics["explained_variance"][:, -5:]) > 0.2
+    # Once the pole stays up until the time limit the returns are nearly constant and the
+    # explained variance drops to ~0, so look at its best value: an untrained critic sits
+    # at or below 0.
+    assert np.all(np.nanmax(metrics["explained_variance"], axis=1) > 0.3)
 
 
 def test_truncation_keeps_the_true_final_observation():
@@ -89,7 +92,8 @@ def test_truncation_keeps_the_true_final_observation():
     s = state.env_state
     for t in range(3):
         s = env.env.step(s, jnp.clip(batch.action[t], -1.0, 1.0))  # EpisodeWrapper only
-        np.testing.assert_allclose(batch.next_obs[t], s.obs, rtol=1e-5, atol=1e-5)
+        running = term[:t].sum(axis=0) == 0  # the replay is valid until a pole falls
+        np.testing.assert_allclose(batch.next_obs[t][running], s.obs[running], atol=1e-5)
     alive = term[:3].sum(axis=0) == 0  # envs whose pole did not fall in 3 steps
     assert alive.any()
     np.testing.assert_array_equal(trunc[2][alive], 1.0)
