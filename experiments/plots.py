@@ -15,6 +15,16 @@ from experiments.stats import mean_ci95  # noqa: E402
 COLORS = {"cim": "tab:red", "clip": "tab:blue", "kl": "tab:green"}
 
 
+def _ffill(y):
+    # An update in which no episode ended logs NaN: carry the last finished episode's
+    # return forward (what a "recent return" display shows).
+    out = np.array(y, dtype=float)
+    for i in range(1, len(out)):
+        if not np.isfinite(out[i]):
+            out[i] = out[i - 1]
+    return out
+
+
 def _smooth(y, window):
     # NaN-aware moving average over the last `window` logged points.
     out = np.full_like(y, np.nan, dtype=float)
@@ -42,7 +52,7 @@ def seed_curves(rows, x="step", y="episode_return", smooth=5):
         for s, pts in enumerate(by_seed.values()):
             for px, py in pts:
                 mat[s, index[px]] = py
-            mat[s] = _smooth(mat[s], smooth)
+            mat[s] = _smooth(_ffill(mat[s]), smooth)
         curves[key] = (np.asarray(xs), mat)
     return curves
 

@@ -94,7 +94,10 @@ def compare_penalties(final_returns: dict) -> dict:
 
 def describe_comparison(env: str, comparison: dict) -> str:
     """One sentence saying what the comparison shows."""
-    ranking = " > ".join(comparison["ranking"])
+    means = {p: v["mean"] for p, v in comparison["penalties"].items()}
+    ranking = comparison["ranking"][0]
+    for prev, p in zip(comparison["ranking"], comparison["ranking"][1:], strict=False):
+        ranking += (" = " if np.isclose(means[prev], means[p]) else " > ") + p
     holds = comparison.get("ordering_holds_means")
     if holds is None:
         return f"{env}: ranking by mean final return {ranking} (not all three penalties ran)."
