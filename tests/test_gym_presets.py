@@ -45,7 +45,8 @@ def test_overrides_and_budget():
     c = make_config("tuned", "LunarLanderContinuous-v2", "cim", "gaussian", total_steps=10)
     assert c.hparams.penalty.kernel == "gaussian"
     assert c.num_updates == 1  # at least one update
-    assert make_config("tuned", "Pendulum-v1", "clip").total_steps == 300_000
+    tuned = make_config("tuned", "Pendulum-v1", "clip")
+    assert tuned.total_steps == 300_000 and tuned.anneal_lr and tuned.normalize_reward
     assert make_config("tuned", "Pendulum-v1", "clip", vector="async").vector == "async"
     with pytest.raises(ValueError, match="invalid preset 'fast'"):
         make_config("fast", "Pendulum-v1", "clip")

@@ -54,6 +54,18 @@ def test_seeds_equal_and_different(three_seeds):
     assert float(np.asarray(state.reward_stats.count)[0]) == 128
 
 
+def test_annealed_learning_rates(three_seeds):
+    trainer, state, _ = three_seeds
+    assert trainer.hparams_at(state) == trainer.config.hparams  # not annealed
+    annealed = GymTrainer(pendulum_config(anneal_lr=True), seeds=[0])
+    fresh = annealed.init_state()
+    assert annealed.hparams_at(fresh).actor_lr == 1e-3
+    half = fresh.replace(learner=fresh.learner.replace(num_updates=fresh.learner.num_updates + 2))
+    assert annealed.config.num_updates == 4
+    assert annealed.hparams_at(half).actor_lr == pytest.approx(5e-4)
+    assert annealed.hparams_at(half).critic_lr == pytest.approx(5e-4)
+
+
 def test_evaluate_and_gif(three_seeds, tmp_path):
     trainer, state, _ = three_seeds
     returns, lengths = trainer.evaluate(state.learner.params)

@@ -19,7 +19,11 @@ layer of 100 ReLU units for actor and critic).
 
 ``tuned`` uses the RL Baselines3 Zoo's PPO settings for each task (several envs, GAE,
 minibatches of 64, observation and reward normalisation for the Box2D tasks), without
-the zoo's state-dependent exploration for Pendulum and with constant learning rates.
+the zoo's state-dependent exploration for Pendulum, with reward normalisation for Pendulum
+too and with learning rates annealed linearly to 0 over the run (CleanRL's default; the
+zoo anneals only for BipedalWalkerHardcore). Measured on Pendulum with Clip-PPO over
+3 seeds x 300k steps: annealing removed the late collapses of single seeds that the
+constant rate of 1e-3 showed.
 """
 
 from __future__ import annotations
@@ -74,9 +78,10 @@ def _tuned(env: str):
     """``(GymTrainConfig kwargs, PPOConfig kwargs, Hyperparams kwargs)`` for ``tuned``."""
     if env == "Pendulum-v1":
         # Zoo: 4 envs x 1024 steps, minibatch 64, 10 epochs, lr 1e-3, gamma 0.9, lambda 0.95.
-        # The zoo's gSDE is replaced by a smaller initial std (0.5 in torque units, as SB3).
+        # The zoo's gSDE is replaced by a smaller initial std (0.5 in torque units, as SB3);
+        # reward normalisation and the annealed rate steady the late phase.
         return (
-            dict(num_envs=4, unroll_length=1024),
+            dict(num_envs=4, unroll_length=1024, normalize_reward=True, anneal_lr=True),
             dict(num_epochs=10, num_minibatches=64, normalize_obs=False, init_log_std=-0.7),
             dict(actor_lr=1e-3, critic_lr=1e-3, gamma=0.9, gae_lambda=0.95),
         )
@@ -84,7 +89,7 @@ def _tuned(env: str):
         # Zoo: 16 envs x 1024 steps, minibatch 64, 4 epochs, gamma 0.999, lambda 0.98,
         # entropy 0.01, observations and rewards normalised.
         return (
-            dict(num_envs=16, unroll_length=1024, normalize_reward=True),
+            dict(num_envs=16, unroll_length=1024, normalize_reward=True, anneal_lr=True),
             dict(num_epochs=4, num_minibatches=256, normalize_obs=True),
             dict(actor_lr=3e-4, critic_lr=3e-4, gamma=0.999, gae_lambda=0.98, ent_coef=0.01),
         )
@@ -93,16 +98,16 @@ def _tuned(env: str):
         # lambda 0.95, entropy 0.001, normalised. (The zoo's clip range 0.18 is not used:
         # Table III's epsilon is kept so that the penalties compare as in the paper.)
         return (
-            dict(num_envs=32, unroll_length=2048, normalize_reward=True),
+            dict(num_envs=32, unroll_length=2048, normalize_reward=True, anneal_lr=True),
             dict(num_epochs=10, num_minibatches=1024, normalize_obs=True),
             dict(actor_lr=2.5e-4, critic_lr=2.5e-4, gamma=0.999, gae_lambda=0.95,
                  ent_coef=0.001),
         )  # fmt: skip
     if env == "BipedalWalkerHardcore-v3":
-        # Zoo: 16 envs x 2048 steps, minibatch 64, 10 epochs, lr 2.5e-4 (constant here),
+        # Zoo: 16 envs x 2048 steps, minibatch 64, 10 epochs, lr 2.5e-4 annealed,
         # gamma 0.99, lambda 0.95, entropy 0.001, normalised.
         return (
-            dict(num_envs=16, unroll_length=2048, normalize_reward=True),
+            dict(num_envs=16, unroll_length=2048, normalize_reward=True, anneal_lr=True),
             dict(num_epochs=10, num_minibatches=512, normalize_obs=True),
             dict(actor_lr=2.5e-4, critic_lr=2.5e-4, gamma=0.99, gae_lambda=0.95,
                  ent_coef=0.001),

@@ -68,6 +68,8 @@ class GymTrainConfig:
         (per seed, in JAX; as Gymnasium's ``NormalizeReward``) before the update.
       vector: ``"sync"`` (one process) or ``"async"`` (worker processes).
       num_eval_episodes: episodes per deterministic evaluation, per seed.
+      anneal_lr: decay both learning rates linearly to 0 over ``num_updates`` (update ``u``
+        uses ``lr * (1 - u / num_updates)``); the rates are traced, so nothing recompiles.
       ppo: static PPO settings.
       hparams: traced hyper-parameters, the penalty among them.
     """
@@ -80,6 +82,7 @@ class GymTrainConfig:
     normalize_reward: bool = struct.field(pytree_node=False, default=False)
     vector: str = struct.field(pytree_node=False, default="sync")
     num_eval_episodes: int = struct.field(pytree_node=False, default=10)
+    anneal_lr: bool = struct.field(pytree_node=False, default=False)
     ppo: PPOConfig = struct.field(pytree_node=False, default_factory=PPOConfig)
     hparams: Hyperparams = dataclasses.field(default_factory=Hyperparams)
 
@@ -89,8 +92,9 @@ class GymTrainConfig:
             _positive_int(name, getattr(self, name))
         if self.max_episode_steps is not None:
             _positive_int("max_episode_steps", self.max_episode_steps)
-        if not isinstance(self.normalize_reward, bool):
-            raise ValueError(f"normalize_reward must be a bool, got {self.normalize_reward!r}")
+        for name in ("normalize_reward", "anneal_lr"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         check_choice("vector", self.vector, VECTOR_MODES)
         if not isinstance(self.ppo, PPOConfig):
             raise ValueError(f"ppo must be a PPOConfig, got {type(self.ppo).__name__}")
@@ -341,7 +345,17 @@ class GymTrainer:
 
     def update(self, state: GymTrainState, batch: Transition, episodes):
         """The shared PPO update, vmapped over seeds, on a collected batch."""
-        return self._update(state, batch, episodes["episodes"], self.config.hparams)
+        return self._update(state, batch, episodes["episodes"], self.hparams_at(state))
+
+    def hparams_at(self, state: GymTrainState) -> Hyperparams:
+        """The hyper-parameters of the next update (learning rates annealed if configured)."""
+        c = self.config
+        hp = c.hparams
+        if c.anneal_lr:
+            frac = 1.0 - self.num_updates_done(state) / c.num_updates
+            frac = max(frac, 1.0 / c.num_updates)  # stays > 0 past the end (e.g. tests)
+            hp = hp.replace(actor_lr=hp.actor_lr * frac, critic_lr=hp.critic_lr * frac)
+        return hp
 
     def train_step(self, state: GymTrainState):
         """One rollout and one update: ``(state, metrics)``, metrics as numpy ``[S]``.
