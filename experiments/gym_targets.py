@@ -1,0 +1,134 @@
+"""Reproduces the Gymnasium targets: ``tuned`` preset, 5 seeds, all three penalties.
+
+Examples::
+
+    python -m experiments.gym_targets --task pendulum          # ~10-20 min on 2 CPU cores
+    python -m experiments.gym_targets --task lunar --seeds 5
+    python -m experiments.gym_targets --task bipedal --total-steps 1000000   # a partial run
+    python -m experiments.gym_targets --task paper             # the paper preset, 4 tasks
+    python -m experiments.gym_targets --check                  # only re-read the results
+
+Each task is one ``python -m experiments.sweep`` run in ``<root>/<task>`` (default root
+``runs/gym-targets``); an interrupted task continues with ``--resume`` when run again. The
+targets (mean final return over seeds, the deterministic evaluation at the end of the
+run) and the SB3 zoo's PPO reference points are printed beside the results, per penalty,
+and written to ``<root>/targets.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+TASKS = {
+    # name: (env, target return, at steps, SB3 zoo PPO reference (return, steps))
+    "pendulum": ("Pendulum-v1", -200.0, 300_000, (-172.0, 100_000)),
+    "lunar": ("LunarLanderContinuous-v3", 200.0, 1_000_000, (271.0, 1_000_000)),
+    "bipedal": ("BipedalWalker-v3", 250.0, 5_000_000, (288.0, 5_000_000)),
+    "hardcore": ("BipedalWalkerHardcore-v3", None, None, (122.0, 100_000_000)),
+}
+
+
+def sweep_argv(task, args):
+    """The ``experiments.sweep`` arguments of one task."""
+    out = os.path.join(args.root, task)
+    if task == "paper":
+        argv = ["--env", "paper", "--preset", "paper"]
+    else:
+        argv = ["--env", TASKS[task][0], "--preset", "tuned"]
+    argv += ["--penalty", "all", "--seeds", str(args.seeds), "--out", out]
+    if args.total_steps:
+        argv += ["--total-steps", str(args.total_steps)]
+    if args.gym_vector != "sync":
+        argv += ["--gym-vector", args.gym_vector]
+    if args.no_progress:
+        argv.append("--no-progress")
+    if os.path.exists(os.path.join(out, "config.json")):
+        argv.append("--resume")
+    return argv, out
+
+
+def check(root) -> list:
+    """Rows ``{task, env, penalty, mean, ci95, steps, target, met, reference}``."""
+    rows = []
+    for task in list(TASKS) + ["paper"]:
+        path = os.path.join(root, task, "summary.json")
+        if not os.path.exists(path):
+            continue
+        with open(path) as f:
+            summary = json.load(f)
+        for s in summary:
+            env = s["env"]
+            spec = next((v for v in TASKS.values() if v[0] == env), None)
+            target = spec[1] if spec and task != "paper" else None
+            at = spec[2] if spec and task != "paper" else None
+            met = None
+            if target is not None:
+                met = bool(s["final_return_mean"] >= target and s["steps"] <= at)
+            rows.append({
+                "task": task, "env": env, "penalty": s["penalty"], "kernel": s["kernel"],
+                "seeds": len(s["seeds"]), "steps": s["steps"],
+                "mean": s["final_return_mean"], "ci95": s["final_return_ci95"],
+                "train_mean": s["final_train_return_mean"], "target": target,
+                "target_steps": at, "met": met,
+                "reference": spec[3] if spec else None,
+                "comparison": (s.get("task_comparison") or {}).get("sentence"),
+            })  # fmt: skip
+    return rows
+
+
+def print_rows(rows):
+    head = (f"{'task':<9} {'env':<26} {'penalty':<7} {'seeds':>5} {'steps':>9}  "
+            f"{'final return':>16}  target")  # fmt: skip
+    print(head + "\n" + "-" * len(head))
+    sentences = {}
+    for r in rows:
+        ci = f" ± {r['ci95']:.1f}" if r["ci95"] == r["ci95"] else ""
+        tgt = "" if r["target"] is None else (
+            f">= {r['target']:g} by {r['target_steps']:,}: {'met' if r['met'] else 'NOT met'}"
+        )  # fmt: skip
+        print(f"{r['task']:<9} {r['env']:<26} {r['penalty']:<7} {r['seeds']:>5} "
+              f"{r['steps']:>9}  {r['mean']:>9.1f}{ci:<7}  {tgt}")  # fmt: skip
+        if r["comparison"]:
+            sentences[(r["task"], r["env"])] = r["comparison"]
+    for s in sentences.values():
+        print(s)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m experiments.gym_targets", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p.add_argument("--task", nargs="+", default=["pendulum"],
+                   choices=list(TASKS) + ["paper", "all"])  # fmt: skip
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--total-steps", type=int, default=None,
+                   help="override the preset's budget (a partial run)")  # fmt: skip
+    p.add_argument("--root", default=os.path.join("runs", "gym-targets"))
+    p.add_argument("--gym-vector", default="sync", choices=["sync", "async"])
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--check", action="store_true", help="only read and print the results")
+    args = p.parse_args(argv)
+    tasks = list(TASKS) + ["paper"] if "all" in args.task else args.task
+    if not args.check:
+        from experiments import sweep
+
+        for task in tasks:
+            argv_, out = sweep_argv(task, args)
+            print(f"== {task}: python -m experiments.sweep {' '.join(argv_)}")
+            code = sweep.main(argv_)
+            if code:
+                return code
+    rows = check(args.root)
+    print()
+    print_rows(rows)
+    os.makedirs(args.root, exist_ok=True)
+    with open(os.path.join(args.root, "targets.json"), "w") as f:
+        json.dump(rows, f, indent=2)
+    print(f"\ntargets in {os.path.join(args.root, 'targets.json')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
