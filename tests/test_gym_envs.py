@@ -187,6 +187,28 @@ def test_paper_task_dims(name):
     env.close()
 
 
+def test_async_matches_sync():
+    """Worker-process envs give the same steps, episode ends and final observations."""
+    seeds = genvs.sub_env_seeds([7], 2)
+    out = []
+    for vector in ("sync", "async"):
+        envs = genvs.make_vector_env("Pendulum-v0", 2, vector, max_episode_steps=3)
+        genvs.check_autoreset(envs)
+        obs, _ = envs.reset(seed=seeds)
+        steps = [obs.copy()]
+        for t in range(4):
+            action = np.full((2, 1), 0.5 * t - 1, np.float32)
+            nxt, reward, term, trunc, infos = envs.step(action)
+            steps += [genvs.true_next_obs(nxt, term, trunc, infos), nxt.copy(), reward, trunc]
+        envs.close()
+        out.append(steps)
+    for a, b in zip(*out, strict=True):
+        np.testing.assert_array_equal(a, b)
+    true_next, returned, _, truncated = out[0][1 + 4 * 2 : 1 + 4 * 3]  # the third step
+    np.testing.assert_array_equal(truncated, [True, True])  # the 3-step time limit
+    assert not np.array_equal(true_next, returned)  # final obs kept, not the reset obs
+
+
 def test_action_rescaling():
     low, high = np.array([-2.0]), np.array([2.0])
     np.testing.assert_allclose(genvs.to_env_action(np.array([-5, -1, 0, 0.5, 3.0]), low, high),

@@ -17,6 +17,7 @@ action is clipped to ``[-1, 1]`` and mapped affinely onto the env's ``Box`` boun
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import gymnasium as gym
 import numpy as np
@@ -122,8 +123,8 @@ def paper_kernel(name: str) -> str:
     return TASKS[name].paper_kernel if name in TASKS else DEFAULT_KERNEL
 
 
-def make_env(name: str, max_episode_steps: int | None = None, **kwargs) -> gym.Env:
-    """``gymnasium.make`` for a task name (the paper's kwargs added), one env."""
+def _make_args(name: str, max_episode_steps: int | None = None, **kwargs):
+    # (gym id, kwargs) for ``gymnasium.make``: the task's kwargs added.
     name = resolve_env(name, notify=None)
     if name in TASKS:
         task = TASKS[name]
@@ -131,7 +132,13 @@ def make_env(name: str, max_episode_steps: int | None = None, **kwargs) -> gym.E
         name = task.gym_id
     if max_episode_steps is not None:
         kwargs["max_episode_steps"] = max_episode_steps
-    return gym.make(name, **kwargs)
+    return name, kwargs
+
+
+def make_env(name: str, max_episode_steps: int | None = None, **kwargs) -> gym.Env:
+    """``gymnasium.make`` for a task name (the paper's kwargs added), one env."""
+    gym_id, kwargs = _make_args(name, max_episode_steps, **kwargs)
+    return gym.make(gym_id, **kwargs)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,13 +193,16 @@ def make_vector_env(
     """``num_envs`` copies of ``name`` in one vector env with ``SAME_STEP`` auto-reset.
 
     ``vector="async"`` steps them in worker processes (worth it for the slower Box2D
-    tasks when there are spare cores).
+    tasks when there are spare cores). The workers are spawned, not forked (forking a
+    process that runs JAX's threads can deadlock) and only import Gymnasium: as with any
+    spawned ``multiprocessing``, the calling script needs an ``if __name__ == "__main__"``
+    guard, and an env registered at run time (not by an importable module) is sync-only.
     """
     check_choice("vector", vector, VECTOR_MODES)
-    name = resolve_env(name, notify=None)
-    fns = [lambda: make_env(name, max_episode_steps, **kwargs) for _ in range(num_envs)]
+    gym_id, kw = _make_args(name, max_episode_steps, **kwargs)
+    fns = [functools.partial(gym.make, gym_id, **kw) for _ in range(num_envs)]
     if vector == "async":
-        return gym.vector.AsyncVectorEnv(fns, autoreset_mode=AUTORESET, copy=False)
+        return gym.vector.AsyncVectorEnv(fns, autoreset_mode=AUTORESET, copy=False, context="spawn")
     return gym.vector.SyncVectorEnv(fns, autoreset_mode=AUTORESET, copy=False)
 
 
