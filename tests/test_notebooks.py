@@ -19,6 +19,11 @@ from pathlib import Path
 
 import pytest
 
+try:
+    import resource  # Unix: CPU time of the kernel process
+except ImportError:  # pragma: no cover - Windows
+    resource = None
+
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 pytest.importorskip("ipykernel")
@@ -84,6 +89,13 @@ def kernel_name(tmp_path_factory, monkeypatch):
     return KERNEL_NAME
 
 
+def _children_cpu_s():
+    if resource is None:
+        return float("nan")
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def _image_outputs(nb):
     return [
         mime
@@ -106,13 +118,17 @@ def test_notebook_runs_top_to_bottom(path, kernel_name, tmp_path):
         timeout=CELL_TIMEOUT_S,
         resources={"metadata": {"path": str(NOTEBOOK_DIR)}},  # the kernel's working directory
     )
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), _children_cpu_s()
     try:
         client.execute(env=env)  # raises CellExecutionError on the first failing cell
     finally:
         # The executed notebook, to look at after a failure (pytest keeps recent tmp dirs).
         nbformat.write(nb, tmp_path / path.name)
-    print(f"{path.name}: {time.perf_counter() - start:.0f} s at CIMPPO_NOTEBOOK_SIZE=ci")
+    # The kernel is a child process, reaped at shutdown: its CPU time is that of the children.
+    print(
+        f"{path.name}: {time.perf_counter() - start:.0f} s wall, "
+        f"{_children_cpu_s() - cpu_start:.0f} s CPU at CIMPPO_NOTEBOOK_SIZE=ci"
+    )
     assert _image_outputs(nb), f"{path.name} drew no figure"
 
 
