@@ -37,6 +37,20 @@ def make_chunk(config: TrainConfig):
     return chunk
 
 
+@functools.cache
+def _programs(config: TrainConfig):
+    # Jitted, seed-vmapped programs, shared by every run of the same config in a process
+    # (a resumed run reuses what the first one compiled).
+    init = jax.jit(jax.vmap(functools.partial(init_train_state, config)))
+    chunk = make_chunk(config)
+
+    @functools.cache
+    def chunk_of(length):
+        return jax.jit(jax.vmap(functools.partial(chunk, length=length), in_axes=(0, None)))
+
+    return init, chunk_of, jax.jit(jax.vmap(make_evaluate(config)))
+
+
 def run_brax(
     config: TrainConfig,
     seeds=(0,),
@@ -57,16 +71,11 @@ def run_brax(
     pen = config.hparams.penalty
     ids = ids or {"env": config.env, "penalty": pen.penalty, "kernel": pen.kernel}
     keys = seed_keys(seeds)
-    init_state = jax.jit(jax.vmap(functools.partial(init_train_state, config)))(keys)
-    chunk = make_chunk(config)
-    compiled = {}
+    init, chunk_of, evaluate = _programs(config)
+    init_state = init(keys)
 
     def advance(state, k):
-        if k not in compiled:
-            compiled[k] = jax.jit(jax.vmap(functools.partial(chunk, length=k), in_axes=(0, None)))
-        return compiled[k](state, config.hparams)
-
-    evaluate = jax.jit(jax.vmap(make_evaluate(config)))
+        return chunk_of(k)(state, config.hparams)
 
     def evaluate_state(state, update):
         eval_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(keys, EVAL_KEY_SALT + update)
