@@ -4,13 +4,10 @@ from __future__ import annotations
 
 import math
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from experiments.stats import mean_ci95  # noqa: E402
+from experiments.stats import mean_ci95
 
 COLORS = {"cim": "tab:red", "clip": "tab:blue", "kl": "tab:green"}
 
@@ -63,7 +60,9 @@ def plot_curves(rows, path, x="step", y="episode_return", title=None, smooth=5):
     envs = list(dict.fromkeys(k[0] for k in curves))
     cols = min(len(envs), 2 if len(envs) == 4 else 3)
     nrows = math.ceil(len(envs) / cols)
-    fig, axes = plt.subplots(nrows, cols, figsize=(5.5 * cols, 4 * nrows), squeeze=False)
+    # A bare Figure (no pyplot): works headless and leaves a notebook's backend alone.
+    fig = Figure(figsize=(5.5 * cols, 4 * nrows))
+    axes = fig.subplots(nrows, cols, squeeze=False)
     for ax, env in zip(axes.flat, envs, strict=False):
         for (e, pen, kern), (xs, mat) in curves.items():
             if e != env:
@@ -86,5 +85,4 @@ def plot_curves(rows, path, x="step", y="episode_return", title=None, smooth=5):
     fig.suptitle(title or f"mean and 95% CI over {n_seeds} seeds")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

@@ -37,7 +37,7 @@ except ImportError:  # pragma: no cover - only while the adapter is not installe
 
 DEFAULT_BRAX_KERNEL = "gaussian"
 #: Flags that do not change results: a resumed run may differ in them.
-RUN_ONLY_FLAGS = ("resume", "no_progress", "tensorboard")
+RUN_ONLY_FLAGS = ("resume", "no_progress", "tensorboard", "argv")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -240,7 +240,7 @@ def prepare_out_dir(args) -> str:
 
         record = {
             "args": comparable_args(args),
-            "command": "python -m experiments.sweep " + " ".join(sys.argv[1:]),
+            "command": "python -m experiments.sweep " + " ".join(args.argv),
             "versions": {"cimppo_jax": cimppo_jax.__version__, "jax": jax.__version__},
             "created": datetime.datetime.now().isoformat(timespec="seconds"),
         }
@@ -337,8 +337,10 @@ def print_table(summary, comparisons, out_dir):
 
 def main(argv=None):
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
-    no_flags = not (argv if argv is not None else sys.argv[1:])
+    args.argv = argv
+    no_flags = not argv
     if no_flags and args.total_steps is None:
         args.total_steps = 500_000
     try:
@@ -354,7 +356,7 @@ def main(argv=None):
             else:
                 sweep_gym.run_cell(args, env, pen, kern, out_dir)
     except KeyboardInterrupt:
-        print(f"stopped; continue with: python -m experiments.sweep {' '.join(sys.argv[1:])}"
+        print(f"stopped; continue with: python -m experiments.sweep {' '.join(argv)}"
               f"{'' if args.resume else ' --resume'} --out {out_dir}")  # fmt: skip
         summary, comparisons = summarize(out_dir, cells)
         return 130
