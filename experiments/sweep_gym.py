@@ -145,9 +145,9 @@ def seed_curves(rows, x="step", y="episode_return", points=200, window=0.02):
             continue
         hi = min(s[-1, 0] for s in series)
         lo = max(s[0, 0] for s in series)
-        if not hi > lo:
-            continue
-        grid = np.linspace(lo, hi, points)
+        if not hi > lo:  # a single common point (e.g. one episode so far)
+            hi = lo = max(s[-1, 0] for s in series)
+        grid = np.linspace(lo, hi, points if hi > lo else 1)
         width = window * (hi - lo)
         mat = []
         for s in series:
@@ -173,7 +173,12 @@ def plot_curves(rows, path, x="step", y="episode_return", title=None):
 
     curves = seed_curves(rows, x, y)
     if not curves:
-        return None
+        fig, ax = plt.subplots(figsize=(5.5, 4))
+        ax.text(0.5, 0.5, "no episode has ended yet", ha="center", va="center")
+        ax.set_axis_off()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        return path
     envs = list(dict.fromkeys(k[0] for k in curves))
     cols = min(len(envs), 2 if len(envs) == 4 else 3)
     nrows = math.ceil(len(envs) / cols)
@@ -186,7 +191,8 @@ def plot_curves(rows, path, x="step", y="episode_return", title=None):
             mean = np.array([m for m, _ in stats])
             half = np.nan_to_num(np.array([h for _, h in stats]))
             label = f"{pen.upper()}-PPO" + (f" ({kern})" if pen == "cim" else "")
-            ax.plot(grid, mean, label=label, color=COLORS.get(pen))
+            ax.plot(grid, mean, label=label, color=COLORS.get(pen), marker="o" if len(grid) == 1
+                    else None)  # fmt: skip
             ax.fill_between(grid, mean - half, mean + half, alpha=0.2, color=COLORS.get(pen))
         ax.set_title(env)
         ax.set_xlabel({"step": "environment steps", "episodes": "episodes"}.get(x, x))

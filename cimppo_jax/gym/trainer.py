@@ -415,7 +415,8 @@ class GymTrainer:
         """
         c = self.config
         one = jax.tree.map(lambda x: x[seed_index : seed_index + 1], params)
-        os.environ.setdefault("SDL_AUDIODRIVER", "dummy")  # pygame renders off-screen
+        for var in ("SDL_VIDEODRIVER", "SDL_AUDIODRIVER"):  # pygame renders off-screen
+            os.environ.setdefault(var, "dummy")
         env = make_env(c.env, c.max_episode_steps, render_mode="rgb_array")
         if every is None:
             limit = c.max_episode_steps or getattr(env.spec, "max_episode_steps", None) or 1000
