@@ -34,7 +34,17 @@ def _smooth(y, window):
 
 
 def seed_curves(rows, x="step", y="episode_return", smooth=5):
-    """``{(env, penalty, kernel): (xs, [S, len(xs)] values)}`` from metric rows."""
+    """``{(env, penalty, kernel): (xs, [S, len(xs)] values)}`` from metric rows.
+
+    ``x`` must be logged at the same values for every seed (``step`` or ``update``); for
+    curves against episodes, which differ per seed, use
+    :func:`experiments.sweep_gym.plot_curves`, which interpolates onto a common grid.
+    """
+    if x not in ("step", "update"):
+        raise ValueError(
+            f"x={x!r} is not aligned across seeds; valid choices are ['step', 'update'] "
+            "(for episodes use experiments.sweep_gym.plot_curves)"
+        )
     groups = {}
     for r in rows:
         key = (r["env"], r["penalty"], r["kernel"])
