@@ -92,7 +92,7 @@ def print_rows(rows):
         print(f"{r['task']:<9} {r['env']:<26} {r['penalty']:<7} {r['seeds']:>5} "
               f"{r['steps']:>9}  {r['mean']:>9.1f}{ci:<7}  {tgt}")  # fmt: skip
         if r["comparison"]:
-            sentences[(r["task"], r["env"])] = r["comparison"]
+            sentences[(r["task"], r["env"])] = f"[{r['task']}] {r['comparison']}"
     for s in sentences.values():
         print(s)
 
