@@ -195,6 +195,8 @@ def plot_curves(rows, path, x="step", y="episode_return", title=None):
                     else None)  # fmt: skip
             ax.fill_between(grid, mean - half, mean + half, alpha=0.2, color=COLORS.get(pen))
         ax.set_title(env)
+        if x == "step":
+            ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
         ax.set_xlabel({"step": "environment steps", "episodes": "episodes"}.get(x, x))
         ax.set_ylabel(y.replace("_", " "))
         ax.grid(alpha=0.3)
