@@ -13,11 +13,22 @@ Each task is one ``python -m experiments.sweep`` run in ``<root>/<task>`` (defau
 targets (mean final return over seeds, the deterministic evaluation at the end of the
 run) and the SB3 zoo's PPO reference points are printed beside the results, per penalty,
 and written to ``<root>/targets.json``.
+
+``--penalty clip|kl|cim`` runs one penalty of a task in ``<root>/<task>-<penalty>``, so
+that the three can run as three processes at once (a host-stepped run keeps about one core
+busy)::
+
+    for p in clip kl cim; do python -m experiments.gym_targets --task bipedal --penalty $p & done
+
+The results step (also ``--check``) merges such split runs into ``<root>/<task>-merged``
+(``metrics.csv``, ``summary.json``, curves), after checking that they differ in nothing but
+the penalty; the comparison there is taken at the budget all of them reached.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import sys
@@ -31,14 +42,18 @@ TASKS = {
 }
 
 
+PENALTIES = ("clip", "kl", "cim")
+
+
 def sweep_argv(task, args):
     """The ``experiments.sweep`` arguments of one task."""
-    out = os.path.join(args.root, task)
+    split = args.penalty != "all"
+    out = os.path.join(args.root, f"{task}-{args.penalty}" if split else task)
     if task == "paper":
         argv = ["--env", "paper", "--preset", "paper"]
     else:
         argv = ["--env", TASKS[task][0], "--preset", "tuned"]
-    argv += ["--penalty", "all", "--seeds", str(args.seeds), "--out", out]
+    argv += ["--penalty", args.penalty, "--seeds", str(args.seeds), "--out", out]
     if args.total_steps:
         argv += ["--total-steps", str(args.total_steps)]
     if args.gym_vector != "sync":
@@ -50,11 +65,63 @@ def sweep_argv(task, args):
     return argv, out
 
 
+def merge_split(root, task) -> str | None:
+    """Merges ``<root>/<task>-{clip,kl,cim}`` into ``<root>/<task>-merged``; returns it.
+
+    ``None`` when there is no split run of ``task``. Raises ``ValueError`` when the split
+    runs differ in anything but the penalty (their comparison would not be fair).
+    """
+    from experiments import sweep
+
+    parts = [(p, os.path.join(root, f"{task}-{p}")) for p in PENALTIES]
+    parts = [(p, d) for p, d in parts if os.path.exists(os.path.join(d, "metrics.csv"))]
+    if not parts:
+        return None
+    settings = {}
+    for _, d in parts:
+        with open(os.path.join(d, "config.json")) as f:
+            args = json.load(f)["args"]
+        settings[d] = {k: v for k, v in args.items() if k != "penalty"}
+    first = parts[0][1]
+    for _, d in parts[1:]:
+        diff = sorted(k for k in settings[d].keys() | settings[first].keys()
+                      if settings[d].get(k) != settings[first].get(k))  # fmt: skip
+        if diff:
+            raise ValueError(
+                f"cannot merge {d!r} with {first!r}: they differ in {diff}, not only in the penalty"
+            )
+    out = os.path.join(root, f"{task}-merged")
+    os.makedirs(out, exist_ok=True)
+    rows, fields = [], None
+    for _, d in parts:
+        part = sweep.read_rows(d)
+        if part:
+            fields = fields or list(part[0])
+            rows += [r for r in part if None not in r.values()]  # a run may be writing
+    with open(os.path.join(out, "metrics.csv"), "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields or [])
+        w.writeheader()
+        w.writerows(rows)
+    with open(os.path.join(out, "sources.json"), "w") as f:
+        json.dump({"merged_from": [d for _, d in parts],
+                   "note": "derived: rewritten from the split runs by each results step"},
+                  f, indent=2)  # fmt: skip
+    cells = list(dict.fromkeys(("gym", r["env"], r["penalty"], r["kernel"]) for r in rows))
+    cells.sort(key=lambda c: PENALTIES.index(c[2]) if c[2] in PENALTIES else len(PENALTIES))
+    sweep.summarize(out, cells)
+    print(f"merged {', '.join(d for _, d in parts)} -> {out}")
+    return out
+
+
 def check(root) -> list:
     """Rows ``{task, env, penalty, mean, ci95, steps, target, met, reference}``."""
     rows = []
+    sources = []
     for task in list(TASKS) + ["paper"]:
-        path = os.path.join(root, task, "summary.json")
+        sources.append((task, os.path.join(root, task, "summary.json")))
+        if merge_split(root, task):
+            sources.append((task, os.path.join(root, f"{task}-merged", "summary.json")))
+    for task, path in sources:
         if not os.path.exists(path):
             continue
         with open(path) as f:
@@ -65,11 +132,12 @@ def check(root) -> list:
             target = spec[1] if spec and task != "paper" else None
             at = spec[2] if spec and task != "paper" else None
             met = None
+            eval_step = s.get("final_return_step", s["steps"])
             if target is not None:
-                met = bool(s["final_return_mean"] >= target and s["steps"] <= at)
+                met = bool(s["final_return_mean"] >= target and eval_step <= at)
             rows.append({
                 "task": task, "env": env, "penalty": s["penalty"], "kernel": s["kernel"],
-                "seeds": len(s["seeds"]), "steps": s["steps"],
+                "seeds": len(s["seeds"]), "steps": s["steps"], "eval_step": eval_step,
                 "mean": s["final_return_mean"], "ci95": s["final_return_ci95"],
                 "train_mean": s["final_train_return_mean"], "target": target,
                 "target_steps": at, "met": met,
@@ -80,7 +148,7 @@ def check(root) -> list:
 
 
 def print_rows(rows):
-    head = (f"{'task':<9} {'env':<26} {'penalty':<7} {'seeds':>5} {'steps':>9}  "
+    head = (f"{'task':<9} {'env':<26} {'penalty':<7} {'seeds':>5} {'ran':>9} {'eval at':>9}  "
             f"{'final return':>16}  target")  # fmt: skip
     print(head + "\n" + "-" * len(head))
     sentences = {}
@@ -90,7 +158,7 @@ def print_rows(rows):
             f">= {r['target']:g} by {r['target_steps']:,}: {'met' if r['met'] else 'NOT met'}"
         )  # fmt: skip
         print(f"{r['task']:<9} {r['env']:<26} {r['penalty']:<7} {r['seeds']:>5} "
-              f"{r['steps']:>9}  {r['mean']:>9.1f}{ci:<7}  {tgt}")  # fmt: skip
+              f"{r['steps']:>9} {r['eval_step']:>9}  {r['mean']:>9.1f}{ci:<7}  {tgt}")  # fmt: skip
         if r["comparison"]:
             sentences[(r["task"], r["env"])] = f"[{r['task']}] {r['comparison']}"
     for s in sentences.values():
@@ -102,6 +170,8 @@ def main(argv=None):
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     p.add_argument("--task", nargs="+", default=["pendulum"],
                    choices=list(TASKS) + ["paper", "all"])  # fmt: skip
+    p.add_argument("--penalty", default="all", choices=["all", *PENALTIES],
+                   help="run one penalty only, in <root>/<task>-<penalty> (see above)")  # fmt: skip
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--total-steps", type=int, default=None,
                    help="override the preset's budget (a partial run)")  # fmt: skip

@@ -66,13 +66,25 @@ def seed_curves(rows, x="step", y="episode_return", smooth=5):
 
 def plot_curves(rows, path, x="step", y="episode_return", title=None, smooth=5):
     """Saves a figure with one panel per env (Fig. 5 layout for the paper's four tasks)."""
-    curves = seed_curves(rows, x, y, smooth)
+    return draw_curves(seed_curves(rows, x, y, smooth), path, x=x, y=y, title=title)
+
+
+def draw_curves(curves, path, x="step", y="episode_return", title=None):
+    """Draws ``{(env, penalty, kernel): (xs, [S, len(xs)])}`` curves: mean and 95% band.
+
+    One panel per env (2 x 2 for the paper's four tasks, Fig. 5), one curve per penalty.
+    ``curves`` comes from :func:`seed_curves` or from
+    :func:`experiments.sweep_gym.seed_curves` (per-seed curves on a common grid).
+    """
     envs = list(dict.fromkeys(k[0] for k in curves))
-    cols = min(len(envs), 2 if len(envs) == 4 else 3)
-    nrows = math.ceil(len(envs) / cols)
+    cols = max(1, min(len(envs), 2 if len(envs) == 4 else 3))
+    nrows = max(1, math.ceil(len(envs) / cols))
     # A bare Figure (no pyplot): works headless and leaves a notebook's backend alone.
     fig = Figure(figsize=(5.5 * cols, 4 * nrows))
     axes = fig.subplots(nrows, cols, squeeze=False)
+    if not envs:
+        axes[0, 0].text(0.5, 0.5, "no episode has ended yet", ha="center", va="center")
+        axes[0, 0].set_axis_off()
     for ax, env in zip(axes.flat, envs, strict=False):
         for (e, pen, kern), (xs, mat) in curves.items():
             if e != env:
@@ -82,14 +94,16 @@ def plot_curves(rows, path, x="step", y="episode_return", title=None, smooth=5):
             half = np.nan_to_num(np.array([h for _, h in stats]))
             label = f"{pen.upper()}-PPO" + (f" ({kern})" if pen == "cim" else "")
             color = COLORS.get(pen)
-            ax.plot(xs, mean, label=label, color=color)
+            ax.plot(xs, mean, label=label, color=color, marker="o" if len(xs) == 1 else None)
             ax.fill_between(xs, mean - half, mean + half, alpha=0.2, color=color)
         ax.set_title(env)
+        if x == "step":
+            ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
         ax.set_xlabel({"step": "environment steps", "episodes": "episodes"}.get(x, x))
         ax.set_ylabel(y.replace("_", " "))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    for ax in list(axes.flat)[len(envs) :]:
+    for ax in list(axes.flat)[max(1, len(envs)) :]:
         ax.set_visible(False)
     n_seeds = max((m.shape[0] for _, m in curves.values()), default=0)
     fig.suptitle(title or f"mean and 95% CI over {n_seeds} seeds")

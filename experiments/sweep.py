@@ -264,7 +264,8 @@ def _f(v):
 def final_returns(rows, last_fraction=0.1):
     """Per (env, penalty, kernel): per-seed final returns and the step they were taken at.
 
-    The final return of a seed is its last deterministic evaluation; the final training
+    The final return of a seed is its last deterministic evaluation (``eval_step`` is
+    the latest step one was taken at, ``steps`` the last step logged); the final training
     return is the mean episode return over the last ``last_fraction`` of its updates.
     """
     by_cell = {}
@@ -273,23 +274,47 @@ def final_returns(rows, last_fraction=0.1):
         by_cell.setdefault(key, {}).setdefault(int(r["seed"]), []).append(r)
     out = {}
     for key, seeds in by_cell.items():
-        evals, trains, steps = [], [], []
+        evals, trains, steps, eval_steps = [], [], [], []
         for seed in sorted(seeds):
             rs = sorted(seeds[seed], key=lambda r: int(r["update"]))
             ev = [r for r in rs if r.get("eval_return") not in (None, "")]
             evals.append(_f(ev[-1]["eval_return"]) if ev else float("nan"))
+            eval_steps.append(int(_f(ev[-1]["step"])) if ev else 0)
             tail = rs[-max(1, int(len(rs) * last_fraction)) :]
             vals = np.array([_f(r["episode_return"]) for r in tail])
             trains.append(float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan"))
             steps.append(int(_f(rs[-1]["step"])))
         out[key] = {"seeds": sorted(seeds), "eval": evals, "train": trains,
-                    "steps": max(steps)}  # fmt: skip
+                    "steps": max(steps), "eval_step": max(eval_steps)}  # fmt: skip
     return out
 
 
+def common_eval_step(rows) -> int | None:
+    """The largest step at which every (cell, seed) in ``rows`` has been evaluated.
+
+    ``None`` when some seed has no evaluation. Cells of one sweep share the evaluation
+    schedule, so a comparison capped at this step compares every penalty at the same
+    budget, also when a sweep was stopped part-way (later penalties shorter).
+    """
+    last = {}
+    for r in rows:
+        if r.get("eval_return") not in (None, ""):
+            key = (r["env"], r["penalty"], r["kernel"], r["seed"])
+            last[key] = max(last.get(key, 0), int(_f(r["step"])))
+    seeds = {(r["env"], r["penalty"], r["kernel"], r["seed"]) for r in rows}
+    if not seeds or seeds - last.keys():
+        return None
+    return min(last.values())
+
+
 def summarize(out_dir, cells):
-    """Writes ``summary.json`` and ``curves.png``; returns the summary and the comparisons."""
-    rows = read_rows(out_dir)
+    """Writes ``summary.json`` and ``curves.png``; returns the summary and the comparisons.
+
+    Each cell's final return is taken at its own last evaluation; the comparison between
+    the penalties of a task is taken at the largest step every one of them was evaluated
+    at (:func:`common_eval_step`), and says so when that is short of a cell's own.
+    """
+    rows = [r for r in read_rows(out_dir) if None not in r.values()]  # drop a torn last line
     finals = final_returns(rows)
     summary, by_env = [], {}
     for _, env, pen, kern in cells:
@@ -301,16 +326,31 @@ def summarize(out_dir, cells):
         summary.append({
             "env": env, "penalty": pen, "kernel": kern, "seeds": f["seeds"], "steps": f["steps"],
             "final_return_mean": mean, "final_return_ci95": half,
+            "final_return_step": f["eval_step"],
             "final_return_per_seed": f["eval"],
             "final_train_return_mean": tmean, "final_train_return_ci95": thalf,
         })  # fmt: skip
-        by_env.setdefault(env, {})[pen if pen != "cim" else f"cim:{kern}"] = f["eval"]
+        by_env.setdefault(env, {})[(pen, kern)] = f["steps"]
     comparisons = {}
     for env, d in by_env.items():
-        pens = {("cim" if k.startswith("cim:") else k): v for k, v in d.items()}
-        if len(pens) > 1:
-            comparisons[env] = stats.compare_penalties(pens)
-            comparisons[env]["sentence"] = stats.describe_comparison(env, comparisons[env])
+        if len(d) < 2:
+            continue
+        env_rows = [r for r in rows if r["env"] == env and (r["penalty"], r["kernel"]) in d]
+        step = common_eval_step(env_rows)
+        if step is not None:
+            env_rows = [r for r in env_rows if int(_f(r["step"])) <= step]
+        capped = final_returns(env_rows)
+        pens = {}
+        for (pen, kern), _ in d.items():
+            # One CIM kernel per comparison: the last one listed, as before.
+            pens["cim" if pen == "cim" else pen] = capped[(env, pen, kern)]["eval"]
+        comp = stats.compare_penalties(pens)
+        comp["step"] = step
+        sentence = stats.describe_comparison(env, comp)
+        if step is not None and any(steps > step for steps in d.values()):
+            sentence = sentence[:-1] + f" (compared at {step:,} steps, the common budget)."
+        comp["sentence"] = sentence
+        comparisons[env] = comp
     for s in summary:
         if s["env"] in comparisons:
             s["task_comparison"] = comparisons[s["env"]]

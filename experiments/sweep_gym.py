@@ -14,7 +14,6 @@ the first seed at the end of each run, in ``<out>/videos/``).
 
 from __future__ import annotations
 
-import math
 import os
 
 import numpy as np
@@ -162,53 +161,14 @@ def seed_curves(rows, x="step", y="episode_return", points=200, window=0.02):
 
 
 def plot_curves(rows, path, x="step", y="episode_return", title=None):
-    """One panel per task (Fig. 5's 2 x 2 for the paper's four), one curve per penalty."""
-    import matplotlib
+    """One panel per task (Fig. 5's 2 x 2 for the paper's four), one curve per penalty.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Like :func:`experiments.plots.plot_curves`, but each seed's curve is interpolated onto
+    a common grid first, so ``x`` may be ``episodes``, which differ per seed.
+    """
+    from experiments.plots import draw_curves
 
-    from experiments.plots import COLORS
-    from experiments.stats import mean_ci95
-
-    curves = seed_curves(rows, x, y)
-    if not curves:
-        fig, ax = plt.subplots(figsize=(5.5, 4))
-        ax.text(0.5, 0.5, "no episode has ended yet", ha="center", va="center")
-        ax.set_axis_off()
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        return path
-    envs = list(dict.fromkeys(k[0] for k in curves))
-    cols = min(len(envs), 2 if len(envs) == 4 else 3)
-    nrows = math.ceil(len(envs) / cols)
-    fig, axes = plt.subplots(nrows, cols, figsize=(5.5 * cols, 4 * nrows), squeeze=False)
-    for ax, env in zip(axes.flat, envs, strict=False):
-        for (e, pen, kern), (grid, mat) in curves.items():
-            if e != env:
-                continue
-            stats = [mean_ci95(mat[:, i]) for i in range(mat.shape[1])]
-            mean = np.array([m for m, _ in stats])
-            half = np.nan_to_num(np.array([h for _, h in stats]))
-            label = f"{pen.upper()}-PPO" + (f" ({kern})" if pen == "cim" else "")
-            ax.plot(grid, mean, label=label, color=COLORS.get(pen), marker="o" if len(grid) == 1
-                    else None)  # fmt: skip
-            ax.fill_between(grid, mean - half, mean + half, alpha=0.2, color=COLORS.get(pen))
-        ax.set_title(env)
-        if x == "step":
-            ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
-        ax.set_xlabel({"step": "environment steps", "episodes": "episodes"}.get(x, x))
-        ax.set_ylabel(y.replace("_", " "))
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    for ax in list(axes.flat)[len(envs) :]:
-        ax.set_visible(False)
-    n_seeds = max(m.shape[0] for _, m in curves.values())
-    fig.suptitle(title or f"mean and 95% CI over {n_seeds} seeds")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return draw_curves(seed_curves(rows, x, y), path, x=x, y=y, title=title)
 
 
 def extra_plots(rows, out_dir):

@@ -1,8 +1,10 @@
-"""Gymnasium runner: rows, checkpoints, Ctrl-C and a killed run resumed exactly."""
+"""Gymnasium runner: rows, checkpoints, Ctrl-C, SIGTERM and a killed run resumed exactly."""
 
 from __future__ import annotations
 
 import csv
+import os
+import signal
 
 import numpy as np
 import pytest
@@ -84,3 +86,23 @@ def test_ctrl_c_checkpoints_then_resumes(tmp_path, monkeypatch):
     # the checkpoint at update 3 held the episode counter: it carries on across the resume
     episodes = [int(r["episodes"]) for r in rows if r["seed"] == "0"]
     assert episodes[:3] == [0, 2, 2] and episodes[3] >= 2 and result.complete
+
+
+def test_sigterm_checkpoints_like_ctrl_c(tmp_path, monkeypatch):
+    original = GymTrainer.train_step
+
+    def train_step(self, state):
+        if self.num_updates_done(state) == 3:
+            os.kill(os.getpid(), signal.SIGTERM)  # what a scheduler or `kill` sends
+        return original(self, state)
+
+    before = signal.getsignal(signal.SIGTERM)
+    monkeypatch.setattr(GymTrainer, "train_step", train_step)
+    with pytest.raises(KeyboardInterrupt):
+        run_gym(CONFIG, SEEDS, out_dir=tmp_path, options=OPTIONS)
+    monkeypatch.undo()
+    assert signal.getsignal(signal.SIGTERM) is before  # the loop's handler is removed
+    assert updates_per_seed(rows_of(tmp_path))[0] == [1, 2, 3]
+    result = run_gym(CONFIG, SEEDS, out_dir=tmp_path, options=OPTIONS, resume=True)
+    assert result.complete
+    assert updates_per_seed(rows_of(tmp_path)) == {0: [1, 2, 3, 4, 5], 1: [1, 2, 3, 4, 5]}

@@ -3,13 +3,15 @@
 A backend supplies ``advance(state, num_updates) -> (state, metrics[S, K])`` and an
 ``evaluate(state, update) -> dict of [S]`` and this loop does the rest: progress bar,
 CSV/JSONL rows, periodic evaluation, checkpoints after every chunk (atomic), exact resume,
-Ctrl-C (checkpoint, then stop) and the stop on a non-finite loss or parameter.
+Ctrl-C or SIGTERM (checkpoint, then stop) and the stop on a non-finite loss or parameter.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable, Sequence
 
@@ -70,6 +72,18 @@ class RunResult:
     @property
     def complete(self) -> bool:
         return self.updates_done >= self.num_updates
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _install_sigterm() -> Callable[[], None]:
+    """Turns SIGTERM into ``KeyboardInterrupt``; returns the function that undoes it."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None  # signal handlers can only be set from the main thread
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    return lambda: signal.signal(signal.SIGTERM, previous or signal.SIG_DFL)
 
 
 def run_loop(
@@ -138,6 +152,9 @@ def run_loop(
     def save(update):
         ckpt.save(update, state, dict(meta, update=update, wall_time=time.perf_counter() - start))
 
+    # SIGTERM (a scheduler's stop, `kill`) stops like Ctrl-C: checkpoint, then re-raise.
+    restore_sigterm = _install_sigterm()
+    recent = float("nan")
     try:
         while done < stop:
             k = min(options.chunk_updates, num_updates - done)
@@ -169,8 +186,8 @@ def run_loop(
             chunk_index += 1
             if chunk_index % options.checkpoint_every == 0 or done >= stop:
                 save(done)
-            recent = np.nanmean(metrics["episode_return"]) if np.isfinite(
-                metrics["episode_return"]).any() else float("nan")  # fmt: skip
+            if np.isfinite(metrics["episode_return"]).any():  # else keep the last one shown
+                recent = float(np.nanmean(metrics["episode_return"]))
             bar.set_postfix(sps=f"{sps[0, 0]:.0f}", ret=f"{recent:.1f}")
             bar.update(k)
     except KeyboardInterrupt:
@@ -180,6 +197,7 @@ def run_loop(
               "rerun with --resume to continue")  # fmt: skip
         raise
     finally:
+        restore_sigterm()
         bar.close()
         log.close()
         ckpt.close()

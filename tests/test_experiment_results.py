@@ -1,0 +1,142 @@
+"""Results bookkeeping of the experiments: statistics, comparisons, merged split runs, plots.
+
+These run on synthetic ``metrics.csv`` rows (no training), so every number is known.
+"""
+
+import csv
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+from experiments import gym_targets, plots, stats, sweep, sweep_gym
+
+FIELDS = ["env", "penalty", "kernel", "seed", "update", "step", "episodes", "episode_return",
+          "eval_return"]  # fmt: skip
+ENV = "BipedalWalker-v3"
+
+
+def _rows(penalty, kernel, updates, eval_every, value, seeds=3, steps_per_update=100):
+    """Rows whose return is ``value(seed, update)``, evaluated every ``eval_every`` updates."""
+    rows = []
+    for seed in range(seeds):
+        for u in range(1, updates + 1):
+            v = value(seed, u)
+            rows.append({"env": ENV, "penalty": penalty, "kernel": kernel, "seed": str(seed),
+                         "update": str(u), "step": str(u * steps_per_update),
+                         "episodes": str(3 * u + seed), "episode_return": str(v),
+                         "eval_return": str(v) if u % eval_every == 0 else ""})  # fmt: skip
+    return rows
+
+
+def _write(out, rows, args=None):
+    os.makedirs(out, exist_ok=True)
+    with open(os.path.join(out, "metrics.csv"), "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    if args is not None:
+        with open(os.path.join(out, "config.json"), "w") as f:
+            json.dump({"args": args}, f)
+
+
+def test_mean_ci95_matches_the_t_interval():
+    mean, half = stats.mean_ci95([1.0, 2.0, 3.0, float("nan")])
+    assert mean == 2.0
+    assert half == pytest.approx(4.302652729911275 * 1.0 / math.sqrt(3))  # t(0.975, 2)
+    assert math.isnan(stats.mean_ci95([5.0])[1])
+
+
+def test_compare_penalties_orders_and_flags_significance():
+    c = stats.compare_penalties({"clip": [10, 11, 12], "kl": [0, 1, 2], "cim": [20, 21, 22]})
+    assert c["ranking"] == ["cim", "clip", "kl"]
+    assert c["ordering_holds_means"] and c["ordering_significant"]
+    lo, hi = c["differences"]["clip-kl"]
+    assert 8 <= lo < 10 < hi <= 12  # bounded by the extreme resamples
+    c = stats.compare_penalties({"clip": [10, 11, 12], "kl": [0, 1, 2], "cim": [0, 1, 2]})
+    assert not c["ordering_holds_means"]
+    assert "does NOT hold" in stats.describe_comparison(ENV, c)
+
+
+def test_common_eval_step_is_the_budget_every_seed_reached():
+    rows = _rows("clip", "biweight", 20, 5, lambda s, u: u) + _rows(
+        "kl", "biweight", 12, 5, lambda s, u: u)  # fmt: skip
+    assert sweep.common_eval_step(rows) == 1000  # kl's last evaluation: update 10
+    assert sweep.common_eval_step(_rows("cim", "biweight", 4, 5, lambda s, u: u)) is None
+
+
+def test_summary_compares_penalties_at_their_common_budget(tmp_path):
+    # clip ran 20 updates and keeps improving; kl stopped at 12. Compared at update 20,
+    # clip (20) would beat kl (12); at the common budget (update 10) they tie below cim.
+    rows = (_rows("clip", "biweight", 20, 5, lambda s, u: u + s)
+            + _rows("kl", "biweight", 12, 5, lambda s, u: u + s)
+            + _rows("cim", "biweight", 20, 5, lambda s, u: 2 * u + s))  # fmt: skip
+    _write(tmp_path, rows)
+    cells = [("gym", ENV, p, "biweight") for p in ("clip", "kl", "cim")]
+    summary, comparisons = sweep.summarize(str(tmp_path), cells)
+    by_pen = {s["penalty"]: s for s in summary}
+    assert by_pen["clip"]["final_return_mean"] == 21.0  # its own last evaluation
+    assert by_pen["clip"]["final_return_step"] == 2000
+    assert by_pen["kl"]["final_return_step"] == 1000 and by_pen["kl"]["steps"] == 1200
+    comp = comparisons[ENV]
+    assert comp["step"] == 1000
+    means = {p: v["mean"] for p, v in comp["penalties"].items()}
+    assert means == {"clip": 11.0, "kl": 11.0, "cim": 21.0}
+    assert "compared at 1,000 steps" in comp["sentence"]
+    assert json.load(open(tmp_path / "summary.json"))[0]["task_comparison"]["step"] == 1000
+    assert (tmp_path / "curves.png").stat().st_size > 0
+    assert (tmp_path / "curves_episodes.png").stat().st_size > 0
+
+
+def test_merge_split_runs_into_one_comparison(tmp_path, capsys):
+    args = {"env": [ENV], "preset": "tuned", "seeds": 3, "total_steps": None}
+    for pen, slope in (("clip", 1), ("kl", 3), ("cim", 2)):
+        _write(tmp_path / f"bipedal-{pen}", _rows(pen, "biweight", 10, 5, lambda s, u, k=slope:
+               k * u + s), {**args, "penalty": [pen]})  # fmt: skip
+    out = gym_targets.merge_split(str(tmp_path), "bipedal")
+    assert out == str(tmp_path / "bipedal-merged")
+    merged = sweep.read_rows(out)
+    assert len(merged) == 3 * 3 * 10
+    rows = gym_targets.check(str(tmp_path))
+    assert [(r["task"], r["penalty"], r["mean"]) for r in rows] == [
+        ("bipedal", "clip", 11.0),
+        ("bipedal", "kl", 31.0),
+        ("bipedal", "cim", 21.0),
+    ]
+    assert all(r["met"] is False for r in rows)  # below 250
+    assert "kl > cim > clip" in rows[0]["comparison"]
+    assert gym_targets.merge_split(str(tmp_path), "hardcore") is None
+
+
+def test_merge_refuses_split_runs_with_other_settings(tmp_path):
+    args = {"env": [ENV], "preset": "tuned", "seeds": 3}
+    _write(tmp_path / "bipedal-clip", _rows("clip", "biweight", 5, 5, lambda s, u: u),
+           {**args, "penalty": ["clip"]})  # fmt: skip
+    _write(tmp_path / "bipedal-kl", _rows("kl", "biweight", 5, 5, lambda s, u: u),
+           {**args, "penalty": ["kl"], "seeds": 5})  # fmt: skip
+    with pytest.raises(ValueError, match=r"differ in \['seeds'\]"):
+        gym_targets.merge_split(str(tmp_path), "bipedal")
+
+
+def test_gym_targets_split_penalty_has_its_own_out_dir(tmp_path):
+    args = gym_targets.argparse.Namespace(
+        penalty="kl", root=str(tmp_path), seeds=5, total_steps=None, gym_vector="sync",
+        no_progress=True)  # fmt: skip
+    argv, out = gym_targets.sweep_argv("bipedal", args)
+    assert out == os.path.join(str(tmp_path), "bipedal-kl")
+    assert argv[argv.index("--penalty") + 1] == "kl" and "--resume" not in argv
+
+
+def test_curves_on_a_common_grid_and_an_empty_figure(tmp_path):
+    rows = _rows("clip", "biweight", 10, 5, lambda s, u: float(u))
+    curves = sweep_gym.seed_curves(rows, x="episodes", points=50)
+    grid, mat = curves[(ENV, "clip", "biweight")]
+    assert mat.shape == (3, 50)
+    assert grid[0] == 5 and grid[-1] == 30  # from the latest first to the earliest last
+    assert np.all(np.diff(mat, axis=1) >= -1e-9)  # smoothing keeps a rising curve rising
+    path = plots.draw_curves({}, str(tmp_path / "empty.png"))
+    assert os.path.getsize(path) > 0
+    with pytest.raises(ValueError, match="episodes"):
+        plots.seed_curves(rows, x="episodes")
