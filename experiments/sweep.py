@@ -330,7 +330,8 @@ def summarize(out_dir, cells):
             "final_return_per_seed": f["eval"],
             "final_train_return_mean": tmean, "final_train_return_ci95": thalf,
         })  # fmt: skip
-        by_env.setdefault(env, {})[(pen, kern)] = f["steps"]
+        if np.isfinite(f["eval"]).any():  # a cell not evaluated yet has nothing to compare
+            by_env.setdefault(env, {})[(pen, kern)] = f["steps"]
     comparisons = {}
     for env, d in by_env.items():
         if len(d) < 2:

@@ -140,3 +140,16 @@ def test_curves_on_a_common_grid_and_an_empty_figure(tmp_path):
     assert os.path.getsize(path) > 0
     with pytest.raises(ValueError, match="episodes"):
         plots.seed_curves(rows, x="episodes")
+
+
+def test_a_penalty_not_evaluated_yet_is_left_out_of_the_comparison(tmp_path):
+    rows = (_rows("clip", "biweight", 10, 5, lambda s, u: u + s)
+            + _rows("kl", "biweight", 10, 5, lambda s, u: 2 * u + s)
+            + _rows("cim", "biweight", 3, 5, lambda s, u: 100.0))  # fmt: skip
+    _write(tmp_path, rows)
+    cells = [("gym", ENV, p, "biweight") for p in ("clip", "kl", "cim")]
+    summary, comparisons = sweep.summarize(str(tmp_path), cells)
+    assert math.isnan(summary[2]["final_return_mean"])  # cim: no evaluation yet
+    comp = comparisons[ENV]
+    assert set(comp["penalties"]) == {"clip", "kl"} and comp["ordering_holds_means"] is None
+    assert comp["sentence"].endswith("kl > clip (not all three penalties ran).")
