@@ -184,7 +184,13 @@ def test_paper_task_dims(name):
     assert env.unwrapped.__class__.__name__ in {"PendulumEnv", "LunarLander", "BipedalWalker"}
     assert getattr(env.unwrapped, "continuous", True) is True
     assert getattr(env.unwrapped, "hardcore", False) == ("Hardcore" in name)
+    # The time limit is the one Gymnasium registers under the task's own id (Hardcore:
+    # 2000, not BipedalWalker's 1600), also in the vector env the trainer steps.
+    assert env.spec.max_episode_steps == gym.spec(name).max_episode_steps
     env.close()
+    envs = genvs.make_vector_env(name, 1, "sync")
+    assert envs.get_attr("spec")[0].max_episode_steps == gym.spec(name).max_episode_steps
+    envs.close()
 
 
 def test_async_matches_sync():

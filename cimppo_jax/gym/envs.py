@@ -59,8 +59,10 @@ TASKS = {
             "LunarLanderContinuous-v2", "triangular", 8, 2,
         ),
         Task("BipedalWalker-v3", "BipedalWalker-v3", (), "BipedalWalker-v3", "biweight", 24, 4),
+        # Its own id, not BipedalWalker-v3 + hardcore=True: that keeps the 1600-step time
+        # limit instead of Hardcore's registered 2000.
         Task(
-            "BipedalWalkerHardcore-v3", "BipedalWalker-v3", (("hardcore", True),),
+            "BipedalWalkerHardcore-v3", "BipedalWalkerHardcore-v3", (),
             "BipedalWalkerHardcore-v3", "biweight", 24, 4,
         ),
     )
