@@ -342,9 +342,9 @@ def summarize(out_dir, cells):
             env_rows = [r for r in env_rows if int(_f(r["step"])) <= step]
         capped = final_returns(env_rows)
         pens = {}
-        for (pen, kern), _ in d.items():
+        for pen, kern in d:
             # One CIM kernel per comparison: the last one listed, as before.
-            pens["cim" if pen == "cim" else pen] = capped[(env, pen, kern)]["eval"]
+            pens[pen] = capped[(env, pen, kern)]["eval"]
         comp = stats.compare_penalties(pens)
         comp["step"] = step
         sentence = stats.describe_comparison(env, comp)
