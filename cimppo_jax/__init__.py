@@ -18,7 +18,7 @@ from cimppo_jax.kernels import (
 )
 from cimppo_jax.kl import gaussian_kl, kl_asymmetry, theorem1_term
 from cimppo_jax.losses import gaussian_entropy, kernel_size, policy_loss, value_loss
-from cimppo_jax.networks import ActorCritic, policy_distribution
+from cimppo_jax.networks import ActorCritic, NetworkConfig, policy_distribution
 from cimppo_jax.normalizer import (
     RunningStats,
     init_running_stats,
@@ -26,6 +26,7 @@ from cimppo_jax.normalizer import (
     update_running_stats,
 )
 from cimppo_jax.objectives import adapt_kl_beta, cim_objective, clip_objective, kl_objective
+from cimppo_jax.penalties import Penalty, PolicyTerms, get_penalty, register_penalty
 
 __version__ = "0.1.0"
 
@@ -36,7 +37,10 @@ __all__ = [
     "POSITIVE_DEFINITE_KERNELS",
     "SIGMA_RULES",
     "ActorCritic",
+    "NetworkConfig",
+    "Penalty",
     "PenaltyConfig",
+    "PolicyTerms",
     "RunningStats",
     "adapt_kl_beta",
     "cim",
@@ -48,6 +52,7 @@ __all__ = [
     "gaussian_entropy",
     "gaussian_kl",
     "get_kernel",
+    "get_penalty",
     "init_running_stats",
     "kernel_at_zero",
     "kernel_size",
@@ -57,6 +62,7 @@ __all__ = [
     "policy_cim",
     "policy_distribution",
     "policy_loss",
+    "register_penalty",
     "silverman_sigma",
     "theorem1_term",
     "update_running_stats",

@@ -15,14 +15,36 @@ from flax import struct
 
 from cimppo_jax.cim import ESTIMATORS
 from cimppo_jax.kernels import KERNELS, SIGMA_RULES
+from cimppo_jax.penalties import PENALTIES
 
-PENALTIES = ("clip", "kl", "cim")
+__all__ = [
+    "PENALTIES",
+    "PenaltyConfig",
+    "check_bool",
+    "check_choice",
+    "check_number",
+    "check_positive_int",
+]
 
 
 def check_choice(name: str, value, choices) -> None:
     """Raises ``ValueError`` naming ``value`` and the valid ``choices`` unless it is one of them."""
     if not isinstance(value, str) or value not in choices:
         raise ValueError(f"invalid {name} {value!r}; valid choices are {list(choices)}")
+
+
+def check_positive_int(name: str, value, *, allow_none: bool = False) -> None:
+    """Raises ``ValueError`` naming ``value`` unless it is an int >= 1 (or ``None`` if allowed)."""
+    if value is None and allow_none:
+        return
+    if not isinstance(value, numbers.Integral) or isinstance(value, bool) or value < 1:
+        raise ValueError(f"{name} must be a positive int, got {value!r}")
+
+
+def check_bool(name: str, value) -> None:
+    """Raises ``ValueError`` naming ``value`` unless it is a bool."""
+    if not isinstance(value, bool):
+        raise ValueError(f"{name} must be a bool, got {value!r}")
 
 
 def _concrete(value):
@@ -57,16 +79,16 @@ class PenaltyConfig:
     """Which PPO surrogate to use and its constants (Table III defaults).
 
     Attributes:
-      penalty: ``"clip"`` (eq. 25-26), ``"kl"`` (eq. 24, Algorithm 1) or ``"cim"``
-        (Section IV.C, Algorithm 2).
+      penalty: a name from :data:`cimppo_jax.PENALTIES`: ``"clip"`` (eq. 25-26), ``"kl"``
+        (eq. 24, Algorithm 1), ``"cim"`` (Section IV.C, Algorithm 2) or a registered one.
       kernel: a name from :data:`cimppo_jax.KERNELS` (CIM only).
       sigma_rule: ``"fixed"`` (use ``sigma``) or ``"silverman"`` (estimate from the old
-        policy's values, floored at ``sigma_floor``; NOTES.md section 3).
+        policy's values, floored at ``sigma_floor``; docs/PAPER.md).
       estimator: ``"params"`` or ``"samples"`` (see :func:`cimppo_jax.policy_cim`).
       num_samples: K for the samples estimator.
       squared: penalise CIM^2 instead of CIM.
       beta_min, beta_max: bounds on KL-PPO's adaptive beta.
-      alpha: CIM penalty weight (Table III: 1).
+      alpha: CIM penalty weight (Table III: 1); the weight of any fixed-weight penalty.
       sigma: fixed kernel size (Algorithm 2: 1), or the scale of the Silverman estimate.
       sigma_floor: lower bound of the estimated kernel size.
       epsilon: clip range (Table III: 0.2); also sets the clip-fraction diagnostic.
@@ -90,14 +112,12 @@ class PenaltyConfig:
     init_beta: float = 0.5
 
     def __post_init__(self):
-        check_choice("penalty", self.penalty, PENALTIES)
+        check_choice("penalty", self.penalty, tuple(PENALTIES))
         check_choice("kernel", self.kernel, tuple(KERNELS))
         check_choice("sigma_rule", self.sigma_rule, SIGMA_RULES)
         check_choice("estimator", self.estimator, ESTIMATORS)
-        if not isinstance(self.num_samples, int) or self.num_samples < 1:
-            raise ValueError(f"num_samples must be a positive int, got {self.num_samples!r}")
-        if not isinstance(self.squared, bool):
-            raise ValueError(f"squared must be a bool, got {self.squared!r}")
+        check_positive_int("num_samples", self.num_samples)
+        check_bool("squared", self.squared)
         if not (0 < self.beta_min <= self.beta_max):
             raise ValueError(
                 f"need 0 < beta_min <= beta_max, got beta_min={self.beta_min!r}, "

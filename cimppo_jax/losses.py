@@ -1,4 +1,4 @@
-"""One policy loss that dispatches on a :class:`PenaltyConfig`, the value loss and the entropy."""
+"""One policy loss that looks its surrogate up in the penalty table, the value loss, the entropy."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from cimppo_jax.cim import policy_cim
 from cimppo_jax.config import PenaltyConfig
 from cimppo_jax.kernels import silverman_sigma
 from cimppo_jax.kl import gaussian_kl, kl_asymmetry, theorem1_term
-from cimppo_jax.objectives import cim_objective, clip_objective, kl_objective
+from cimppo_jax.penalties import PolicyTerms, get_penalty
 
 
 def kernel_size(config: PenaltyConfig, mean_old, std_old):
@@ -36,10 +36,13 @@ def policy_loss(
 ):
     """Negated PPO surrogate of the configured penalty, and its diagnostics.
 
-    * ``clip``: ``-clip_objective`` (eq. 25-26).
-    * ``kl``: ``-kl_objective`` with ``KL(pi_old || pi_new)`` (eq. 24); ``beta`` is KL-PPO's
-      current coefficient (defaults to ``config.init_beta``).
-    * ``cim``: ``-cim_objective`` with ``policy_cim(old, new)`` (Algorithm 2).
+    The surrogate is ``PENALTIES[config.penalty].objective`` (see
+    :mod:`cimppo_jax.penalties`); the built-in ones are
+
+    * ``clip``: :func:`cimppo_jax.clip_objective` (eq. 25-26);
+    * ``kl``: :func:`cimppo_jax.kl_objective` with ``KL(pi_old || pi_new)`` (eq. 24); ``beta``
+      is KL-PPO's current coefficient (defaults to ``config.init_beta``);
+    * ``cim``: :func:`cimppo_jax.cim_objective` with ``policy_cim(old, new)`` (Algorithm 2).
 
     The old policy's parameters are treated as constants. Args are per-sample: log-probs
     and advantages ``[B]``, Gaussian parameters ``[B, d]``.
@@ -48,8 +51,10 @@ def policy_loss(
       ``(loss, diagnostics)``; diagnostics hold ``approx_kl`` (the ``(r - 1) - log r``
       estimator), ``clip_fraction``, ``kl`` (analytic, old||new), ``cim``, ``sigma``,
       ``beta``, ``kl_asymmetry`` (``KL(old||new) - KL(new||old)``) and ``theorem1_term``
-      (printed term, old over new std), all batch means without gradient.
+      (printed term, old over new std), all batch means without gradient, plus the
+      penalty's own ``diagnostics`` if it has any.
     """
+    spec = get_penalty(config.penalty)
     mean_old, std_old = jax.lax.stop_gradient(mean_old), jax.lax.stop_gradient(std_old)
     log_prob_old = jax.lax.stop_gradient(log_prob_old)
     log_ratio = log_prob_new - log_prob_old
@@ -58,21 +63,21 @@ def policy_loss(
 
     kl = gaussian_kl(mean_old, std_old, mean_new, std_new)
     sigma = kernel_size(config, mean_old, std_old)
+    cim_key = key
     if config.estimator == "samples" and key is None:
         if config.penalty == "cim":
             raise ValueError("penalty 'cim' with estimator 'samples' needs a PRNG `key`")
-        key = jax.random.PRNGKey(0)  # the CIM is only a diagnostic here
+        cim_key = jax.random.PRNGKey(0)  # the CIM is only a diagnostic here
     cim_values = policy_cim(
         mean_old, std_old, mean_new, std_new, config.kernel, sigma,
-        config.estimator, key, config.num_samples, config.squared,
+        config.estimator, cim_key, config.num_samples, config.squared,
     )  # fmt: skip
 
-    if config.penalty == "clip":
-        objective = clip_objective(ratio, advantages, config.epsilon)
-    elif config.penalty == "kl":
-        objective = kl_objective(ratio, advantages, kl, beta)
-    else:
-        objective = cim_objective(ratio, advantages, cim_values, config.alpha)
+    terms = PolicyTerms(
+        ratio=ratio, advantages=advantages, mean_old=mean_old, std_old=std_old,
+        mean_new=mean_new, std_new=std_new, kl=kl, cim=cim_values, coef=beta, key=key,
+    )  # fmt: skip
+    objective = spec.objective(config, terms)
 
     sg = jax.lax.stop_gradient
     diagnostics = {
@@ -80,11 +85,13 @@ def policy_loss(
         "clip_fraction": jnp.mean(sg(jnp.abs(ratio - 1.0) > config.epsilon).astype(jnp.float32)),
         "kl": jnp.mean(sg(kl)),
         "cim": jnp.mean(sg(cim_values)),
-        "sigma": sg(sigma),
+        "sigma": jnp.mean(sg(sigma)),
         "beta": sg(beta),
         "kl_asymmetry": jnp.mean(sg(kl_asymmetry(mean_old, std_old, mean_new, std_new))),
         "theorem1_term": jnp.mean(sg(theorem1_term(std_old, std_new))),
     }
+    if spec.diagnostics is not None:
+        diagnostics.update(jax.tree.map(sg, spec.diagnostics(config, terms)))
     return -objective, diagnostics
 
 

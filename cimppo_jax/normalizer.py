@@ -30,10 +30,12 @@ def init_running_stats(shape) -> RunningStats:
     return RunningStats(jnp.zeros(()), jnp.zeros(shape), jnp.zeros(shape))
 
 
-def update_running_stats(stats: RunningStats, batch, weights=None) -> RunningStats:
+def update_running_stats(stats: RunningStats, batch, weights=None, axis_name=None) -> RunningStats:
     """Merges a batch ``[..., *shape]`` into ``stats`` (Chan et al.'s pairwise update).
 
     ``weights`` (shape ``batch.shape[:-len(shape)]``, optional) masks rows out.
+    ``axis_name`` (optional): the batch is sharded over this mapped axis; the shards'
+    moments are pooled first, so every shard ends with the statistics of the whole batch.
     """
     feat_ndim = stats.mean.ndim
     batch = batch.reshape((-1,) + batch.shape[batch.ndim - feat_ndim :])
@@ -42,6 +44,11 @@ def update_running_stats(stats: RunningStats, batch, weights=None) -> RunningSta
     n_b = jnp.sum(w)
     mean_b = jnp.sum(w * batch, axis=0) / jnp.maximum(n_b, 1.0)
     m2_b = jnp.sum(w * (batch - mean_b) ** 2, axis=0)
+    if axis_name is not None:
+        n_all = jax.lax.psum(n_b, axis_name)
+        mean_all = jax.lax.psum(n_b * mean_b, axis_name) / jnp.maximum(n_all, 1.0)
+        m2_b = jax.lax.psum(m2_b + n_b * (mean_b - mean_all) ** 2, axis_name)
+        n_b, mean_b = n_all, mean_all
     n = stats.count + n_b
     delta = mean_b - stats.mean
     mean = stats.mean + delta * n_b / jnp.maximum(n, 1.0)

@@ -51,7 +51,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cimppo_jax.config import PenaltyConfig
-from cimppo_jax.networks import ACTIVATIONS
+from cimppo_jax.networks import ACTIVATIONS, NetworkConfig
 from cimppo_jax.ppo.agent import make_network
 from cimppo_jax.ppo.brax_trainer import (
     TrainConfig,
@@ -248,9 +248,9 @@ def ppo_config(s: Setting) -> PPOConfig:
     return PPOConfig(
         num_epochs=s.num_epochs,
         num_minibatches=s.num_minibatches,
-        actor_widths=net.actor,
-        critic_widths=net.critic,
-        activation=net.activation,
+        network=NetworkConfig(
+            actor_widths=net.actor, critic_widths=net.critic, activation=net.activation
+        ),
         normalize_obs=True,
         max_grad_norm=PUBLISHED["max_grad_norm"],
     )
@@ -260,7 +260,7 @@ def train_config(s: Setting, penalty: str = "clip", total_steps: int | None = No
     return TrainConfig(
         env=s.env,
         backend=s.backend,
-        episode_length=s.episode_length,
+        max_episode_steps=s.episode_length,
         num_envs=s.num_envs,
         unroll_length=s.unroll_length,
         total_steps=total_steps or s.steps_per_call,

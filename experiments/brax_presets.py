@@ -10,11 +10,12 @@ from __future__ import annotations
 import dataclasses
 
 from cimppo_jax.config import PenaltyConfig
+from cimppo_jax.networks import NetworkConfig
 from cimppo_jax.ppo.brax_trainer import TrainConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 
 _DEFAULT = dict(
-    num_envs=2048, unroll_length=16, episode_length=1000, total_steps=20_000_000,
+    num_envs=2048, unroll_length=16, total_steps=20_000_000,
     ppo=PPOConfig(num_minibatches=32, num_epochs=4),
     hparams=dict(gamma=0.97, gae_lambda=0.95, actor_lr=3e-4, critic_lr=3e-4, ent_coef=1e-3),
 )  # fmt: skip
@@ -32,8 +33,9 @@ PRESETS = {
     ),
     "ant": dict(
         num_envs=2048, unroll_length=16, total_steps=50_000_000,
-        ppo=PPOConfig(num_minibatches=32, num_epochs=4, actor_widths=(128, 128),
-                      critic_widths=(256, 256), activation="swish"),
+        ppo=PPOConfig(num_minibatches=32, num_epochs=4,
+                      network=NetworkConfig(actor_widths=(128, 128), critic_widths=(256, 256),
+                                            activation="swish")),
         hparams=dict(gamma=0.97, gae_lambda=0.95, actor_lr=3e-4, critic_lr=3e-4,
                      reward_scale=0.1, ent_coef=1e-3),
     ),
@@ -48,12 +50,11 @@ def brax_config(
     num_envs: int | None = None,
     unroll_length: int | None = None,
     backend: str = "generalized",
-    num_eval_envs: int = 128,
+    num_eval_episodes: int = 128,
 ) -> TrainConfig:
     """The preset :class:`TrainConfig` of ``env`` with ``penalty``; flags override it."""
     preset = dict(PRESETS.get(env, _DEFAULT))
     hp = Hyperparams(penalty=penalty, **preset.pop("hparams"))
-    preset.setdefault("episode_length", 1000)
     if total_steps is not None:
         preset["total_steps"] = total_steps
     if num_envs is not None:
@@ -64,7 +65,7 @@ def brax_config(
             preset["ppo"] = dataclasses.replace(ppo, num_minibatches=_divisor(batch, ppo))
     if unroll_length is not None:
         preset["unroll_length"] = unroll_length
-    return TrainConfig(env=env, backend=backend, num_eval_envs=num_eval_envs, hparams=hp,
+    return TrainConfig(env=env, backend=backend, num_eval_episodes=num_eval_episodes, hparams=hp,
                        **preset)  # fmt: skip
 
 

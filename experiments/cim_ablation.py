@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cimppo_jax import PenaltyConfig
+from cimppo_jax.networks import NetworkConfig
 from cimppo_jax.ppo.brax_trainer import TrainConfig, train
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 
@@ -34,9 +35,9 @@ VARIANTS = {
 def config_for(penalty: PenaltyConfig) -> TrainConfig:
     return TrainConfig(
         env="inverted_pendulum", num_envs=128, unroll_length=16, total_steps=128 * 16 * 50,
-        episode_length=200, num_eval_envs=8,
-        ppo=PPOConfig(num_minibatches=4, num_epochs=4, actor_widths=(32, 32),
-                      critic_widths=(32, 32)),
+        max_episode_steps=200, num_eval_episodes=8,
+        ppo=PPOConfig(num_minibatches=4, num_epochs=4,
+                      network=NetworkConfig(actor_widths=(32, 32), critic_widths=(32, 32))),
         hparams=Hyperparams(gamma=0.97, actor_lr=1e-3, critic_lr=1e-3, penalty=penalty),
     )  # fmt: skip
 

@@ -195,7 +195,7 @@ def run_brax_cell(args, env, penalty, kernel, out_dir):
     config = brax_config(
         env, penalty_config(args, penalty, kernel), total_steps=args.total_steps,
         num_envs=args.num_envs, unroll_length=args.unroll_length, backend=args.brax_backend,
-        num_eval_envs=args.num_eval_envs,
+        num_eval_episodes=args.num_eval_envs,
     )  # fmt: skip
     seeds = range(args.seed_offset, args.seed_offset + args.seeds)
     return run_brax(config, seeds, out_dir=out_dir, resume=args.resume,

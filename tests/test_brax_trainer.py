@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from cimppo_jax import PenaltyConfig
+from cimppo_jax.networks import NetworkConfig
 from cimppo_jax.ppo.brax_trainer import (
     TrainConfig,
     init_train_state,
@@ -19,13 +20,13 @@ from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 from cimppo_jax.ppo.runner import run_brax
 from cimppo_jax.runs.loop import RunOptions
 
-SMALL_PPO = PPOConfig(num_minibatches=4, num_epochs=4, actor_widths=(32, 32),
-                      critic_widths=(32, 32))  # fmt: skip
+SMALL_NET = NetworkConfig(actor_widths=(32, 32), critic_widths=(32, 32))
+SMALL_PPO = PPOConfig(num_minibatches=4, num_epochs=4, network=SMALL_NET)
 
 
 def small_config(penalty="clip", **kw):
     base = dict(env="inverted_pendulum", num_envs=128, unroll_length=16, total_steps=128 * 16 * 30,
-                episode_length=200, num_eval_envs=8, ppo=SMALL_PPO,
+                max_episode_steps=200, num_eval_episodes=8, ppo=SMALL_PPO,
                 hparams=Hyperparams(gamma=0.97, actor_lr=1e-3, critic_lr=1e-3,
                                     penalty=PenaltyConfig(penalty=penalty)))  # fmt: skip
     base.update(kw)
@@ -81,7 +82,7 @@ def test_penalty_diagnostics_are_logged(trained):
 def test_truncation_keeps_the_true_final_observation():
     # Episodes of 3 steps: step 3 is a time limit, its next_obs the state after the
     # third action, and the following obs the reset state.
-    config = small_config(num_envs=4, unroll_length=8, episode_length=3, total_steps=4 * 8)
+    config = small_config(num_envs=4, unroll_length=8, max_episode_steps=3, total_steps=4 * 8)
     state = init_train_state(config, jax.random.PRNGKey(3))
     env = make_env(config.env, config.backend, config.episode_length, config.action_repeat)
     first_obs = state.env_state.obs
@@ -111,7 +112,7 @@ def _rows(path):
 
 def test_resume_is_exact(tmp_path):
     config = small_config("cim", num_envs=32, unroll_length=8, total_steps=32 * 8 * 6,
-                          episode_length=50)  # fmt: skip
+                          max_episode_steps=50)  # fmt: skip
     opts = dict(chunk_updates=2, eval_every=4, progress=False)
     run_brax(config, [0, 1], out_dir=tmp_path / "a", options=RunOptions(**opts))
     part = run_brax(config, [0, 1], out_dir=tmp_path / "b",

@@ -10,6 +10,7 @@ import pytest
 from cimppo_jax.config import PenaltyConfig
 from cimppo_jax.gym import envs as genvs
 from cimppo_jax.gym.trainer import GymTrainConfig, GymTrainer
+from cimppo_jax.networks import NetworkConfig
 from cimppo_jax.ppo.agent import make_network
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 from cimppo_jax.ppo.update import Transition, make_update
@@ -50,7 +51,9 @@ class CountEnv(gym.Env):
 
 gym.register("CountTest-v0", entry_point=CountEnv, max_episode_steps=TIME_LIMIT)
 
-SMALL_PPO = PPOConfig(num_epochs=1, num_minibatches=2, actor_widths=(8,), critic_widths=(8,))
+SMALL_PPO = PPOConfig(
+    num_epochs=1, num_minibatches=2, network=NetworkConfig(actor_widths=(8,), critic_widths=(8,))
+)
 
 
 KL = Hyperparams(penalty=PenaltyConfig(penalty="kl"))
@@ -230,7 +233,6 @@ def test_action_rescaling():
         (dict(total_steps=10), "less than one update"),
         (dict(vector="threads"), "invalid vector 'threads'; valid choices are"),
         (dict(ppo=PPOConfig(num_minibatches=3)), "num_minibatches=3 does not divide"),
-        (dict(normalize_reward=1), "normalize_reward must be a bool"),
         (dict(max_episode_steps=0), "max_episode_steps must be a positive int"),
         (dict(ppo={}), "ppo must be a PPOConfig"),
     ],

@@ -20,8 +20,8 @@ def test_paper_preset_is_table_iii():
     assert (p.alpha, p.sigma, p.d_targ, p.init_beta, p.epsilon) == (1.0, 1.0, 0.1, 0.5, 0.2)
     assert (p.beta_min, p.beta_max) == (1e-4, 10.0)
     assert not c.ppo.normalize_advantages and not c.ppo.normalize_obs
-    assert c.ppo.max_grad_norm is None and not c.normalize_reward and h.ent_coef == 0
-    assert not c.ppo.shared_torso  # separate actor/critic: one Adam = two optimisers
+    assert c.ppo.max_grad_norm is None and not c.ppo.normalize_reward and h.ent_coef == 0
+    assert not c.ppo.network.shared_torso  # separate actor/critic: one Adam = two optimisers
     assert p.kernel == "triangular"
     assert make_config("paper", "BipedalWalkerHardcore-v3", "cim").hparams.penalty.kernel == (
         "biweight"
@@ -42,11 +42,13 @@ def test_same_settings_for_all_penalties(preset, env):
 
 
 def test_overrides_and_budget():
-    c = make_config("tuned", "LunarLanderContinuous-v2", "cim", "gaussian", total_steps=10)
+    c = make_config("tuned", "LunarLanderContinuous-v2", "cim", "gaussian", total_steps=20_000)
     assert c.hparams.penalty.kernel == "gaussian"
-    assert c.num_updates == 1  # at least one update
+    assert c.num_updates == 1  # 16 x 1024 steps per update, rounded down as on Brax
+    with pytest.raises(ValueError, match="total_steps=10 is less than one update"):
+        make_config("tuned", "LunarLanderContinuous-v2", "cim", total_steps=10)
     tuned = make_config("tuned", "Pendulum-v1", "clip")
-    assert tuned.total_steps == 300_000 and tuned.anneal_lr and tuned.normalize_reward
+    assert tuned.total_steps == 300_000 and tuned.ppo.anneal_lr and tuned.ppo.normalize_reward
     assert make_config("tuned", "Pendulum-v1", "clip", vector="async").vector == "async"
     with pytest.raises(ValueError, match="invalid preset 'fast'"):
         make_config("fast", "Pendulum-v1", "clip")

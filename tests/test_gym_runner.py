@@ -12,14 +12,16 @@ import pytest
 from cimppo_jax.config import PenaltyConfig
 from cimppo_jax.gym.runner import run_gym
 from cimppo_jax.gym.trainer import GymTrainConfig, GymTrainer
+from cimppo_jax.networks import NetworkConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 from cimppo_jax.runs.loop import RunOptions
 
 # The same static settings as test_gym_trainer's fixture, so the compiled programs are shared.
 CONFIG = GymTrainConfig(
     env="Pendulum-v1", num_envs=2, unroll_length=32, total_steps=5 * 64, max_episode_steps=50,
-    num_eval_episodes=1, normalize_reward=True,
-    ppo=PPOConfig(num_epochs=2, num_minibatches=4, actor_widths=(16,), critic_widths=(16,)),
+    num_eval_episodes=1,
+    ppo=PPOConfig(num_epochs=2, num_minibatches=4, normalize_reward=True,
+                  network=NetworkConfig(actor_widths=(16,), critic_widths=(16,))),
     hparams=Hyperparams(actor_lr=1e-3, critic_lr=1e-3, gamma=0.9,
                         penalty=PenaltyConfig(penalty="cim", kernel="triangular")),
 )  # fmt: skip

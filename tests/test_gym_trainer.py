@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
 
 from cimppo_jax.config import PenaltyConfig
 from cimppo_jax.gym.trainer import GymTrainConfig, GymTrainer
+from cimppo_jax.networks import NetworkConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.update import lr_fraction
 
-PPO = PPOConfig(num_epochs=2, num_minibatches=4, actor_widths=(16,), critic_widths=(16,))
+NET = NetworkConfig(actor_widths=(16,), critic_widths=(16,))
+PPO = PPOConfig(num_epochs=2, num_minibatches=4, network=NET)
 
 
 def pendulum_config(penalty="cim", **kw):
@@ -24,7 +29,8 @@ def pendulum_config(penalty="cim", **kw):
 @pytest.fixture(scope="module")
 def three_seeds():
     """Seeds [0, 1, 0] for two updates; normalize_reward exercises the reward scaler."""
-    trainer = GymTrainer(pendulum_config(normalize_reward=True), seeds=[0, 1, 0])
+    ppo = dataclasses.replace(PPO, normalize_reward=True)
+    trainer = GymTrainer(pendulum_config(ppo=ppo), seeds=[0, 1, 0])
     state = trainer.init_state()
     history = []
     for _ in range(2):
@@ -51,19 +57,21 @@ def test_seeds_equal_and_different(three_seeds):
     # 50-step time limit, 2 envs x 64 steps: one episode each, counted per seed
     assert history[-1]["episodes"].tolist() == [2, 2, 2]
     assert np.all(np.isfinite(history[-1]["episode_return"]))
-    assert float(np.asarray(state.reward_stats.count)[0]) == 128
+    assert float(np.asarray(state.learner.reward_stats.count)[0]) == 128
 
 
 def test_annealed_learning_rates(three_seeds):
     trainer, state, _ = three_seeds
-    assert trainer.hparams_at(state) == trainer.config.hparams  # not annealed
-    annealed = GymTrainer(pendulum_config(anneal_lr=True), seeds=[0])
-    fresh = annealed.init_state()
-    assert annealed.hparams_at(fresh).actor_lr == 1e-3
-    half = fresh.replace(learner=fresh.learner.replace(num_updates=fresh.learner.num_updates + 2))
-    assert annealed.config.num_updates == 4
-    assert annealed.hparams_at(half).actor_lr == pytest.approx(5e-4)
-    assert annealed.hparams_at(half).critic_lr == pytest.approx(5e-4)
+    one = jax.tree.map(lambda x: x[0], state.learner)
+    assert float(lr_fraction(one, trainer.config.ppo)) == 1.0  # not annealed
+    annealed = GymTrainer(pendulum_config(ppo=dataclasses.replace(PPO, anneal_lr=True)), [0])
+    fresh = jax.tree.map(lambda x: x[0], annealed.init_state().learner)
+    assert annealed.config.num_updates == 4 and int(fresh.horizon) == 4
+    assert float(lr_fraction(fresh, annealed.config.ppo)) == 1.0
+    half = fresh.replace(num_updates=fresh.num_updates + 2)
+    assert float(lr_fraction(half, annealed.config.ppo)) == pytest.approx(0.5)
+    past = fresh.replace(num_updates=fresh.num_updates + 9)
+    assert float(lr_fraction(past, annealed.config.ppo)) == pytest.approx(0.25)  # floor 1/U
 
 
 def test_evaluate_and_gif(three_seeds, tmp_path):

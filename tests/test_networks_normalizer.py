@@ -16,7 +16,7 @@ from cimppo_jax import (
     policy_distribution,
     update_running_stats,
 )
-from cimppo_jax.networks import is_critic_param, param_labels
+from cimppo_jax.networks import NetworkConfig, is_critic_param, param_labels
 
 # XLA's CPU backend optimisation dominates the compile time of these tiny programs.
 fast_jit = functools.partial(jax.jit, compiler_options={"xla_backend_optimization_level": 0})
@@ -30,7 +30,10 @@ def _init(model, obs_dim=3, batch=5, seed=0):
 
 
 def test_actor_critic_shapes_separate_torsos():
-    model = ActorCritic(action_dim=2, actor_widths=(8, 8), critic_widths=(4,), init_log_std=-0.5)
+    model = ActorCritic(
+        action_dim=2,
+        config=NetworkConfig(actor_widths=(8, 8), critic_widths=(4,), init_log_std=-0.5),
+    )
     params, obs, apply = _init(model)
     mean, std, value = apply(params, obs)
     assert mean.shape == std.shape == (5, 2) and value.shape == (5,)
@@ -47,7 +50,7 @@ def test_actor_critic_shapes_separate_torsos():
 
 
 def test_actor_critic_shared_torso():
-    model = ActorCritic(action_dim=3, actor_widths=(16,), shared_torso=True)
+    model = ActorCritic(action_dim=3, config=NetworkConfig(actor_widths=(16,), shared_torso=True))
     params, obs, apply = _init(model, obs_dim=4)
     mean, std, value = apply(params, obs)
     assert mean.shape == std.shape == (5, 3) and value.shape == (5,)
@@ -57,10 +60,10 @@ def test_actor_critic_shared_torso():
 
 
 def test_actor_critic_state_dependent_std():
-    model = ActorCritic(
-        action_dim=2, actor_widths=(8,), critic_widths=(8,), state_dependent_std=True,
-        init_log_std=-1.0,
-    )  # fmt: skip
+    net = NetworkConfig(
+        actor_widths=(8,), critic_widths=(8,), state_dependent_std=True, init_log_std=-1.0
+    )
+    model = ActorCritic(action_dim=2, config=net)
     params, obs, apply = _init(model)
     names = set(params["params"])
     assert "actor_log_std" in names and "log_std" not in names
@@ -75,9 +78,8 @@ def test_actor_critic_state_dependent_std():
 
 def test_param_labels_and_multi_transform():
     for shared in (False, True):
-        model = ActorCritic(
-            action_dim=2, actor_widths=(4,), critic_widths=(4,), shared_torso=shared
-        )
+        net = NetworkConfig(actor_widths=(4,), critic_widths=(4,), shared_torso=shared)
+        model = ActorCritic(action_dim=2, config=net)
         params, _, _ = _init(model)
         labels = param_labels(params)
         flat = jax.tree_util.tree_flatten_with_path(labels)[0]

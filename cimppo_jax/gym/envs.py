@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Callable, Mapping
+from types import MappingProxyType
 
 import gymnasium as gym
 import numpy as np
@@ -25,7 +27,6 @@ import numpy as np
 from cimppo_jax.config import check_choice
 
 AUTORESET = gym.vector.AutoresetMode.SAME_STEP
-VECTOR_MODES = ("sync", "async")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -185,6 +186,34 @@ def sub_env_seeds(seeds, num_envs: int, epoch: int = 0, stream: int = 0) -> list
     return out
 
 
+def _sync_vector_env(fns) -> gym.vector.VectorEnv:
+    return gym.vector.SyncVectorEnv(fns, autoreset_mode=AUTORESET, copy=False)
+
+
+def _async_vector_env(fns) -> gym.vector.VectorEnv:
+    # Spawned, not forked: forking a process that runs JAX's threads can deadlock.
+    return gym.vector.AsyncVectorEnv(fns, autoreset_mode=AUTORESET, copy=False, context="spawn")
+
+
+_VECTOR_BACKENDS: dict[str, Callable] = {"sync": _sync_vector_env, "async": _async_vector_env}
+
+#: The vector-env backends by name: ``name -> factory(list of env constructors) -> VectorEnv``
+#: (a live, read-only view; add one with :func:`register_vector_backend`).
+VECTOR_BACKENDS: Mapping[str, Callable] = MappingProxyType(_VECTOR_BACKENDS)
+#: Former name of :data:`VECTOR_BACKENDS` (iterating either gives the names).
+VECTOR_MODES = VECTOR_BACKENDS
+
+
+def register_vector_backend(name: str, factory: Callable, *, replace: bool = False) -> None:
+    """Adds a vector-env backend: ``factory(fns) -> VectorEnv`` over env constructors ``fns``.
+
+    The vector env must auto-reset in ``SAME_STEP`` mode (:func:`check_autoreset`).
+    """
+    if name in _VECTOR_BACKENDS and not replace:
+        raise ValueError(f"vector backend {name!r} is already registered; pass replace=True")
+    _VECTOR_BACKENDS[name] = factory
+
+
 def make_vector_env(
     name: str,
     num_envs: int,
@@ -194,18 +223,17 @@ def make_vector_env(
 ) -> gym.vector.VectorEnv:
     """``num_envs`` copies of ``name`` in one vector env with ``SAME_STEP`` auto-reset.
 
-    ``vector="async"`` steps them in worker processes (worth it for the slower Box2D
-    tasks when there are spare cores). The workers are spawned, not forked (forking a
-    process that runs JAX's threads can deadlock) and only import Gymnasium: as with any
-    spawned ``multiprocessing``, the calling script needs an ``if __name__ == "__main__"``
-    guard, and an env registered at run time (not by an importable module) is sync-only.
+    ``vector`` names a backend of :data:`VECTOR_BACKENDS`: ``"sync"`` steps the envs in
+    this process, ``"async"`` in worker processes (worth it for the slower Box2D tasks when
+    there are spare cores). The async workers are spawned, not forked, and only import
+    Gymnasium: as with any spawned ``multiprocessing``, the calling script needs an
+    ``if __name__ == "__main__"`` guard, and an env registered at run time (not by an
+    importable module) is sync-only.
     """
-    check_choice("vector", vector, VECTOR_MODES)
+    check_choice("vector", vector, tuple(VECTOR_BACKENDS))
     gym_id, kw = _make_args(name, max_episode_steps, **kwargs)
     fns = [functools.partial(gym.make, gym_id, **kw) for _ in range(num_envs)]
-    if vector == "async":
-        return gym.vector.AsyncVectorEnv(fns, autoreset_mode=AUTORESET, copy=False, context="spawn")
-    return gym.vector.SyncVectorEnv(fns, autoreset_mode=AUTORESET, copy=False)
+    return VECTOR_BACKENDS[vector](fns)
 
 
 def check_autoreset(envs: gym.vector.VectorEnv) -> None:

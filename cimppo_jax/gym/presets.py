@@ -7,7 +7,7 @@ penalties' own constants are Table III's in both presets: ``alpha = 1`` and ``si
 ``epsilon = 0.2`` (Clip). The kernel defaults to the paper's for the task (triangular for
 Pendulum and LunarLander, biweight for the two Bipedal tasks).
 
-``paper`` follows NOTES.md section 6's reading of the protocol: one env; every 32 steps,
+``paper`` follows docs/PAPER.md's reading of the protocol: one env; every 32 steps,
 10 full-batch Adam steps on the actor (lr 1e-4) and 10 on the critic (lr 2e-4); gamma 0.9;
 advantages are discounted returns bootstrapped from the critic at the end of the window,
 minus V (GAE with lambda = 1), not normalised; no observation or reward normalisation, no
@@ -33,6 +33,7 @@ import dataclasses
 from cimppo_jax.config import PenaltyConfig, check_choice
 from cimppo_jax.gym.envs import TASKS, paper_kernel, resolve_env
 from cimppo_jax.gym.trainer import GymTrainConfig
+from cimppo_jax.networks import NetworkConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 
 PRESETS = ("paper", "tuned")
@@ -55,10 +56,7 @@ GENERIC_STEPS = 1_000_000
 PAPER_PPO = PPOConfig(
     num_epochs=10,
     num_minibatches=1,
-    actor_widths=(100,),
-    critic_widths=(100,),
-    activation="relu",
-    init_log_std=0.0,
+    network=NetworkConfig(actor_widths=(100,), critic_widths=(100,), activation="relu"),
     normalize_obs=False,
     normalize_advantages=False,
     max_grad_norm=None,
@@ -74,50 +72,53 @@ def penalty_config(penalty: str, kernel: str) -> PenaltyConfig:
     )  # fmt: skip
 
 
-def _tuned(env: str):
-    """``(GymTrainConfig kwargs, PPOConfig kwargs, Hyperparams kwargs)`` for ``tuned``."""
-    if env == "Pendulum-v1":
-        # Zoo: 4 envs x 1024 steps, minibatch 64, 10 epochs, lr 1e-3, gamma 0.9, lambda 0.95.
-        # The zoo's gSDE is replaced by a smaller initial std (0.5 in torque units, as SB3);
-        # reward normalisation and the annealed rate steady the late phase.
-        return (
-            dict(num_envs=4, unroll_length=1024, normalize_reward=True, anneal_lr=True),
-            dict(num_epochs=10, num_minibatches=64, normalize_obs=False, init_log_std=-0.7),
-            dict(actor_lr=1e-3, critic_lr=1e-3, gamma=0.9, gae_lambda=0.95),
-        )
-    if env == "LunarLanderContinuous-v3":
-        # Zoo: 16 envs x 1024 steps, minibatch 64, 4 epochs, gamma 0.999, lambda 0.98,
-        # entropy 0.01, observations and rewards normalised.
-        return (
-            dict(num_envs=16, unroll_length=1024, normalize_reward=True, anneal_lr=True),
-            dict(num_epochs=4, num_minibatches=256, normalize_obs=True),
-            dict(actor_lr=3e-4, critic_lr=3e-4, gamma=0.999, gae_lambda=0.98, ent_coef=0.01),
-        )
-    if env == "BipedalWalker-v3":
-        # Zoo: 32 envs x 2048 steps, minibatch 64, 10 epochs, lr 2.5e-4, gamma 0.999,
-        # lambda 0.95, entropy 0.001, normalised. (The zoo's clip range 0.18 is not used:
-        # Table III's epsilon is kept so that the penalties compare as in the paper.)
-        return (
-            dict(num_envs=32, unroll_length=2048, normalize_reward=True, anneal_lr=True),
-            dict(num_epochs=10, num_minibatches=1024, normalize_obs=True),
-            dict(actor_lr=2.5e-4, critic_lr=2.5e-4, gamma=0.999, gae_lambda=0.95,
-                 ent_coef=0.001),
-        )  # fmt: skip
-    if env == "BipedalWalkerHardcore-v3":
-        # Zoo: 16 envs x 2048 steps, minibatch 64, 10 epochs, lr 2.5e-4 annealed,
-        # gamma 0.99, lambda 0.95, entropy 0.001, normalised.
-        return (
-            dict(num_envs=16, unroll_length=2048, normalize_reward=True, anneal_lr=True),
-            dict(num_epochs=10, num_minibatches=512, normalize_obs=True),
-            dict(actor_lr=2.5e-4, critic_lr=2.5e-4, gamma=0.99, gae_lambda=0.95,
-                 ent_coef=0.001),
-        )  # fmt: skip
-    # Any other Box-action env: SB3's PPO defaults with 8 envs.
-    return (
-        dict(num_envs=8, unroll_length=256, normalize_reward=True),
-        dict(num_epochs=10, num_minibatches=32, normalize_obs=True),
-        dict(actor_lr=3e-4, critic_lr=3e-4, gamma=0.99, gae_lambda=0.95),
-    )
+def _zoo(num_envs, unroll_length, ppo, hparams):
+    # (rollout kwargs, PPOConfig kwargs, Hyperparams kwargs) of one `tuned` task.
+    ppo = dict(normalize_reward=True, anneal_lr=True, **ppo)
+    return dict(num_envs=num_envs, unroll_length=unroll_length), ppo, hparams
+
+
+#: The ``tuned`` preset, a row per task: ``(rollout kwargs, PPOConfig kwargs, Hyperparams
+#: kwargs)``; :data:`TUNED_DEFAULT` for any other Box-action env.
+TUNED = {
+    # Zoo: 4 envs x 1024 steps, minibatch 64, 10 epochs, lr 1e-3, gamma 0.9, lambda 0.95.
+    # The zoo's gSDE is replaced by a smaller initial std (0.5 in torque units, as SB3);
+    # reward normalisation and the annealed rate steady the late phase.
+    "Pendulum-v1": _zoo(
+        4, 1024,
+        dict(num_epochs=10, num_minibatches=64, normalize_obs=False,
+             network=NetworkConfig(init_log_std=-0.7)),
+        dict(actor_lr=1e-3, critic_lr=1e-3, gamma=0.9, gae_lambda=0.95),
+    ),
+    # Zoo: 16 envs x 1024 steps, minibatch 64, 4 epochs, gamma 0.999, lambda 0.98,
+    # entropy 0.01, observations and rewards normalised.
+    "LunarLanderContinuous-v3": _zoo(
+        16, 1024,
+        dict(num_epochs=4, num_minibatches=256, normalize_obs=True),
+        dict(actor_lr=3e-4, critic_lr=3e-4, gamma=0.999, gae_lambda=0.98, ent_coef=0.01),
+    ),
+    # Zoo: 32 envs x 2048 steps, minibatch 64, 10 epochs, lr 2.5e-4, gamma 0.999,
+    # lambda 0.95, entropy 0.001, normalised. (The zoo's clip range 0.18 is not used:
+    # Table III's epsilon is kept so that the penalties compare as in the paper.)
+    "BipedalWalker-v3": _zoo(
+        32, 2048,
+        dict(num_epochs=10, num_minibatches=1024, normalize_obs=True),
+        dict(actor_lr=2.5e-4, critic_lr=2.5e-4, gamma=0.999, gae_lambda=0.95, ent_coef=0.001),
+    ),
+    # Zoo: 16 envs x 2048 steps, minibatch 64, 10 epochs, lr 2.5e-4 annealed,
+    # gamma 0.99, lambda 0.95, entropy 0.001, normalised.
+    "BipedalWalkerHardcore-v3": _zoo(
+        16, 2048,
+        dict(num_epochs=10, num_minibatches=512, normalize_obs=True),
+        dict(actor_lr=2.5e-4, critic_lr=2.5e-4, gamma=0.99, gae_lambda=0.95, ent_coef=0.001),
+    ),
+}  # fmt: skip
+# Any other Box-action env: SB3's PPO defaults with 8 envs.
+TUNED_DEFAULT = (
+    dict(num_envs=8, unroll_length=256),
+    dict(num_epochs=10, num_minibatches=32, normalize_obs=True, normalize_reward=True),
+    dict(actor_lr=3e-4, critic_lr=3e-4, gamma=0.99, gae_lambda=0.95),
+)
 
 
 def make_config(
@@ -131,8 +132,9 @@ def make_config(
     """The :class:`GymTrainConfig` of ``preset`` for ``(env, penalty, kernel)``.
 
     ``kernel=None`` uses the paper's kernel for the task. ``total_steps`` replaces the
-    preset's budget (rounded down to whole updates, at least one). ``overrides`` replace
-    other :class:`GymTrainConfig` fields (e.g. ``vector="async"``, ``num_eval_episodes``).
+    preset's budget (rounded down to whole updates; less than one update is an error, as
+    on Brax). ``overrides`` replace other :class:`GymTrainConfig` fields (e.g.
+    ``vector="async"``, ``num_eval_episodes``).
     """
     check_choice("preset", preset, PRESETS)
     env = resolve_env(env, notify=None)
@@ -146,12 +148,11 @@ def make_config(
                          ent_coef=0.0, penalty=pen)  # fmt: skip
     else:
         steps = TUNED_STEPS.get(env, GENERIC_STEPS)
-        kwargs, ppo_kw, hp_kw = _tuned(env)
+        kwargs, ppo_kw, hp_kw = TUNED.get(env, TUNED_DEFAULT)
         ppo = PPOConfig(**ppo_kw)
         hp = Hyperparams(**hp_kw, penalty=pen)
     if total_steps is not None:
-        per_update = kwargs["num_envs"] * kwargs["unroll_length"]
-        steps = max(int(total_steps), per_update)
+        steps = total_steps
     config = GymTrainConfig(env=env, total_steps=steps, ppo=ppo, hparams=hp, **kwargs)
     return dataclasses.replace(config, **overrides) if overrides else config
 
@@ -163,8 +164,9 @@ def describe(config: GymTrainConfig) -> str:
         f"{config.env}: {config.num_envs} env(s) x {config.unroll_length} steps per update, "
         f"{p.num_epochs} epochs x {p.num_minibatches} minibatch(es), "
         f"lr {h.actor_lr:g}/{h.critic_lr:g}, gamma {h.gamma:g}, lambda {h.gae_lambda:g}, "
-        f"ent {h.ent_coef:g}, obs norm {p.normalize_obs}, reward norm {config.normalize_reward}, "
-        f"net {p.actor_widths} {p.activation}; {h.penalty.penalty} ({h.penalty.kernel})"
+        f"ent {h.ent_coef:g}, obs norm {p.normalize_obs}, reward norm {p.normalize_reward}, "
+        f"net {p.network.actor_widths} {p.network.activation}; "
+        f"{h.penalty.penalty} ({h.penalty.kernel})"
     )
 
 

@@ -6,7 +6,8 @@ the collected ``[T, S x E]`` batch to one jitted call of
 ``jax.vmap(make_update(network, ppo), in_axes=(0, 0, None))``, the update the fused Brax
 trainer uses, over the seed axis. The host does stepping and bookkeeping (episode returns,
 lengths, counters); every learning computation (action sampling, advantages, the PPO
-epochs, observation and reward normalisation) happens in jitted JAX.
+epochs, observation and reward normalisation, learning-rate annealing) happens in jitted
+JAX, in the shared update.
 
 Episode boundaries are handled by ``SAME_STEP`` auto-reset (see :mod:`cimppo_jax.gym.envs`):
 no dummy reset transitions, and ``next_obs`` is the true final observation, from which a
@@ -15,20 +16,19 @@ truncated episode bootstraps.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from cimppo_jax.config import check_choice
+from cimppo_jax.config import check_choice, check_positive_int
 from cimppo_jax.gym.envs import (
-    VECTOR_MODES,
+    VECTOR_BACKENDS,
     check_autoreset,
     env_spec,
     make_env,
@@ -37,84 +37,41 @@ from cimppo_jax.gym.envs import (
     sub_env_seeds,
     true_next_obs,
 )
-from cimppo_jax.normalizer import RunningStats, init_running_stats, update_running_stats
 from cimppo_jax.ppo.agent import act, make_network
-from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.config import Hyperparams, PPOConfig, RolloutConfig
 from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
 
 TRAIN_STREAM, EVAL_STREAM, VIDEO_STREAM = 0, 1, 2
 
 
-def _positive_int(name, v):
-    if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-        raise ValueError(f"{name} must be a positive int, got {v!r}")
-
-
 @struct.dataclass
-class GymTrainConfig:
+class GymTrainConfig(RolloutConfig):
     """One training run on a Gymnasium task (per seed; seeds are given to the trainer).
 
-    Static fields are compiled in or shape the host loop; ``hparams`` is traced.
+    The rollout shape, budget, evaluation size, time limit, :class:`PPOConfig` and traced
+    ``hparams`` are :class:`~cimppo_jax.ppo.config.RolloutConfig`'s (shared with the Brax
+    trainer, with smaller defaults here); this adds the task and how the host steps it.
     Validated at construction.
 
     Attributes:
       env: a task name, a paper id or another registered Gymnasium id (see
         :func:`cimppo_jax.gym.envs.resolve_env`); stored as the resolved name.
-      num_envs: envs per seed.
-      unroll_length: steps per env between updates; batch = num_envs x unroll_length.
-      total_steps: env steps per seed (rounded down to whole updates).
-      max_episode_steps: time limit override (``None``: the env's own).
-      normalize_reward: divide rewards by a running std of the discounted return
-        (per seed, in JAX; as Gymnasium's ``NormalizeReward``) before the update.
-      vector: ``"sync"`` (one process) or ``"async"`` (worker processes).
-      num_eval_episodes: episodes per deterministic evaluation, per seed.
-      anneal_lr: decay both learning rates linearly to 0 over ``num_updates`` (update ``u``
-        uses ``lr * (1 - u / num_updates)``); the rates are traced, so nothing recompiles.
-      ppo: static PPO settings.
-      hparams: traced hyper-parameters, the penalty among them.
+      vector: a vector-env backend of :data:`cimppo_jax.gym.envs.VECTOR_BACKENDS`
+        (``"sync"``: one process, ``"async"``: worker processes).
     """
 
-    env: str = struct.field(pytree_node=False, default="Pendulum-v1")
+    # Defaults for a few host-stepped envs (RolloutConfig's are sized for Brax).
     num_envs: int = struct.field(pytree_node=False, default=4)
     unroll_length: int = struct.field(pytree_node=False, default=256)
     total_steps: int = struct.field(pytree_node=False, default=100_000)
-    max_episode_steps: int | None = struct.field(pytree_node=False, default=None)
-    normalize_reward: bool = struct.field(pytree_node=False, default=False)
-    vector: str = struct.field(pytree_node=False, default="sync")
     num_eval_episodes: int = struct.field(pytree_node=False, default=10)
-    anneal_lr: bool = struct.field(pytree_node=False, default=False)
-    ppo: PPOConfig = struct.field(pytree_node=False, default_factory=PPOConfig)
-    hparams: Hyperparams = dataclasses.field(default_factory=Hyperparams)
+    env: str = struct.field(pytree_node=False, default="Pendulum-v1")
+    vector: str = struct.field(pytree_node=False, default="sync")
 
     def __post_init__(self):
         object.__setattr__(self, "env", resolve_env(self.env, notify=None))
-        for name in ("num_envs", "unroll_length", "total_steps", "num_eval_episodes"):
-            _positive_int(name, getattr(self, name))
-        if self.max_episode_steps is not None:
-            _positive_int("max_episode_steps", self.max_episode_steps)
-        for name in ("normalize_reward", "anneal_lr"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
-        check_choice("vector", self.vector, VECTOR_MODES)
-        if not isinstance(self.ppo, PPOConfig):
-            raise ValueError(f"ppo must be a PPOConfig, got {type(self.ppo).__name__}")
-        if not isinstance(self.hparams, Hyperparams):
-            raise ValueError(f"hparams must be a Hyperparams, got {type(self.hparams).__name__}")
-        self.ppo.check_batch(self.num_envs * self.unroll_length)
-        if self.total_steps < self.steps_per_update:
-            raise ValueError(
-                f"total_steps={self.total_steps} is less than one update "
-                f"(num_envs x unroll_length = {self.steps_per_update})"
-            )
-
-    @property
-    def steps_per_update(self) -> int:
-        """Env steps per seed per update."""
-        return self.num_envs * self.unroll_length
-
-    @property
-    def num_updates(self) -> int:
-        return self.total_steps // self.steps_per_update
+        check_choice("vector", self.vector, tuple(VECTOR_BACKENDS))
+        super().__post_init__()
 
 
 @struct.dataclass
@@ -128,13 +85,11 @@ class GymTrainState:
 
     learner: LearnerState
     act_key: jax.Array
-    reward_stats: RunningStats
-    return_acc: jax.Array
     episodes: jax.Array
 
 
 @functools.cache
-def _compiled(ppo: PPOConfig, action_dim: int, low: tuple, high: tuple, normalize_reward: bool):
+def _compiled(ppo: PPOConfig, action_dim: int, low: tuple, high: tuple):
     """Jitted functions shared by every trainer with the same static settings."""
     network = make_network(ppo, action_dim)
     update = make_update(network, ppo)
@@ -165,17 +120,6 @@ def _compiled(ppo: PPOConfig, action_dim: int, low: tuple, high: tuple, normaliz
         )
         return env_action(action).reshape((-1, action.shape[-1]))
 
-    def scale_rewards(reward_stats, return_acc, reward, done, gamma):
-        # One seed: reward, done [T, E]. Gymnasium NormalizeReward's estimator, per batch.
-        def step(acc, xs):
-            r, d = xs
-            acc = acc * gamma + r
-            return acc * (1.0 - d), acc
-
-        return_acc, returns = jax.lax.scan(step, return_acc, (reward, done))
-        reward_stats = update_running_stats(reward_stats, returns)
-        return reward_stats, return_acc, reward / jnp.sqrt(reward_stats.var + 1e-8)
-
     @jax.jit
     def train_update(state: GymTrainState, batch: Transition, episodes, hparams: Hyperparams):
         num_seeds = state.act_key.shape[0]
@@ -185,27 +129,19 @@ def _compiled(ppo: PPOConfig, action_dim: int, low: tuple, high: tuple, normaliz
             return jnp.moveaxis(x, 1, 0)
 
         batch = jax.tree.map(per_seed, batch)
-        reward_stats, return_acc = state.reward_stats, state.return_acc
-        if normalize_reward:
-            done = jnp.maximum(batch.terminated, batch.truncated)
-            reward_stats, return_acc, reward = jax.vmap(scale_rewards, in_axes=(0, 0, 0, 0, None))(
-                reward_stats, return_acc, batch.reward, done, hparams.gamma
-            )
-            batch = batch.replace(reward=reward)
         learner, metrics = jax.vmap(update, in_axes=(0, 0, None))(state.learner, batch, hparams)
         act_key = jax.vmap(lambda k: jax.random.split(k)[0])(state.act_key)
-        state = GymTrainState(learner, act_key, reward_stats, return_acc, state.episodes + episodes)
-        return state, metrics
+        return GymTrainState(learner, act_key, state.episodes + episodes), metrics
 
-    @functools.partial(jax.jit, static_argnums=(2, 3))
-    def init(hparams, keys, obs_size, num_envs):
+    @functools.partial(jax.jit, static_argnums=(2, 3, 4))
+    def init(hparams, keys, obs_size, num_envs, num_updates):
         def one(key):
             learner_key, act_key = jax.random.split(key)
-            learner = init_learner(network, ppo, hparams, obs_size, learner_key)
-            zero = jnp.zeros((), jnp.int32)
-            return GymTrainState(
-                learner, act_key, init_running_stats(()), jnp.zeros(num_envs), zero
-            )
+            learner = init_learner(
+                network, ppo, hparams, obs_size, learner_key,
+                num_envs=num_envs, num_updates=num_updates,
+            )  # fmt: skip
+            return GymTrainState(learner, act_key, jnp.zeros((), jnp.int32))
 
         return jax.vmap(one)(keys)
 
@@ -231,9 +167,16 @@ class GymTrainer:
 
     Seeds are independent runs: each has its own parameters, optimiser, RNG stream and
     ``num_envs`` envs (seeded from the seed's value), so equal seeds give equal results.
+
+    ``make_envs(num_envs) -> VectorEnv`` (optional) builds the training vector env of
+    ``num_envs = len(seeds) x config.num_envs`` sub-envs, seed-major, instead of
+    ``make_vector_env(config.env, num_envs, config.vector, config.max_episode_steps)``;
+    it must auto-reset in ``SAME_STEP`` mode (see :mod:`cimppo_jax.gym.envs`).
     """
 
-    def __init__(self, config: GymTrainConfig, seeds: Sequence[int] = (0,)):
+    def __init__(
+        self, config: GymTrainConfig, seeds: Sequence[int] = (0,), make_envs: Callable | None = None
+    ):
         if not isinstance(config, GymTrainConfig):
             raise ValueError(f"config must be a GymTrainConfig, got {type(config).__name__}")
         seeds = [int(s) for s in seeds]
@@ -242,10 +185,13 @@ class GymTrainer:
         self.config = config
         self.seeds = seeds
         self.spec = env_spec(config.env, config.max_episode_steps)
-        fns = _compiled(
-            config.ppo, self.spec.action_dim, self.spec.action_low, self.spec.action_high,
-            config.normalize_reward,
+        self._make_envs = make_envs or functools.partial(
+            make_vector_env, config.env, vector=config.vector,
+            max_episode_steps=config.max_episode_steps,
         )  # fmt: skip
+        fns = _compiled(
+            config.ppo, self.spec.action_dim, self.spec.action_low, self.spec.action_high
+        )
         self.network, self._policy, self._mean_policy, self._update, self._init = fns
         self.envs = None
         self._envs_at = None  # the update count at which the envs were (re)started
@@ -268,7 +214,8 @@ class GymTrainer:
     def init_state(self) -> GymTrainState:
         """Fresh learners for every seed (from ``PRNGKey(seed)``)."""
         c = self.config
-        return self._init(c.hparams, seed_keys(self.seeds), self.spec.obs_size, c.num_envs)
+        keys = seed_keys(self.seeds)
+        return self._init(c.hparams, keys, self.spec.obs_size, c.num_envs, c.num_updates)
 
     def num_updates_done(self, state: GymTrainState) -> int:
         return int(np.asarray(state.learner.num_updates)[0])
@@ -283,9 +230,7 @@ class GymTrainer:
         """
         c = self.config
         if self.envs is None:
-            self.envs = make_vector_env(
-                c.env, self.num_seeds * c.num_envs, c.vector, c.max_episode_steps
-            )
+            self.envs = self._make_envs(self.num_seeds * c.num_envs)
             check_autoreset(self.envs)
         done = self.num_updates_done(state)
         obs, _ = self.envs.reset(seed=sub_env_seeds(self.seeds, c.num_envs, done, TRAIN_STREAM))
@@ -294,7 +239,8 @@ class GymTrainer:
         self._ep_return = np.zeros(n)
         self._ep_length = np.zeros(n, np.int64)
         self._envs_at = done
-        return state.replace(return_acc=jnp.zeros_like(state.return_acc))
+        learner = state.learner
+        return state.replace(learner=learner.replace(return_acc=jnp.zeros_like(learner.return_acc)))
 
     def collect(self, state: GymTrainState):
         """Steps the envs ``unroll_length`` times with the current policy.
@@ -345,17 +291,7 @@ class GymTrainer:
 
     def update(self, state: GymTrainState, batch: Transition, episodes):
         """The shared PPO update, vmapped over seeds, on a collected batch."""
-        return self._update(state, batch, episodes["episodes"], self.hparams_at(state))
-
-    def hparams_at(self, state: GymTrainState) -> Hyperparams:
-        """The hyper-parameters of the next update (learning rates annealed if configured)."""
-        c = self.config
-        hp = c.hparams
-        if c.anneal_lr:
-            frac = 1.0 - self.num_updates_done(state) / c.num_updates
-            frac = max(frac, 1.0 / c.num_updates)  # stays > 0 past the end (e.g. tests)
-            hp = hp.replace(actor_lr=hp.actor_lr * frac, critic_lr=hp.critic_lr * frac)
-        return hp
+        return self._update(state, batch, episodes["episodes"], self.config.hparams)
 
     def train_step(self, state: GymTrainState):
         """One rollout and one update: ``(state, metrics)``, metrics as numpy ``[S]``.
@@ -385,7 +321,7 @@ class GymTrainer:
         """
         c = self.config
         n = num_episodes or c.num_eval_episodes
-        _positive_int("num_episodes", n)
+        check_positive_int("num_episodes", n)
         envs = make_vector_env(c.env, self.num_seeds * n, "sync", c.max_episode_steps)
         try:
             obs, _ = envs.reset(seed=sub_env_seeds(self.seeds, n, round_, EVAL_STREAM))

@@ -23,16 +23,8 @@ class AgentParams:
 
 
 def make_network(config: PPOConfig, action_dim: int) -> ActorCritic:
-    """The actor-critic described by ``config``."""
-    return ActorCritic(
-        action_dim=action_dim,
-        actor_widths=tuple(config.actor_widths),
-        critic_widths=tuple(config.critic_widths),
-        activation=config.activation,
-        shared_torso=config.shared_torso,
-        state_dependent_std=config.state_dependent_std,
-        init_log_std=config.init_log_std,
-    )
+    """The actor-critic of ``config.network`` for ``action_dim`` actions."""
+    return config.network.make(action_dim)
 
 
 def init_agent(network: ActorCritic, obs_size: int, key) -> AgentParams:

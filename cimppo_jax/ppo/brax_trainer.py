@@ -10,7 +10,6 @@ runner (:mod:`cimppo_jax.ppo.runner`) calls in chunks.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 import jax
@@ -20,9 +19,9 @@ from brax.envs.base import Wrapper
 from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
 from flax import struct
 
-from cimppo_jax.config import check_choice
+from cimppo_jax.config import check_choice, check_positive_int
 from cimppo_jax.ppo.agent import act, make_network
-from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.config import Hyperparams, RolloutConfig
 from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
 
 BACKENDS = ("generalized", "positional", "spring", "mjx")
@@ -67,62 +66,45 @@ class AutoResetKeepFinalObs(Wrapper):
         return state.replace(pipeline_state=pipeline_state, obs=obs)
 
 
+#: The time limit of a Brax env when ``max_episode_steps`` is None (Brax envs have none).
+BRAX_EPISODE_LENGTH = 1000
+
+
 @struct.dataclass
-class TrainConfig:
+class TrainConfig(RolloutConfig):
     """One training run on a Brax environment.
 
-    Static fields (env, shapes, counts, :class:`PPOConfig`) are compiled in; ``hparams``
-    is a pytree of traced numbers. Validated at construction, before anything compiles.
+    The rollout shape, budget, evaluation size, :class:`PPOConfig` and traced ``hparams``
+    are :class:`~cimppo_jax.ppo.config.RolloutConfig`'s (shared with the Gymnasium
+    adapter); this adds the Brax env. Static fields are compiled in; ``hparams`` is a
+    pytree of traced numbers. Validated at construction, before anything compiles.
 
     Attributes:
       env: a Brax environment name (see :func:`brax_env_names`).
       backend: Brax physics backend.
-      episode_length: time limit (a truncation, bootstrapped in GAE).
-      action_repeat: env steps per policy step.
-      num_envs: parallel environments (vmapped).
-      unroll_length: policy steps per env per update; batch = num_envs x unroll_length.
-      total_steps: env steps of the run (rounded down to whole updates).
-      num_eval_envs: episodes per deterministic evaluation.
-      ppo: static PPO settings.
-      hparams: traced hyper-parameters, the penalty among them.
+      action_repeat: env steps per policy step (``steps_per_update`` counts env steps).
     """
 
     env: str = struct.field(pytree_node=False, default="inverted_pendulum")
     backend: str = struct.field(pytree_node=False, default="generalized")
-    episode_length: int = struct.field(pytree_node=False, default=1000)
     action_repeat: int = struct.field(pytree_node=False, default=1)
-    num_envs: int = struct.field(pytree_node=False, default=2048)
-    unroll_length: int = struct.field(pytree_node=False, default=16)
-    total_steps: int = struct.field(pytree_node=False, default=2_000_000)
-    num_eval_envs: int = struct.field(pytree_node=False, default=128)
-    ppo: PPOConfig = struct.field(pytree_node=False, default_factory=PPOConfig)
-    hparams: Hyperparams = dataclasses.field(default_factory=Hyperparams)
+
+    _steps_per_update_text = "num_envs x unroll_length x action_repeat"
 
     def __post_init__(self):
         check_choice("env", self.env, brax_env_names())
         check_choice("backend", self.backend, BACKENDS)
-        for name in ("episode_length", "action_repeat", "num_envs", "unroll_length"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"{name} must be a positive int, got {v!r}")
-        if not isinstance(self.num_eval_envs, int) or self.num_eval_envs < 1:
-            raise ValueError(f"num_eval_envs must be a positive int, got {self.num_eval_envs!r}")
-        if not isinstance(self.ppo, PPOConfig):
-            raise ValueError(f"ppo must be a PPOConfig, got {type(self.ppo).__name__}")
-        self.ppo.check_batch(self.num_envs * self.unroll_length)
-        if self.total_steps < self.steps_per_update:
-            raise ValueError(
-                f"total_steps={self.total_steps} is less than one update "
-                f"(num_envs x unroll_length x action_repeat = {self.steps_per_update})"
-            )
+        check_positive_int("action_repeat", self.action_repeat)
+        super().__post_init__()
+
+    @property
+    def episode_length(self) -> int:
+        """The time limit in env steps (``max_episode_steps`` or Brax's default 1000)."""
+        return self.max_episode_steps or BRAX_EPISODE_LENGTH
 
     @property
     def steps_per_update(self) -> int:
         return self.num_envs * self.unroll_length * self.action_repeat
-
-    @property
-    def num_updates(self) -> int:
-        return self.total_steps // self.steps_per_update
 
 
 @struct.dataclass
@@ -168,7 +150,10 @@ def init_train_state(config: TrainConfig, key) -> TrainState:
     env, network = _network(config)
     key, env_key, learner_key = jax.random.split(key, 3)
     env_state = env.reset(jax.random.split(env_key, config.num_envs))
-    learner = init_learner(network, config.ppo, config.hparams, env.observation_size, learner_key)
+    learner = init_learner(
+        network, config.ppo, config.hparams, env.observation_size, learner_key,
+        num_envs=config.num_envs, num_updates=config.num_updates,
+    )  # fmt: skip
     zeros = jnp.zeros(config.num_envs)
     count = jnp.zeros((), jnp.int32)
     return TrainState(learner, env_state, zeros, zeros, count, count)
@@ -267,7 +252,8 @@ def train(config: TrainConfig, key):
 def make_evaluate(config: TrainConfig):
     """``evaluate(params, key) -> {"eval_return", "eval_length"}``: deterministic policy.
 
-    Runs ``num_eval_envs`` episodes to their end (or the time limit) with the mean action.
+    Runs ``num_eval_episodes`` episodes (one env each) to their end (or the time limit)
+    with the mean action.
     """
     env = make_eval_env(config.env, config.backend, config.episode_length, config.action_repeat)
     network = make_network(config.ppo, env.action_size)
@@ -275,7 +261,7 @@ def make_evaluate(config: TrainConfig):
     num_steps = -(-config.episode_length // config.action_repeat)
 
     def evaluate(params, key):
-        state = env.reset(jax.random.split(key, config.num_eval_envs))
+        state = env.reset(jax.random.split(key, config.num_eval_episodes))
 
         def step(carry, _):
             state, ret, length, alive = carry
@@ -286,7 +272,7 @@ def make_evaluate(config: TrainConfig):
             alive = alive * (1.0 - state.done)
             return (state, ret, length, alive), None
 
-        zeros = jnp.zeros(config.num_eval_envs)
+        zeros = jnp.zeros(config.num_eval_episodes)
         (_, ret, length, _), _ = jax.lax.scan(
             step, (state, zeros, zeros, jnp.ones_like(zeros)), None, length=num_steps
         )

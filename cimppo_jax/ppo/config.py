@@ -2,18 +2,31 @@
 
 :class:`PPOConfig` is static (hashable; part of the compiled program). :class:`Hyperparams`
 is a pytree of numbers (rates, discount, the penalty's alpha/sigma/epsilon...), so
-``jax.vmap`` can sweep over it inside one compiled program.
+``jax.vmap`` can sweep over it inside one compiled program. :class:`RolloutConfig` is the
+rollout shape and budget that both trainers share (the fused Brax trainer's
+:class:`~cimppo_jax.ppo.brax_trainer.TrainConfig` and the Gymnasium adapter's
+:class:`~cimppo_jax.gym.trainer.GymTrainConfig` extend it), validated in one place.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
 
 from flax import struct
 
-from cimppo_jax.config import PenaltyConfig, check_choice, check_number
-from cimppo_jax.networks import ACTIVATIONS
+from cimppo_jax.config import (
+    PenaltyConfig,
+    check_bool,
+    check_choice,
+    check_number,
+    check_positive_int,
+)
+from cimppo_jax.networks import NetworkConfig
+
+#: How ``max_grad_norm`` is applied: to the actor's and the critic's gradients each on its
+#: own (so a large policy-penalty gradient cannot shrink the critic's step), or to all
+#: parameters together (the usual PPO implementation).
+GRAD_CLIPS = ("per_group", "global")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -23,43 +36,42 @@ class PPOConfig:
     Attributes:
       num_epochs: passes over each rollout batch.
       num_minibatches: minibatches per epoch; must divide the batch size.
-      actor_widths, critic_widths, activation, shared_torso, state_dependent_std,
-        init_log_std: the network (see :class:`cimppo_jax.ActorCritic`).
+      network: the actor-critic (:class:`cimppo_jax.networks.NetworkConfig`).
       normalize_obs: running observation normalisation, stored with the parameters.
       normalize_advantages: standardise advantages per minibatch.
+      normalize_reward: divide rewards by a running std of the discounted return (per env,
+        as Gymnasium's ``NormalizeReward``) before GAE.
+      anneal_lr: decay both learning rates linearly towards 0 over the run (update ``u`` of
+        ``U`` uses ``lr * max(1 - u / U, 1 / U)``); the rates stay traced.
       clip_value_loss: PPO-style clipped value loss (range ``Hyperparams.value_clip``).
-      max_grad_norm: global gradient-norm clip; ``None`` disables it.
+      max_grad_norm: gradient-norm clip; ``None`` disables it.
+      grad_clip: ``"per_group"`` (actor and critic clipped each on its own) or ``"global"``.
       adam_eps: Adam's epsilon.
     """
 
     num_epochs: int = 4
     num_minibatches: int = 32
-    actor_widths: Sequence[int] = (64, 64)
-    critic_widths: Sequence[int] = (64, 64)
-    activation: str = "tanh"
-    shared_torso: bool = False
-    state_dependent_std: bool = False
-    init_log_std: float = 0.0
+    network: NetworkConfig = NetworkConfig()
     normalize_obs: bool = True
     normalize_advantages: bool = True
+    normalize_reward: bool = False
+    anneal_lr: bool = False
     clip_value_loss: bool = False
     max_grad_norm: float | None = 0.5
+    grad_clip: str = "per_group"
     adam_eps: float = 1e-5
 
     def __post_init__(self):
-        object.__setattr__(self, "actor_widths", tuple(int(w) for w in self.actor_widths))
-        object.__setattr__(self, "critic_widths", tuple(int(w) for w in self.critic_widths))
-        for name in ("num_epochs", "num_minibatches"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name} must be a positive int, got {v!r}")
-        if any(w < 1 for w in self.actor_widths + self.critic_widths):
-            raise ValueError(
-                f"network widths must be positive, got {self.actor_widths}, {self.critic_widths}"
-            )
-        check_choice("activation", self.activation, tuple(ACTIVATIONS))
+        check_positive_int("num_epochs", self.num_epochs)
+        check_positive_int("num_minibatches", self.num_minibatches)
+        if not isinstance(self.network, NetworkConfig):
+            raise ValueError(f"network must be a NetworkConfig, got {self.network!r}")
+        for name in ("normalize_obs", "normalize_advantages", "normalize_reward", "anneal_lr",
+                     "clip_value_loss"):  # fmt: skip
+            check_bool(name, getattr(self, name))
         if self.max_grad_norm is not None:
             check_number("max_grad_norm", self.max_grad_norm, positive=True)
+        check_choice("grad_clip", self.grad_clip, GRAD_CLIPS)
         check_number("adam_eps", self.adam_eps, positive=True)
 
     def check_batch(self, batch_size: int) -> None:
@@ -76,8 +88,8 @@ class Hyperparams:
     """Traced hyper-parameters: a pytree, so a sweep can vmap over any of them.
 
     Attributes:
-      actor_lr, critic_lr: Adam learning rates of the policy and value parameters
-        (Table III: 1e-4 and 2e-4).
+      actor_lr: Adam learning rate of the policy parameters (Table III: 1e-4).
+      critic_lr: Adam learning rate of the value parameters (Table III: 2e-4).
       gamma: discount (Table III: 0.9).
       gae_lambda: GAE's lambda (1 gives the paper's bootstrapped discounted returns).
       vf_coef: weight of the value loss.
@@ -108,3 +120,58 @@ class Hyperparams:
         check_number("value_clip", self.value_clip, positive=True)
         for name in ("gamma", "gae_lambda"):
             check_number(name, getattr(self, name), below=1.0 + 1e-12)
+
+
+@struct.dataclass
+class RolloutConfig:
+    """What both trainers share: the rollout's shape, the budget, evaluation, PPO settings.
+
+    Static fields shape the compiled program or the host loop; ``hparams`` is traced.
+    Validated at construction, before anything compiles.
+
+    Attributes:
+      num_envs: parallel environments (per seed).
+      unroll_length: policy steps per env per update; batch = num_envs x unroll_length.
+      total_steps: env steps per seed; rounded down to whole updates (at least one: a
+        smaller budget is an error).
+      num_eval_episodes: episodes per deterministic evaluation, per seed.
+      max_episode_steps: time limit (a truncation, bootstrapped in GAE); ``None`` keeps the
+        env's own (1000 steps for Brax envs, which have none).
+      ppo: static PPO settings.
+      hparams: traced hyper-parameters, the penalty among them.
+    """
+
+    num_envs: int = struct.field(pytree_node=False, default=2048)
+    unroll_length: int = struct.field(pytree_node=False, default=16)
+    total_steps: int = struct.field(pytree_node=False, default=2_000_000)
+    num_eval_episodes: int = struct.field(pytree_node=False, default=128)
+    max_episode_steps: int | None = struct.field(pytree_node=False, default=None)
+    ppo: PPOConfig = struct.field(pytree_node=False, default_factory=PPOConfig)
+    hparams: Hyperparams = dataclasses.field(default_factory=Hyperparams)
+
+    def __post_init__(self):
+        for name in ("num_envs", "unroll_length", "total_steps", "num_eval_episodes"):
+            check_positive_int(name, getattr(self, name))
+        check_positive_int("max_episode_steps", self.max_episode_steps, allow_none=True)
+        if not isinstance(self.ppo, PPOConfig):
+            raise ValueError(f"ppo must be a PPOConfig, got {type(self.ppo).__name__}")
+        if not isinstance(self.hparams, Hyperparams):
+            raise ValueError(f"hparams must be a Hyperparams, got {type(self.hparams).__name__}")
+        self.ppo.check_batch(self.num_envs * self.unroll_length)
+        if self.total_steps < self.steps_per_update:
+            raise ValueError(
+                f"total_steps={self.total_steps} is less than one update "
+                f"({self._steps_per_update_text} = {self.steps_per_update})"
+            )
+
+    _steps_per_update_text = "num_envs x unroll_length"
+
+    @property
+    def steps_per_update(self) -> int:
+        """Env steps per seed per update."""
+        return self.num_envs * self.unroll_length
+
+    @property
+    def num_updates(self) -> int:
+        """Whole updates in ``total_steps``."""
+        return self.total_steps // self.steps_per_update

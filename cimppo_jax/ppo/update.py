@@ -2,7 +2,15 @@
 
 This is the one update function of the project. The fused Brax trainer calls it inside its
 jitted training step; the Gymnasium host adapter calls the very same function on batches
-collected on the host. Nothing here knows where the batch came from.
+collected on the host. Nothing here knows where the batch came from, nor which penalty it
+optimises: the surrogate and its per-update adaptation come from the penalty table
+(:mod:`cimppo_jax.penalties`).
+
+Data parallelism: ``make_update(network, config, axis_name="batch")`` gives an update for a
+caller that maps it over a named axis of batch shards (``jax.vmap``/``shard_map``/``pmap``
+with that axis name): gradients, metrics, advantage statistics, the penalty's adaptation
+statistic and the observation and reward normalisers are averaged over the axis, so every
+shard takes the same step and the parameters stay identical across it.
 """
 
 from __future__ import annotations
@@ -13,11 +21,10 @@ import optax
 from flax import struct
 
 from cimppo_jax.gae import gae
-from cimppo_jax.kl import gaussian_kl
 from cimppo_jax.losses import gaussian_entropy, policy_loss, value_loss
 from cimppo_jax.networks import param_labels, policy_distribution
-from cimppo_jax.normalizer import update_running_stats
-from cimppo_jax.objectives import adapt_kl_beta
+from cimppo_jax.normalizer import RunningStats, init_running_stats, update_running_stats
+from cimppo_jax.penalties import get_penalty
 from cimppo_jax.ppo.agent import AgentParams, apply_agent, init_agent
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 
@@ -42,30 +49,67 @@ class Transition:
 
 @struct.dataclass
 class LearnerState:
-    """What learning carries from one update to the next."""
+    """What learning carries from one update to the next.
+
+    Attributes:
+      params: network weights and observation statistics.
+      opt_state: Adam's state.
+      beta: the penalty's adaptive coefficient (KL-PPO's beta; carried unchanged otherwise).
+      key: PRNG key of the SGD epochs.
+      num_updates: updates done.
+      reward_stats: running statistics of the discounted return (reward normalisation).
+      return_acc: per-env discounted return accumulator ``[N]`` of the same.
+      horizon: total updates of the run (the learning-rate schedule's length).
+    """
 
     params: AgentParams
     opt_state: optax.OptState
     beta: jax.Array
     key: jax.Array
     num_updates: jax.Array
+    reward_stats: RunningStats
+    return_acc: jax.Array
+    horizon: jax.Array
+
+
+def _clip(config: PPOConfig) -> optax.GradientTransformation:
+    clip = optax.clip_by_global_norm(config.max_grad_norm)
+    if config.grad_clip == "global":
+        return clip
+    # One norm per parameter group: the policy penalty's gradient never scales the critic's.
+    return optax.multi_transform({"actor": clip, "critic": clip}, param_labels)
 
 
 def make_optimizer(config: PPOConfig) -> optax.GradientTransformation:
-    """Adam (and global-norm clipping) without the learning rate, which is traced."""
+    """Adam (after gradient-norm clipping) without the learning rate, which is traced."""
     parts = [optax.scale_by_adam(eps=config.adam_eps)]
     if config.max_grad_norm is not None:
-        parts.insert(0, optax.clip_by_global_norm(config.max_grad_norm))
+        parts.insert(0, _clip(config))
     return optax.chain(*parts)
 
 
-def init_learner(network, config: PPOConfig, hparams: Hyperparams, obs_size, key):
-    """A fresh :class:`LearnerState`; KL-PPO's beta starts at ``penalty.init_beta``."""
+def init_learner(
+    network, config: PPOConfig, hparams: Hyperparams, obs_size, key, *, num_envs=1, num_updates=1
+):
+    """A fresh :class:`LearnerState`; the penalty's coefficient starts at ``init_beta``.
+
+    ``num_envs`` sizes the reward normaliser's return accumulator; ``num_updates`` is the
+    run's length, over which ``config.anneal_lr`` decays the learning rates.
+    """
     key, init_key = jax.random.split(key)
     params = init_agent(network, obs_size, init_key)
     opt_state = make_optimizer(config).init(params.network)
     beta = jnp.asarray(hparams.penalty.init_beta, jnp.float32)
-    return LearnerState(params, opt_state, beta, key, jnp.zeros((), jnp.int32))
+    return LearnerState(
+        params=params,
+        opt_state=opt_state,
+        beta=beta,
+        key=key,
+        num_updates=jnp.zeros((), jnp.int32),
+        reward_stats=init_running_stats(()),
+        return_acc=jnp.zeros((num_envs,), jnp.float32),
+        horizon=jnp.asarray(num_updates, jnp.int32),
+    )
 
 
 def explained_variance(predictions, targets):
@@ -74,26 +118,61 @@ def explained_variance(predictions, targets):
     return jnp.where(var > 0, 1.0 - jnp.var(targets - predictions) / jnp.where(var > 0, var, 1), 0)
 
 
-def make_update(network, config: PPOConfig):
+def lr_fraction(learner: LearnerState, config: PPOConfig):
+    """The learning-rate multiplier of the next update: 1, or the linear decay."""
+    if not config.anneal_lr:
+        return jnp.ones((), jnp.float32)
+    horizon = jnp.maximum(learner.horizon, 1).astype(jnp.float32)
+    frac = 1.0 - learner.num_updates.astype(jnp.float32) / horizon
+    return jnp.maximum(frac, 1.0 / horizon)  # stays > 0 past the end (e.g. a longer resume)
+
+
+def scale_rewards(reward_stats, return_acc, reward, done, gamma, axis_name=None):
+    """Gymnasium ``NormalizeReward``'s estimator over a batch ``[T, N]``.
+
+    ``G_t = gamma G_{t-1} (1 - done_{t-1}) + r_t`` per env; the rewards are divided by the
+    running std of ``G`` (statistics merged after this batch). Returns
+    ``(reward_stats, return_acc, scaled_reward)``.
+    """
+
+    def step(acc, xs):
+        r, d = xs
+        acc = acc * gamma + r
+        return acc * (1.0 - d), acc
+
+    return_acc, returns = jax.lax.scan(step, return_acc, (reward, done))
+    reward_stats = update_running_stats(reward_stats, returns, axis_name=axis_name)
+    return reward_stats, return_acc, reward / jnp.sqrt(reward_stats.var + 1e-8)
+
+
+def make_update(network, config: PPOConfig, axis_name=None):
     """Builds ``update(learner, batch, hparams) -> (learner, metrics)``.
 
     One call is one iteration of Algorithm 1 / Algorithm 2 (and of Clip-PPO):
 
-    1. With the parameters before the update (the "old" policy), compute the old Gaussian
+    1. Optionally scale the rewards by the running std of the discounted return.
+    2. With the parameters before the update (the "old" policy), compute the old Gaussian
        parameters, log-probabilities and values of the batch, and GAE advantages.
-    2. ``num_epochs`` passes, each over ``num_minibatches`` shuffled minibatches, of Adam on
+    3. ``num_epochs`` passes, each over ``num_minibatches`` shuffled minibatches, of Adam on
        ``policy_loss + vf_coef * value_loss - ent_coef * entropy``, with separate learning
-       rates for the actor and the critic parameters.
-    3. KL-PPO: ``beta <- adapt_kl_beta(beta, KL(pi_old || pi_new))`` with the mean KL over
-       the batch after the update (Algorithm 1).
-    4. Merge the batch's observations into the running normaliser. Doing this last keeps
+       rates for the actor and the critic parameters (optionally annealed).
+    4. The penalty's adaptation, if it has one (KL-PPO: ``beta <- adapt_kl_beta(beta,
+       KL(pi_old || pi_new))`` with the mean KL over the batch after the update,
+       Algorithm 1).
+    5. Merge the batch's observations into the running normaliser. Doing this last keeps
        the statistics fixed during the epochs, so the first minibatch's ratio is exactly 1.
 
+    ``axis_name`` (optional) names the mapped axis of a data-parallel caller (see the
+    module docstring); ``None`` is the single-device update.
+
     ``metrics`` are scalars: means over all minibatches of the loss diagnostics, plus
-    explained variance, the updated beta and the post-update KL when KL-PPO uses it.
+    explained variance, the updated coefficient and the penalty's adaptation statistic.
     """
     optimizer = make_optimizer(config)
     norm = config.normalize_obs
+
+    def pmean(x):
+        return x if axis_name is None else jax.lax.pmean(x, axis_name)
 
     def loss_fn(net_params, params, mb, beta, hparams, key):
         mean, std, values = apply_agent(
@@ -102,7 +181,9 @@ def make_update(network, config: PPOConfig):
         log_prob = policy_distribution(mean, std).log_prob(mb["action"])
         adv = mb["advantages"]
         if config.normalize_advantages:
-            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            adv_mean = pmean(adv.mean())
+            adv_std = jnp.sqrt(pmean(jnp.mean((adv - adv_mean) ** 2)))
+            adv = (adv - adv_mean) / (adv_std + 1e-8)
         p_loss, diag = policy_loss(
             hparams.penalty, log_prob, mb["log_prob"], adv,
             mb["mean"], mb["std"], mean, std, beta=beta, key=key,
@@ -118,12 +199,20 @@ def make_update(network, config: PPOConfig):
         num_steps, num_envs = batch.reward.shape[:2]
         batch_size = num_steps * num_envs
         config.check_batch(batch_size)
+        penalty = get_penalty(hparams.penalty.penalty)
         params = learner.params
+        reward_stats, return_acc = learner.reward_stats, learner.return_acc
+        reward = batch.reward
+        if config.normalize_reward:
+            done = jnp.maximum(batch.terminated, batch.truncated)
+            reward_stats, return_acc, reward = scale_rewards(
+                reward_stats, return_acc, reward, done, hparams.gamma, axis_name
+            )
         mean_old, std_old, values = apply_agent(network, params, batch.obs, norm)
         _, _, next_values = apply_agent(network, params, batch.next_obs, norm)
         log_prob_old = policy_distribution(mean_old, std_old).log_prob(batch.action)
         advantages, returns = gae(
-            batch.reward * hparams.reward_scale, values, next_values,
+            reward * hparams.reward_scale, values, next_values,
             batch.terminated, batch.truncated, hparams.gamma, hparams.gae_lambda,
         )  # fmt: skip
         data = {
@@ -133,7 +222,8 @@ def make_update(network, config: PPOConfig):
         }  # fmt: skip
         data = jax.tree.map(lambda x: x.reshape((batch_size,) + x.shape[2:]), data)
         labels = param_labels(params.network)
-        lrs = {"actor": hparams.actor_lr, "critic": hparams.critic_lr}
+        frac = lr_fraction(learner, config)
+        lrs = {"actor": hparams.actor_lr * frac, "critic": hparams.critic_lr * frac}
 
         def minibatch_step(carry, mb):
             net, opt_state, key = carry
@@ -141,6 +231,7 @@ def make_update(network, config: PPOConfig):
             grads, diag = jax.grad(loss_fn, has_aux=True)(
                 net, params, mb, learner.beta, hparams, loss_key
             )
+            grads = pmean(grads)
             updates, opt_state = optimizer.update(grads, opt_state, net)
             updates = jax.tree.map(lambda u, lab: -lrs[lab] * u, updates, labels)
             return (optax.apply_updates(net, updates), opt_state, key), diag
@@ -158,23 +249,32 @@ def make_update(network, config: PPOConfig):
         (net, opt_state, _), diags = jax.lax.scan(
             epoch, (params.network, learner.opt_state, sgd_key), None, length=config.num_epochs
         )
-        metrics = jax.tree.map(jnp.mean, diags)
+        metrics = jax.tree.map(lambda x: pmean(jnp.mean(x)), diags)
         new_params = params.replace(network=net)
 
         beta = learner.beta
-        if hparams.penalty.penalty == "kl":
+        if penalty.adapt is not None:
             mean_new, std_new, _ = apply_agent(network, new_params, batch.obs, norm)
-            kl_after = jnp.mean(gaussian_kl(mean_old, std_old, mean_new, std_new))
-            pen = hparams.penalty
-            beta = adapt_kl_beta(beta, kl_after, pen.d_targ, pen.beta_min, pen.beta_max)
-            metrics["kl_after_update"] = kl_after
+            value = pmean(jnp.mean(penalty.adapt_statistic(mean_old, std_old, mean_new, std_new)))
+            beta = penalty.adapt(hparams.penalty, beta, value)
+            metrics[penalty.adapt_metric] = value
         if norm:
             new_params = new_params.replace(
-                obs_stats=update_running_stats(params.obs_stats, batch.obs)
+                obs_stats=update_running_stats(params.obs_stats, batch.obs, axis_name=axis_name)
             )
         metrics["beta"] = beta
-        metrics["explained_variance"] = explained_variance(data["values"], data["returns"])
-        learner = LearnerState(new_params, opt_state, beta, key, learner.num_updates + 1)
+        metrics["explained_variance"] = pmean(
+            explained_variance(data["values"], data["returns"])
+        )
+        learner = learner.replace(
+            params=new_params,
+            opt_state=opt_state,
+            beta=beta,
+            key=key,
+            num_updates=learner.num_updates + 1,
+            reward_stats=reward_stats,
+            return_acc=return_acc,
+        )
         return learner, metrics
 
     return update
