@@ -82,7 +82,10 @@ def test_gae_hand_checked():
 
 
 def test_gae_lambda_one_is_bootstrapped_discounted_return():
-    """The paper's estimator (NOTES.md 6): R_t = sum_k gamma^k r_{t+k} + gamma^(T-t) V(s_T)."""
+    """The paper's estimator: R_t = sum_k gamma^k r_{t+k} + gamma^(T-t) V(s_T).
+
+    docs/PAPER.md, section 9 (advantages of the 32-step window, no GAE, i.e. lambda = 1).
+    """
     t_len, gamma = 32, 0.9
     r, v, nv, _, _ = _rollout(1, (t_len, 2))
     none = np.zeros((t_len, 2), bool)
@@ -107,3 +110,15 @@ def test_gae_termination_vs_truncation_at_last_step():
     adv_trunc, _ = _gae(r, v, nv, f, t, 0.9, 0.95)
     assert float(adv_term[0, 0]) == pytest.approx(1.0 - 0.5)  # no bootstrap
     assert float(adv_trunc[0, 0]) == pytest.approx(1.0 + 9.0 - 0.5)  # bootstraps from s'
+
+
+def test_gae_rejects_mismatched_shapes_and_int_values():
+    r, v, nv, te, tr = (jnp.asarray(a) for a in _rollout(2, (6, 3)))
+    with pytest.raises(AssertionError, match="one time-major shape"):
+        _gae(r[:, 0], v, nv, te, tr, 0.9, 0.95)  # [T] rewards would broadcast silently
+    with pytest.raises(AssertionError, match="one time-major shape"):
+        _gae(r, v, nv, te[:5], tr, 0.9, 0.95)
+    with pytest.raises(AssertionError, match="floats"):
+        _gae(r, v.astype(jnp.int32), nv, te, tr, 0.9, 0.95)
+    with pytest.raises(AssertionError, match="T >= 1"):
+        gae(*(jnp.zeros(()) for _ in range(5)), 0.9, 0.95)

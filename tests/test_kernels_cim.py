@@ -1,9 +1,11 @@
 """Table I kernels, the kernel-size rule, the CIM (eq. 33-36) and its Properties 1-3."""
 
+import decimal
 import functools
 import math
 import warnings
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -21,6 +23,13 @@ from cimppo_jax import (
     policy_cim,
     silverman_sigma,
 )
+from cimppo_jax.kernels import (
+    KERNEL_GAPS,
+    SIGMA_RULES,
+    component_sigma,
+    kernel_gap,
+    kernel_sigma,
+)
 
 NAMES = sorted(KERNELS)
 
@@ -35,7 +44,7 @@ _corr = fast_jit(correntropy, static_argnames="kernel")
 _pcim = fast_jit(policy_cim, static_argnames=("kernel", "estimator", "num_samples", "squared"))
 NON_PD_KERNELS = sorted(set(KERNELS) - set(POSITIVE_DEFINITE_KERNELS))
 
-# NOTES.md section 3: the intended Table I (max instead of the printed min, sigma in the
+# docs/PAPER.md, section 5: the intended Table I (max instead of the printed min, sigma in the
 # rectangular kernel), written out independently in NumPy float64.
 _C_EPA = 3.0 / (4.0 * math.sqrt(5.0))
 REFERENCE = {
@@ -140,6 +149,136 @@ def test_get_kernel_unknown_name():
         assert name in msg
 
 
+# --------------------------------------------------------------------------- gaps
+
+
+def _decimal_gap_and_slope(name, u):
+    """``kappa(0) - kappa(u)`` and its derivative in u, from Table I directly (40 digits).
+
+    Independent of the closed forms under test: the subtraction is done as written, at a
+    precision where it cannot cancel (float64 would not do: ``1 - exp(-u^2/2)`` in float64
+    is 2% off at u = 1e-7).
+    """
+    with decimal.localcontext() as ctx:
+        ctx.prec = 40
+        u = decimal.Decimal(float(u))  # exact: u is a float32 value
+        a, sign = abs(u), (u > 0) - (u < 0)
+        one = decimal.Decimal(1)
+        c_epa = decimal.Decimal(3) / (4 * decimal.Decimal(5).sqrt())
+        if name == "epanechnikov":
+            k, dk = (c_epa * (1 - u * u / 5), -c_epa * 2 * u / 5) if a * a < 5 else (0, 0)
+            k0 = c_epa
+        elif name == "biweight":
+            c = decimal.Decimal(15) / 16
+            k, dk = (c * (1 - u * u) ** 2, -c * 4 * u * (1 - u * u)) if a < 1 else (0, 0)
+            k0 = c
+        elif name == "triangular":
+            k, dk = (1 - a, -sign) if a < 1 else (0, 0)
+            k0 = one
+        elif name == "laplace":
+            k, dk, k0 = (-a).exp(), -sign * (-a).exp(), one
+        elif name == "gaussian":
+            k, dk, k0 = (-u * u / 2).exp(), -u * (-u * u / 2).exp(), one
+        else:  # rectangular
+            k, dk, k0 = (decimal.Decimal("0.5") if a < 1 else 0), 0, decimal.Decimal("0.5")
+        return float(k0 - k), float(-dk)
+
+
+# |d| / sigma on a log grid from 1e-7 to 10, both signs; float32 values.
+GAP_GRID = np.concatenate([-np.logspace(-7, 1, 81), np.logspace(-7, 1, 81)]).astype(np.float32)
+
+
+def _gap_reference(name, sigma):
+    """Float32 differences d = u sigma, and the reference gap and d(gap)/dd at them."""
+    sigma = float(np.float32(sigma))
+    d = (GAP_GRID.astype(np.float64) * sigma).astype(np.float32)
+    u = d.astype(np.float64) / sigma  # the float32 d is what the code sees
+    ref = np.array([_decimal_gap_and_slope(name, ui) for ui in u])
+    value, slope = ref[:, 0], ref[:, 1] / sigma
+    edge = SUPPORT[name]
+    near_edge = np.zeros(u.shape, bool) if edge is None else np.isclose(np.abs(u), edge, 1e-5)
+    return jnp.asarray(d), sigma, value, slope, near_edge
+
+
+def _assert_rel(got, ref, what):
+    """``got == ref`` to 1e-5 relative; exactly where ``ref`` is 0 (flat or at the peak)."""
+    got, ref = np.asarray(got, np.float64), np.asarray(ref, np.float64)
+    zero = ref == 0.0
+    np.testing.assert_array_equal(got[zero], 0.0, err_msg=f"{what}: exact zeros")
+    np.testing.assert_allclose(got[~zero], ref[~zero], rtol=1e-5, atol=0, err_msg=what)
+
+
+@fast_jit
+def _all_gaps(d, sigma):
+    # Every kernel in one compilation: the gaps, and the value and gradient of cim_squared
+    # and cim, each element of d as its own row of N = 1 sample (y = 0).
+    out = {}
+    x, y = d[:, None], jnp.zeros((d.size, 1))
+    for name in NAMES:
+        gap = lambda v, name=name: kernel_gap(name)(v, sigma)
+        sq = lambda a, name=name: jnp.sum(cim_squared(a, y, name, sigma))
+        root = lambda a, name=name: jnp.sum(cim(a, y, name, sigma))
+        out[name] = (
+            gap(d),
+            jax.vmap(jax.grad(gap))(d),
+            cim_squared(x, y, name, sigma),
+            jax.grad(sq)(x)[:, 0],
+            cim(x, y, name, sigma),
+            jax.grad(root)(x)[:, 0],
+        )
+    return out
+
+
+@pytest.mark.parametrize("sigma", [1.0, 0.7])
+def test_gap_and_cim_match_high_precision_reference(sigma):
+    """float32 kappa(0) - kappa(d) and CIM keep their relative precision for tiny |d|.
+
+    Subtracting kappa(d) from kappa(0) in float32 gives exactly 0, value and gradient, for
+    |d| below about 3e-4 sigma (gaussian, biweight, epanechnikov) and is up to 25% off just
+    above; the closed-form gaps do not cancel. Where the exact gradient is 0 (outside the
+    support, the rectangular kernel) it must be exactly 0; at support edges (kinks) the
+    gradient is not compared.
+    """
+    refs = {name: _gap_reference(name, sigma) for name in NAMES}
+    d, sigma32 = refs[NAMES[0]][:2]
+    results = _all_gaps(d, sigma32)
+    for name in NAMES:
+        _, _, value, slope, near_edge = refs[name]
+        gap, dgap, sq, dsq, root, droot = results[name]
+        _assert_rel(gap, value, f"{name} gap")
+        _assert_rel(sq, value, f"{name} cim_squared")
+        _assert_rel(root, np.sqrt(value), f"{name} cim")
+        keep = ~near_edge
+        _assert_rel(np.asarray(dgap)[keep], slope[keep], f"{name} d gap")
+        _assert_rel(np.asarray(dsq)[keep], slope[keep], f"{name} d cim_squared")
+        # d sqrt(g) = g' / (2 sqrt g); 0 where g == 0 (the defined gradient at x == y).
+        with np.errstate(divide="ignore", invalid="ignore"):
+            droot_ref = np.where(value > 0, slope / (2 * np.sqrt(value)), 0.0)
+        _assert_rel(np.asarray(droot)[keep], droot_ref[keep], f"{name} d cim")
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_gap_is_kappa0_minus_kappa(name):
+    """Away from cancellation the closed form equals kappa(0) - kappa(u), for every sigma."""
+    assert set(KERNEL_GAPS) == set(KERNELS)
+    u = np.linspace(-4.0, 4.0, 161)
+    u = u[~np.isclose(np.abs(u), 1.0)]  # the rectangular step
+    for sigma in (0.5, 2.5):
+        d = jnp.asarray(u * sigma, jnp.float32)
+        got = kernel_gap(name)(d, sigma)
+        expected = kernel_at_zero(name) - get_kernel(name)(d, sigma)
+        chex.assert_trees_all_close(got, expected, rtol=1e-5, atol=1e-6)
+        assert np.all(np.asarray(got) >= 0.0)
+
+
+def test_kernel_gap_unknown_name():
+    with pytest.raises(ValueError) as err:
+        kernel_gap("cosine")
+    assert "'cosine'" in str(err.value)
+    for name in NAMES:
+        assert name in str(err.value)
+
+
 # --------------------------------------------------------------------------- kernel size
 
 
@@ -162,6 +301,126 @@ def test_silverman_under_jit_and_without_gradient():
     assert float(jitted(values)) == pytest.approx(float(silverman_sigma(values, 0.0)), rel=1e-6)
     grad = jax.grad(lambda v: silverman_sigma(v, floor=0.0))(values)
     np.testing.assert_array_equal(np.asarray(grad), 0.0)
+
+
+def _old_policy(seed, batch, stds=(0.5, 0.8, 1.0)):
+    """An old policy's [B, d] mean and std at B states of one distribution."""
+    rng = np.random.default_rng(seed)
+    d = len(stds)
+    mean = 0.05 * rng.normal(size=(batch, d))
+    std = np.asarray(stds) * np.exp(0.2 * rng.normal(size=(batch, d)))
+    return jnp.asarray(mean, jnp.float32), jnp.asarray(std, jnp.float32)
+
+
+def test_component_sigma_formula_floor_scale():
+    mean, std = _old_policy(0, 40)
+    s = np.asarray(std, np.float64).mean(0)
+    expected = np.concatenate([s, s / math.sqrt(2.0)])
+    got = component_sigma(std, floor=0.0)
+    assert got.shape == (6,)
+    np.testing.assert_allclose(np.asarray(got), expected, rtol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(component_sigma(std, floor=0.0, scale=3.0)), 3.0 * expected, rtol=1e-6
+    )
+    # The floor acts per component: only the ones below it are raised.
+    floored = np.asarray(component_sigma(std, floor=0.5))
+    np.testing.assert_allclose(floored, np.maximum(expected, 0.5), rtol=1e-6)
+    assert np.any(floored == 0.5) and np.any(floored > 0.5)
+    # Through the rule dispatcher, with PenaltyConfig's names.
+    assert SIGMA_RULES == ("fixed", "component", "silverman")
+    np.testing.assert_allclose(
+        np.asarray(kernel_sigma("component", mean, std, scale=2.0, floor=0.0)),
+        2.0 * expected,
+        rtol=1e-6,
+    )
+    assert float(kernel_sigma("fixed", mean, std, scale=0.7)) == pytest.approx(0.7)
+    values = jnp.concatenate([mean, std], -1)
+    assert float(kernel_sigma("silverman", mean, std, scale=2.0, floor=0.05)) == pytest.approx(
+        float(silverman_sigma(values, floor=0.05, scale=2.0)), rel=1e-6
+    )
+    with pytest.raises(ValueError) as err:
+        kernel_sigma("mercer", mean, std)
+    assert "'mercer'" in str(err.value)
+    for rule in SIGMA_RULES:
+        assert rule in str(err.value)
+    with pytest.raises(ValueError, match="last"):
+        component_sigma(jnp.ones(()))
+
+
+def test_component_sigma_does_not_depend_on_batch_layout_or_size():
+    """Same policy, B = 64 vs B = 2048 states: one sigma; the pooled Silverman rule halves."""
+    small, large = _old_policy(1, 64), _old_policy(2, 2048)
+    sig_small = np.asarray(component_sigma(small[1], floor=0.0))
+    sig_large = np.asarray(component_sigma(large[1], floor=0.0))
+    # Sampling error of a mean over 64 states: about 2.5% (4 standard errors allowed).
+    np.testing.assert_allclose(sig_small, sig_large, rtol=0.1)
+    # ... and the right scale: the policy's std (about 0.5, 0.8, 1 times E[exp(0.2 z)]).
+    s = np.array([0.5, 0.8, 1.0]) * math.exp(0.02)
+    np.testing.assert_allclose(sig_large, np.concatenate([s, s / math.sqrt(2.0)]), rtol=0.02)
+    # The layout of the states does not matter at all: [2048, d] vs [32, 64, d], shuffled.
+    mean, std = large
+    perm = np.random.default_rng(3).permutation(2048)
+    regrouped = component_sigma(std[perm].reshape(32, 64, 3), floor=0.0)
+    chex.assert_trees_all_close(regrouped, jnp.asarray(sig_large), rtol=1e-5)
+    # The old pooled rule measures the layout: 0.2 at B = 64, about 0.1 at B = 2048.
+    silver = [float(silverman_sigma(jnp.concatenate(p, -1), floor=0.0)) for p in (small, large)]
+    assert silver[0] > 1.6 * silver[1]
+
+
+def test_component_sigma_under_jit_and_without_gradient():
+    _, std = _old_policy(4, 16)
+    jitted = jax.jit(lambda s: component_sigma(s, floor=0.0))
+    chex.assert_trees_all_close(jitted(std), component_sigma(std, floor=0.0), rtol=1e-6)
+    grad = jax.grad(lambda s: jnp.sum(component_sigma(s, floor=0.0)))(std)
+    np.testing.assert_array_equal(np.asarray(grad), 0.0)
+
+
+def test_component_sigma_makes_gaussian_cim_squared_a_scaled_kl():
+    """With sigma = [s, s / sqrt 2], gaussian CIM^2 = KL(old || new) / (2d) to second order.
+
+    Steps of 1e-3 std: the float32 CIM^2 (about 1e-7) is only this accurate without
+    cancellation; the KL is the float64 closed form.
+    """
+    rng = np.random.default_rng(5)
+    d = 3
+    std_row = np.array([0.5, 0.8, 1.0])
+    mo = rng.normal(size=(8, d)).astype(np.float32)
+    so = np.broadcast_to(std_row, (8, d)).astype(np.float32)  # state-independent std
+    mn = (mo + 1e-3 * std_row * rng.normal(size=(8, d))).astype(np.float32)
+    sn = (so * np.exp(1e-3 * rng.normal(size=(8, d)))).astype(np.float32)
+    sigma = component_sigma(jnp.asarray(so), floor=0.0)
+    args = (jnp.asarray(v) for v in (mo, so, mn, sn))
+    cim2 = np.asarray(_pcim(*args, "gaussian", sigma, "params", squared=True))
+    mo, so, mn, sn = (v.astype(np.float64) for v in (mo, so, mn, sn))
+    kl = np.sum(np.log(sn / so) + (so**2 + (mo - mn) ** 2) / (2 * sn**2) - 0.5, axis=-1)
+    np.testing.assert_allclose(cim2, kl / (2 * d), rtol=1e-2)
+
+
+@pytest.mark.parametrize("estimator", ESTIMATORS)
+def test_policy_cim_accepts_component_sigma(estimator):
+    mo, so, mn, sn = _policies(6, batch=(5,), d=3)
+    key = jax.random.PRNGKey(1)
+    sigma = component_sigma(so, floor=0.1)  # [2d]
+    per_state = jnp.broadcast_to(sigma, (5, 6))  # [B, 2d]
+    kw = dict(kernel="gaussian", estimator=estimator, key=key, num_samples=4)
+    got = _pcim(mo, so, mn, sn, sigma=sigma, **kw)
+    assert got.shape == (5,)
+    chex.assert_trees_all_close(_pcim(mo, so, mn, sn, sigma=per_state, **kw), got, rtol=1e-6)
+    if estimator == "params":
+        x, y = jnp.concatenate([mo, so], -1), jnp.concatenate([mn, sn], -1)
+        expected = _cim(x, y, "gaussian", sigma)
+    else:  # the mean half (action scale) per action dimension, repeated over the K samples
+        eps = jax.random.normal(key, (4,) + mo.shape)
+        x = jnp.moveaxis(mo + so * eps, 0, -2).reshape(5, -1)
+        y = jnp.moveaxis(mn + sn * eps, 0, -2).reshape(5, -1)
+        expected = _cim(x, y, "gaussian", jnp.tile(sigma[:3], 4))
+        by_dim = _pcim(mo, so, mn, sn, sigma=sigma[:3], **kw)
+        chex.assert_trees_all_close(by_dim, got, rtol=1e-6)
+        with pytest.raises(ValueError, match="sigma's last axis is 5"):
+            policy_cim(mo, so, mn, sn, sigma=jnp.ones(5), **kw)
+    chex.assert_trees_all_close(got, expected, rtol=1e-5)
+    # Differences of different sizes per component change the value: sigma is used per entry.
+    assert not np.allclose(np.asarray(got), np.asarray(_pcim(mo, so, mn, sn, sigma=1.0, **kw)))
 
 
 # --------------------------------------------------------------------------- CIM
@@ -279,8 +538,8 @@ def _triangle_sides(x, y, z, kernel, sigma):
 def _search_violations(name, sigma, seed, tol=1e-5):
     """Counts triples with CIM(x,z) > CIM(x,y) + CIM(y,z) + tol.
 
-    Evaluated in float64 (a local x64 context): in float32, ``kappa(0) - kappa(d)`` rounds to
-    0 for differences below ~3e-4 (Gaussian), which fakes violations of order 1e-4.
+    Evaluated in float64 (a local x64 context), so that rounding stays far below the
+    tolerance on every side of the inequality.
     """
     total, count, max_ratio = 0, 0, 0.0
     worst_margin, worst = -np.inf, None
@@ -476,3 +735,50 @@ def test_policy_cim_gradient_finite_at_equal_policies(estimator):
         # Finite, and 0: the CIM is minimal at equal policies (safe sqrt, |.|' (0) = 0).
         np.testing.assert_array_equal(np.asarray(gm), 0.0, err_msg=f"{kernel} {squared}")
         np.testing.assert_array_equal(np.asarray(gs), 0.0, err_msg=f"{kernel} {squared}")
+
+
+# --------------------------------------------------------------------------- shape checks
+
+
+def test_cim_rejects_mismatched_shapes_at_trace_time():
+    x = jnp.zeros((4, 3))
+    for fn in (cim, cim_squared, correntropy):
+        with pytest.raises(AssertionError, match="same shape"):
+            fn(x, jnp.zeros((4, 2)))
+        with pytest.raises(AssertionError, match="same shape"):  # no silent broadcasting
+            fn(x, jnp.zeros((3,)))
+        with pytest.raises(AssertionError, match="N >= 1"):
+            fn(jnp.zeros(()), jnp.zeros(()))
+        with pytest.raises(AssertionError, match="sigma must broadcast"):
+            fn(x, x, "gaussian", jnp.ones((2,)))
+    # Under jit the checks run while tracing, on shapes only.
+    with pytest.raises(AssertionError, match="same shape"):
+        jax.jit(cim)(x, jnp.zeros((4, 2)))
+
+
+def test_policy_cim_rejects_mismatched_shapes():
+    mo, so, mn, sn = _policies(7, batch=(5,), d=3)
+    with pytest.raises(AssertionError, match="share one shape"):
+        policy_cim(mo, so, mn[:, :2], sn[:, :2])
+    with pytest.raises(AssertionError, match="share one shape"):
+        policy_cim(mo, so[0], mn, sn)  # a [d] std would broadcast silently
+    with pytest.raises(AssertionError, match="sigma must broadcast"):
+        policy_cim(mo, so, mn, sn, sigma=jnp.ones(3))  # [d] is not the [mean, std] layout
+
+
+def test_objectives_reject_mismatched_shapes():
+    from cimppo_jax import cim_objective, clip_objective, kl_objective
+
+    r, a = jnp.ones(8), jnp.ones(8)
+    with pytest.raises(AssertionError, match="same shape"):
+        clip_objective(r, a[:, None], 0.2)  # [B] against [B, 1]: would broadcast to [B, B]
+    with pytest.raises(AssertionError, match="same shape"):
+        kl_objective(r, a, jnp.ones(4), 0.5)
+    with pytest.raises(AssertionError, match="same shape"):
+        cim_objective(r, a, jnp.ones((8, 1)), 1.0)
+    with pytest.raises(AssertionError, match="alpha must be a scalar"):
+        cim_objective(r, a, jnp.ones(8), jnp.ones(8))
+    with pytest.raises(AssertionError, match="floats"):
+        clip_objective(r, jnp.ones(8, jnp.int32), 0.2)
+    # The right shapes pass, under jit too.
+    assert float(jax.jit(cim_objective)(r, a, jnp.zeros(8), 1.0)) == pytest.approx(1.0)

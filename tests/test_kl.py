@@ -30,7 +30,7 @@ def _gaussians(seed, shape=(4, 3)):
 
 
 def _kl_1d(m1, s1, m2, s2):
-    """NOTES.md section 5, 1-D: log(s2/s1) + (s1^2 + (m1-m2)^2) / (2 s2^2) - 1/2."""
+    """docs/PAPER.md, section 8, 1-D: log(s2/s1) + (s1^2 + (m1-m2)^2) / (2 s2^2) - 1/2."""
     return np.log(s2 / s1) + (s1**2 + (m1 - m2) ** 2) / (2 * s2**2) - 0.5
 
 
@@ -72,7 +72,7 @@ def test_gaussian_kl_basic_properties():
 
 
 def test_appendix_multivariate_kl_as_printed_is_wrong():
-    """Appendix A's last line has log(|S1|/|S2|) and tr(S1^-1 S2): not the KL (NOTES.md 5)."""
+    """Appendix A's last line has log(|S1|/|S2|) and tr(S1^-1 S2): not the KL (docs/PAPER.md, 8)."""
     m1, s1, m2, s2 = (np.asarray(v, np.float64)[0] for v in _gaussians(2))
     v1, v2 = s1**2, s2**2
     n = m1.size
@@ -100,7 +100,7 @@ def test_kl_asymmetry_is_difference_of_two_kls():
 
 
 def test_kl_asymmetry_closed_form_1d():
-    """NOTES.md 5 (Appendix A's final form) against the 1-D formula, in float64 NumPy."""
+    """Appendix A's final form (docs/PAPER.md, section 8) against the 1-D formula, float64."""
     rng = np.random.default_rng(0)
     m1, m2 = rng.normal(size=50), rng.normal(size=50)
     s1, s2 = np.exp(rng.normal(size=50) * 0.5), np.exp(rng.normal(size=50) * 0.5)
@@ -122,7 +122,7 @@ def test_theorem1_term_is_minus_equal_mean_asymmetry():
     """Theorem 1's printed sum_i log(h_i^2 exp((1 - h_i^4) / (2 h_i^2))), h = s1 / s2.
 
     With equal means, KL(pi1||pi2) - KL(pi2||pi1) = sum_i [(h_i^4 - 1)/(2 h_i^2) - 2 log h_i],
-    the negative of the printed term (NOTES.md section 5).
+    the negative of the printed term (docs/PAPER.md, section 8).
     """
     m, s1, _, s2 = _gaussians(4)
     term = np.asarray(theorem1_term(s1, s2))
@@ -151,3 +151,17 @@ def test_theorem1_term_sign():
     # Summed over dimensions: n equal ratios give n times the 1-D term.
     h3 = jnp.full((1, 3), 0.5)
     assert float(theorem1_term(h3, jnp.ones_like(h3))[0]) == pytest.approx(3 * term[1], rel=1e-5)
+
+
+def test_kl_functions_reject_mismatched_shapes():
+    m1, s1, m2, s2 = _gaussians(5)
+    with pytest.raises(AssertionError, match="one shape"):
+        _gaussian_kl(m1, s1, m2[:, :2], s2[:, :2])
+    with pytest.raises(AssertionError, match="one shape"):
+        _gaussian_kl(m1, s1[0], m2, s2)  # a [d] std would broadcast silently
+    with pytest.raises(AssertionError, match="one shape"):
+        _kl_asymmetry(m1, s1, m2, s2[:2])
+    with pytest.raises(AssertionError, match="one shape"):
+        theorem1_term(s1, s2[:, :1])  # checked while tracing, inside jit
+    with pytest.raises(AssertionError, match="d >= 1"):
+        _gaussian_kl(*(jnp.ones(()) for _ in range(4)))
