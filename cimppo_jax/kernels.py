@@ -234,9 +234,10 @@ def silverman_sigma(values, floor=0.1, scale=1.0):
     one scalar from every number of ``values`` pooled together. On the old policy's
     ``[mean, std]`` over a minibatch of ``B`` states it pools two unrelated populations
     (means near 0, stds near 0.5-1) into one bimodal sample of ``N = 2 B d`` numbers, so the
-    result measures the data layout more than the policy: about 0.2 at ``B = 64`` and 0.1
-    at ``B = 2048`` for the same policy. Kept as the ``"silverman"`` rule for comparison;
-    :func:`component_sigma` is the layout-free rule. Carries no gradient.
+    result measures the data layout more than the policy: for the same policy it halves
+    from ``B = 64`` to ``B = 2048`` (``32^(1/5) = 2``), e.g. from 0.2 to 0.1. Kept as the
+    ``"silverman"`` rule for comparison (docs/PAPER.md, section 5); :func:`component_sigma`
+    is the layout-free rule. Carries no gradient.
     """
     values = jax.lax.stop_gradient(jnp.asarray(values))
     n = values.size

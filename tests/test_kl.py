@@ -72,7 +72,10 @@ def test_gaussian_kl_basic_properties():
 
 
 def test_appendix_multivariate_kl_as_printed_is_wrong():
-    """Appendix A's last line has log(|S1|/|S2|) and tr(S1^-1 S2): not the KL (docs/PAPER.md, 8)."""
+    """Appendix A's last line has log(|S1|/|S2|) and tr(S1^-1 S2): not the KL.
+
+    docs/PAPER.md, section 8.
+    """
     m1, s1, m2, s2 = (np.asarray(v, np.float64)[0] for v in _gaussians(2))
     v1, v2 = s1**2, s2**2
     n = m1.size
