@@ -9,11 +9,15 @@ from cimppo_jax.cim import ESTIMATORS, cim, cim_squared, correntropy, policy_cim
 from cimppo_jax.config import PENALTIES, PenaltyConfig
 from cimppo_jax.gae import gae
 from cimppo_jax.kernels import (
+    KERNEL_GAPS,
     KERNELS,
     POSITIVE_DEFINITE_KERNELS,
     SIGMA_RULES,
+    component_sigma,
     get_kernel,
     kernel_at_zero,
+    kernel_gap,
+    kernel_sigma,
     silverman_sigma,
 )
 from cimppo_jax.kl import gaussian_kl, kl_asymmetry, theorem1_term
@@ -33,6 +37,7 @@ __version__ = "0.1.0"
 __all__ = [
     "ESTIMATORS",
     "KERNELS",
+    "KERNEL_GAPS",
     "PENALTIES",
     "POSITIVE_DEFINITE_KERNELS",
     "SIGMA_RULES",
@@ -47,6 +52,7 @@ __all__ = [
     "cim_objective",
     "cim_squared",
     "clip_objective",
+    "component_sigma",
     "correntropy",
     "gae",
     "gaussian_entropy",
@@ -55,6 +61,8 @@ __all__ = [
     "get_penalty",
     "init_running_stats",
     "kernel_at_zero",
+    "kernel_gap",
+    "kernel_sigma",
     "kernel_size",
     "kl_asymmetry",
     "kl_objective",

@@ -80,10 +80,11 @@ class PenaltyConfig:
 
     Attributes:
       penalty: a name from :data:`cimppo_jax.PENALTIES`: ``"clip"`` (eq. 25-26), ``"kl"``
-        (eq. 24, Algorithm 1), ``"cim"`` (Section IV.C, Algorithm 2) or a registered one.
+        (eq. 24, Algorithm 1), ``"cim"`` (Section IV.B, Algorithm 2) or a registered one.
       kernel: a name from :data:`cimppo_jax.KERNELS` (CIM only).
-      sigma_rule: ``"fixed"`` (use ``sigma``) or ``"silverman"`` (estimate from the old
-        policy's values, floored at ``sigma_floor``; docs/PAPER.md).
+      sigma_rule: ``"fixed"`` (use ``sigma``), ``"component"`` (a per-component scale
+        from the old policy's std, times ``sigma``, floored at ``sigma_floor``) or
+        ``"silverman"`` (Silverman's pooled rule; docs/PAPER.md, section 5).
       estimator: ``"params"`` or ``"samples"`` (see :func:`cimppo_jax.policy_cim`).
       num_samples: K for the samples estimator.
       squared: penalise CIM^2 instead of CIM.

@@ -9,17 +9,21 @@ import jax.numpy as jnp
 
 from cimppo_jax.cim import policy_cim
 from cimppo_jax.config import PenaltyConfig
-from cimppo_jax.kernels import silverman_sigma
+from cimppo_jax.kernels import kernel_sigma
 from cimppo_jax.kl import gaussian_kl, kl_asymmetry, theorem1_term
 from cimppo_jax.penalties import PolicyTerms, get_penalty
 
 
 def kernel_size(config: PenaltyConfig, mean_old, std_old):
-    """The kernel size used by CIM: fixed, or Silverman's rule on the old policy's values."""
-    if config.sigma_rule == "fixed":
-        return jnp.asarray(config.sigma)
-    values = jnp.concatenate([mean_old, std_old], axis=-1)
-    return silverman_sigma(values, floor=config.sigma_floor, scale=config.sigma)
+    """The kernel size used by CIM (docs/PAPER.md, section 5): ``config.sigma_rule`` applied.
+
+    ``"fixed"``: ``config.sigma``; ``"component"``: a per-component scale from the old
+    policy's std (independent of the batch layout), times ``config.sigma``; ``"silverman"``:
+    Silverman's pooled rule. See :func:`cimppo_jax.kernels.kernel_sigma`.
+    """
+    return kernel_sigma(
+        config.sigma_rule, mean_old, std_old, scale=config.sigma, floor=config.sigma_floor
+    )
 
 
 def policy_loss(

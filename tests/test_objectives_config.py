@@ -1,4 +1,4 @@
-"""Surrogates (eq. 24-26, Section IV.C), Algorithm 1's beta rule, PenaltyConfig, policy_loss."""
+"""Surrogates (eq. 24-26, Section IV.B), Algorithm 1's beta rule, PenaltyConfig, policy_loss."""
 
 import functools
 import math

@@ -7,7 +7,7 @@ penalties' own constants are Table III's in both presets: ``alpha = 1`` and ``si
 ``epsilon = 0.2`` (Clip). The kernel defaults to the paper's for the task (triangular for
 Pendulum and LunarLander, biweight for the two Bipedal tasks).
 
-``paper`` follows docs/PAPER.md's reading of the protocol: one env; every 32 steps,
+``paper`` follows docs/PAPER.md's reading of the protocol (section 9): one env; every 32 steps,
 10 full-batch Adam steps on the actor (lr 1e-4) and 10 on the critic (lr 2e-4); gamma 0.9;
 advantages are discounted returns bootstrapped from the critic at the end of the window,
 minus V (GAE with lambda = 1), not normalised; no observation or reward normalisation, no

@@ -1,4 +1,4 @@
-"""CIM-PPO's surrogate (Section IV.C, Algorithm 2) as a registered penalty."""
+"""CIM-PPO's surrogate (Section IV.B, Algorithm 2) as a registered penalty."""
 
 from __future__ import annotations
 
@@ -19,6 +19,6 @@ CIM = register_penalty(
             "alpha", "kernel", "sigma", "sigma_rule", "sigma_floor", "estimator",
             "num_samples", "squared",
         ),  # fmt: skip
-        summary="CIM-PPO: E[r A - alpha CIM(old, new)] (Section IV.C, Algorithm 2)",
+        summary="CIM-PPO: E[r A - alpha CIM(old, new)] (Section IV.B, Algorithm 2)",
     )
 )
