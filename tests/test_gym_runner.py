@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from cimppo_jax.config import PenaltyConfig
-from cimppo_jax.gym.runner import run_gym
+from cimppo_jax.gym.runner import GymBackend, run_gym
 from cimppo_jax.gym.trainer import GymTrainConfig, GymTrainer
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
-from cimppo_jax.runs.loop import RunOptions
+from cimppo_jax.runs.loop import RunOptions, run_loop
 
 # The same static settings as test_gym_trainer's fixture, so the compiled programs are shared.
 CONFIG = GymTrainConfig(
@@ -106,3 +106,18 @@ def test_sigterm_checkpoints_like_ctrl_c(tmp_path, monkeypatch):
     result = run_gym(CONFIG, SEEDS, out_dir=tmp_path, options=OPTIONS, resume=True)
     assert result.complete
     assert updates_per_seed(rows_of(tmp_path)) == {0: [1, 2, 3, 4, 5], 1: [1, 2, 3, 4, 5]}
+
+
+def test_gym_backend_records_the_video_after_the_last_update(tmp_path):
+    pytest.importorskip("pygame")
+    video = tmp_path / "episode.gif"
+    part = run_gym(CONFIG, SEEDS, out_dir=tmp_path, video_path=video,
+                   options=RunOptions(chunk_updates=1, stop_after=2, progress=False))  # fmt: skip
+    assert not part.complete and not video.exists()
+    backend = GymBackend(CONFIG, SEEDS, ids={"task": "swing"}, video_path=video)
+    assert backend.ids == {"task": "swing"} and backend.seeds == SEEDS
+    assert backend.guarded_metrics == ("policy_loss", "value_loss", "entropy", "approx_kl")
+    result = run_loop(backend, out_dir=tmp_path / "other", options=OPTIONS)
+    assert result.complete and video.stat().st_size > 0
+    assert os.path.basename(result.checkpoint_dir) == "swing"
+    assert backend.trainer.envs is None  # closed by the loop

@@ -1,10 +1,11 @@
 """Runs the Gymnasium host adapter with the Brax runner's logging, checkpoints and resume.
 
-The host loop (progress, ``metrics.csv``/``metrics.jsonl`` rows, periodic evaluation,
-atomic checkpoints after every chunk, exact resume, Ctrl-C, the stop on a non-finite loss
-or parameter) is :func:`cimppo_jax.runs.loop.run_loop`, the one :func:`run_brax` uses;
-this module supplies its ``advance`` (``k`` host rollouts and shared updates) and
-``evaluate`` (deterministic mean-action episodes).
+:class:`GymBackend` hands :class:`~cimppo_jax.gym.trainer.GymTrainer` to the host loop
+(progress, rows, periodic evaluation, atomic checkpoints after every chunk, exact resume,
+Ctrl-C, the stop on a non-finite loss or parameter) of
+:func:`cimppo_jax.runs.loop.run_loop`, the one :func:`~cimppo_jax.ppo.runner.run_brax` uses:
+its ``advance`` is ``k`` host rollouts and shared updates, its ``evaluate`` deterministic
+mean-action episodes.
 
 Checkpoints hold the device state (:class:`~cimppo_jax.gym.trainer.GymTrainState`:
 parameters, optimiser, KL beta, RNG keys, observation and reward statistics, episode
@@ -20,6 +21,16 @@ import numpy as np
 
 from cimppo_jax.gym.trainer import GymTrainConfig, GymTrainer
 from cimppo_jax.runs.loop import RunOptions, RunResult, run_loop
+
+# As in cimppo_jax.ppo.runner (not imported from there: that would load Brax).
+GUARDED_METRICS = ("policy_loss", "value_loss", "entropy", "approx_kl")
+PROGRESS_METRIC = "episode_return"
+
+
+def default_ids(config) -> dict:
+    """A run's identifying columns: its env, penalty and kernel (the checkpoint's name)."""
+    pen = config.hparams.penalty
+    return {"env": config.env, "penalty": pen.penalty, "kernel": pen.kernel}
 
 
 def make_advance(trainer: GymTrainer):
@@ -45,6 +56,50 @@ def make_evaluate(trainer: GymTrainer, num_episodes: int | None = None):
     return evaluate
 
 
+class GymBackend:
+    """:class:`~cimppo_jax.runs.backend.Backend` of the Gymnasium host adapter.
+
+    ``ids`` defaults to the config's env, penalty and kernel. ``video_path`` (optional):
+    the final evaluation (after the last update) also saves a GIF (or, with imageio, an
+    ``.mp4``) of one deterministic episode of the first seed.
+    """
+
+    guarded_metrics = GUARDED_METRICS
+    progress_metric = PROGRESS_METRIC
+
+    def __init__(self, config: GymTrainConfig, seeds=(0,), ids=None, video_path=None):
+        self.config = config
+        self.trainer = GymTrainer(config, seeds)  # checks the config and the seeds
+        self.seeds = list(self.trainer.seeds)
+        self.ids = dict(ids) if ids else default_ids(config)
+        self.num_updates = config.num_updates
+        self.steps_per_update = config.steps_per_update
+        self.meta = {"env": config.env, "backend": "gymnasium", "num_envs": config.num_envs,
+                     "unroll_length": config.unroll_length,
+                     "total_steps": config.total_steps}  # fmt: skip
+        self.video_path = video_path
+        self.advance = make_advance(self.trainer)
+        self._evaluate = make_evaluate(self.trainer)
+
+    def init_state(self):
+        return self.trainer.init_state()
+
+    def evaluate(self, state, update):
+        result = self._evaluate(state, update)
+        if self.video_path is not None and update >= self.num_updates:
+            self.trainer.record_episode(state.learner.params, self.video_path)
+        return result
+
+    def params_of(self, state):
+        return state.learner.params
+
+    def close(self):
+        try:
+            self.trainer.close()
+        except Exception:  # async workers may already be gone after a Ctrl-C
+            pass
+
+
 def run_gym(
     config: GymTrainConfig,
     seeds=(0,),
@@ -54,41 +109,14 @@ def run_gym(
     resume: bool = False,
     options: RunOptions | None = None,
     video_path=None,
+    loggers=None,
 ) -> RunResult:
     """Trains ``len(seeds)`` seeds of ``config`` in this process, logging to ``out_dir``.
 
     Same interface and files as :func:`cimppo_jax.ppo.runner.run_brax`: rows go to
-    ``out_dir/metrics.csv``, checkpoints to ``out_dir/checkpoints/<env>_<penalty>_<kernel>``.
-    ``video_path`` (optional): after a complete run, a GIF (or, with imageio, an ``.mp4``)
-    of one deterministic episode of the first seed.
+    ``loggers`` (default ``out_dir/metrics.csv`` and ``metrics.jsonl``), checkpoints to
+    ``out_dir/checkpoints/<env>_<penalty>_<kernel>``. ``video_path``: see
+    :class:`GymBackend`.
     """
-    options = options or RunOptions()
-    seeds = [int(s) for s in seeds]
-    pen = config.hparams.penalty
-    ids = ids or {"env": config.env, "penalty": pen.penalty, "kernel": pen.kernel}
-    trainer = GymTrainer(config, seeds)
-    meta = {"env": config.env, "backend": "gymnasium", "num_envs": config.num_envs,
-            "unroll_length": config.unroll_length, "total_steps": config.total_steps}  # fmt: skip
-    try:
-        result = run_loop(
-            init_state=trainer.init_state(),
-            advance=make_advance(trainer),
-            evaluate=make_evaluate(trainer),
-            params_of=lambda s: s.learner.params,
-            num_updates=config.num_updates,
-            steps_per_update=config.steps_per_update,
-            seeds=seeds,
-            ids=ids,
-            out_dir=out_dir,
-            resume=resume,
-            options=options,
-            meta=meta,
-        )
-        if video_path is not None and result.complete:
-            trainer.record_episode(result.state.learner.params, video_path)
-        return result
-    finally:
-        try:
-            trainer.close()
-        except Exception:  # async workers may already be gone after a Ctrl-C
-            pass
+    backend = GymBackend(config, seeds, ids=ids, video_path=video_path)
+    return run_loop(backend, out_dir=out_dir, resume=resume, options=options, loggers=loggers)

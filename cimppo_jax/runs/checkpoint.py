@@ -1,7 +1,9 @@
 """Atomic checkpoints of a complete training state (orbax).
 
 Orbax writes each step into a temporary directory and renames it when complete, so a run
-killed mid-save leaves the previous checkpoint intact.
+killed mid-save leaves the previous checkpoint intact (and the temporary directory, which
+the next :class:`Checkpointer` on that directory removes). The metadata is strict JSON:
+NaN and infinity are stored as ``null``.
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ import os
 import jax
 import orbax.checkpoint as ocp
 
+from cimppo_jax.runs.metrics import to_json
+
 
 class Checkpointer:
     """Saves and restores ``(state pytree, JSON metadata)`` pairs under ``directory``."""
@@ -18,7 +22,10 @@ class Checkpointer:
     def __init__(self, directory, max_to_keep: int = 2):
         self.directory = os.path.abspath(os.fspath(directory))
         options = ocp.CheckpointManagerOptions(
-            max_to_keep=max_to_keep, enable_async_checkpointing=False, create=True
+            max_to_keep=max_to_keep,
+            enable_async_checkpointing=False,
+            create=True,
+            cleanup_tmp_directories=True,
         )
         self._manager = ocp.CheckpointManager(self.directory, options=options)
 
@@ -26,11 +33,14 @@ class Checkpointer:
         return self._manager.latest_step()
 
     def save(self, step: int, state, meta: dict) -> None:
-        """Writes ``state`` and ``meta`` for ``step`` and waits until it is on disk."""
+        """Writes ``state`` and ``meta`` for ``step`` and waits until it is on disk.
+
+        Saving a step that is already on disk is an error (orbax's).
+        """
         self._manager.save(
             step,
             args=ocp.args.Composite(
-                state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta)
+                state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(to_json(meta))
             ),
             force=True,
         )

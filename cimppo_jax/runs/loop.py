@@ -1,26 +1,28 @@
 """The chunked host loop shared by the Brax runner and the Gymnasium adapter's runner.
 
-A backend supplies ``advance(state, num_updates) -> (state, metrics[S, K])`` and an
-``evaluate(state, update) -> dict of [S]`` and this loop does the rest: progress bar,
-CSV/JSONL rows, periodic evaluation, checkpoints after every chunk (atomic), exact resume,
-Ctrl-C or SIGTERM (checkpoint, then stop) and the stop on a non-finite loss or parameter.
+A :class:`~cimppo_jax.runs.backend.Backend` supplies the training (``advance``) and the
+evaluation; :func:`run_loop` does the rest: progress bar, rows to the loggers, periodic
+evaluation, checkpoints after every chunk (atomic), exact resume, Ctrl-C or SIGTERM
+(checkpoint, then stop) and the stop on a non-finite guarded metric or parameter.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import signal
 import threading
 import time
-from collections.abc import Callable, Sequence
 
 import numpy as np
 from tqdm.auto import tqdm
 
+from cimppo_jax.runs.backend import Backend
 from cimppo_jax.runs.checkpoint import Checkpointer
 from cimppo_jax.runs.guard import check_finite
-from cimppo_jax.runs.metrics import MetricsLog, rows_from_chunk
+from cimppo_jax.runs.loggers import TensorBoardLogger, default_loggers
+from cimppo_jax.runs.metrics import ROW_KEYS, rows_from_chunk, run_name, to_json
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,7 +37,9 @@ class RunOptions:
       checkpoint_every: checkpoint every this many chunks (and always at the end).
       stop_after: stop (with a checkpoint) after this many updates in total; None runs on.
       progress: show a progress bar.
-      tensorboard: also log to TensorBoard (needs tensorboardX).
+      tensorboard: also log to TensorBoard (needs tensorboardX): adds a
+        :class:`~cimppo_jax.runs.loggers.TensorBoardLogger` on ``out_dir/tensorboard``
+        unless the loggers already hold one.
     """
 
     chunk_updates: int = 10
@@ -74,72 +78,145 @@ class RunResult:
         return self.updates_done >= self.num_updates
 
 
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt(f"signal {signum}")
+class _Signals:
+    """Ctrl-C and SIGTERM as ``KeyboardInterrupt``, held back while a checkpoint is written.
+
+    A signal that arrives inside :meth:`held` is raised when the block ends, so a save is
+    never cut short (which would leave an orbax temporary directory and no checkpoint).
+    After :meth:`quiet`, signals are only recorded: the loop is already stopping.
+    """
+
+    def __init__(self):
+        self._pending = self._depth = 0
+        self._quiet = False
+        self._previous = {}
+
+    def _handler(self, signum, frame):
+        if self._depth or self._quiet:
+            self._pending = signum
+            return
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    def install(self):
+        if threading.current_thread() is not threading.main_thread():
+            return  # signal handlers can only be set from the main thread
+        # SIGINT only where Python's default handler is in place (not where it is ignored,
+        # e.g. a background job, or owned by someone else).
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._previous[signal.SIGINT] = signal.signal(signal.SIGINT, self._handler)
+        self._previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, self._handler)
+
+    def uninstall(self):
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous if previous is not None else signal.SIG_DFL)
+        self._previous.clear()
+
+    @contextlib.contextmanager
+    def held(self):
+        self._depth += 1
+        try:
+            yield
+        finally:
+            self._depth -= 1
+        if not self._depth and self._pending and not self._quiet:
+            signum, self._pending = self._pending, 0
+            raise KeyboardInterrupt(f"signal {signum}")
+
+    def quiet(self):
+        self._quiet = True
 
 
-def _install_sigterm() -> Callable[[], None]:
-    """Turns SIGTERM into ``KeyboardInterrupt``; returns the function that undoes it."""
-    if threading.current_thread() is not threading.main_thread():
-        return lambda: None  # signal handlers can only be set from the main thread
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
-    return lambda: signal.signal(signal.SIGTERM, previous or signal.SIG_DFL)
+def _check_backend(backend) -> None:
+    if not isinstance(backend, Backend):
+        missing = [n for n in ("init_state", "advance", "evaluate", "params_of", "close",
+                               "num_updates", "steps_per_update", "seeds", "ids", "meta",
+                               "guarded_metrics", "progress_metric")
+                   if not hasattr(backend, n)]  # fmt: skip
+        raise ValueError(
+            f"backend {type(backend).__name__} lacks {missing} of the Backend protocol"
+        )
+    clash = [k for k in backend.ids if k in ROW_KEYS]
+    if clash:
+        raise ValueError(f"backend ids {list(backend.ids)} use reserved column names {clash}")
+    if not backend.seeds:
+        raise ValueError("backend has no seeds; need at least one")
 
 
 def run_loop(
+    backend: Backend,
     *,
-    init_state,
-    advance: Callable,
-    evaluate: Callable,
-    params_of: Callable,
-    num_updates: int,
-    steps_per_update: int,
-    seeds: Sequence[int],
-    ids: dict,
     out_dir,
-    resume: bool,
-    options: RunOptions,
-    meta: dict | None = None,
-    extra_of: Callable | None = None,
+    resume: bool = False,
+    options: RunOptions | None = None,
+    loggers=None,
 ) -> RunResult:
-    """Drives ``advance`` in chunks; see the module docstring.
+    """Trains ``backend`` in chunks; see the module docstring.
 
     Args:
-      init_state: the fresh, seed-stacked state (also the template for a restore).
-      advance: ``advance(state, k) -> (state, metrics)`` with metrics shaped ``[S, k]``.
-      evaluate: ``evaluate(state, update) -> {name: [S]}`` (deterministic policy).
-      params_of: ``state -> params`` (checked for non-finite values).
-      num_updates: updates of the whole run.
-      steps_per_update: env steps per update per seed (for steps/s).
-      seeds: the seed of each row of the stacked state.
-      ids: identifying columns (env, penalty, kernel) of every row.
-      out_dir: run directory; ``metrics.csv`` and ``checkpoints/<ids>`` go there.
+      backend: the :class:`~cimppo_jax.runs.backend.Backend`; closed when the loop ends.
+      out_dir: run directory; checkpoints go to ``out_dir/checkpoints/<run>``, ``<run>``
+        being the backend's ``ids`` values joined by ``_``.
       resume: continue from the latest checkpoint; without it an existing checkpoint of
         the same run is an error (nothing is overwritten silently).
       options: :class:`RunOptions`.
-      meta: extra JSON stored with every checkpoint (checked equal on resume).
-      extra_of: ``metrics -> {name: [S, k]}`` for backend-specific columns.
+      loggers: where rows go (see :mod:`cimppo_jax.runs.loggers`); default
+        :func:`~cimppo_jax.runs.loggers.default_loggers` of ``out_dir``. They are closed
+        when the loop ends.
     """
-    name = "_".join(str(ids[k]) for k in ("env", "penalty", "kernel") if k in ids)
-    ckpt = Checkpointer(os.path.join(os.fspath(out_dir), "checkpoints", name))
-    log = MetricsLog(out_dir, tensorboard=options.tensorboard)
-    meta = dict(meta or {}, chunk_updates=options.chunk_updates, seeds=list(map(int, seeds)))
-    state, done, wall_offset = init_state, 0, 0.0
+    options = options or RunOptions()
+    signals = _Signals()
+    loggers = [] if loggers is None else list(loggers)
+    try:
+        _check_backend(backend)
+        out_dir = os.fspath(out_dir)
+        if not loggers:
+            loggers = default_loggers(out_dir, tensorboard=options.tensorboard)
+        elif options.tensorboard and not any(isinstance(g, TensorBoardLogger) for g in loggers):
+            loggers.append(TensorBoardLogger(os.path.join(out_dir, "tensorboard")))
+        return _run(backend, out_dir, resume, options, loggers, signals)
+    finally:
+        signals.uninstall()
+        try:
+            for g in loggers:
+                g.close()
+        finally:
+            if callable(getattr(backend, "close", None)):
+                backend.close()
+
+
+def _run(backend, out_dir, resume, options, loggers, signals) -> RunResult:
+    ids, seeds = dict(backend.ids), [int(s) for s in backend.seeds]
+    num_updates, guarded = int(backend.num_updates), tuple(backend.guarded_metrics)
+    name = run_name(ids)
+    ckpt = Checkpointer(os.path.join(out_dir, "checkpoints", name))
+    try:
+        return _drive(backend, ckpt, ids, seeds, num_updates, guarded, name, resume, options,
+                      loggers, signals)  # fmt: skip
+    finally:
+        ckpt.close()
+
+
+def _drive(backend, ckpt, ids, seeds, num_updates, guarded, name, resume, options, loggers,
+           signals) -> RunResult:  # fmt: skip
+    meta = to_json(dict(backend.meta, chunk_updates=options.chunk_updates, seeds=seeds))
+    init_state = backend.init_state()
+    state, done, wall_offset, saved_step = init_state, 0, 0.0, None
     if ckpt.latest_step() is not None:
         if not resume:
             raise FileExistsError(
                 f"{ckpt.directory} already holds a checkpoint of this run; pass resume=True "
                 "(--resume) to continue it, or choose another output directory"
             )
-        _, state, saved = ckpt.restore(init_state)
+        saved_step, state, saved = ckpt.restore(init_state)
         for key in ("chunk_updates", "seeds", *(meta.keys() - {"chunk_updates", "seeds"})):
             if saved.get(key) != meta.get(key):
                 raise ValueError(
                     f"cannot resume {ckpt.directory}: {key} was {saved.get(key)!r}, "
                     f"now {meta.get(key)!r}"
                 )
-        done, wall_offset = int(saved["update"]), float(saved.get("wall_time", 0.0))
-        log.truncate(ids, done)
+        done, wall_offset = int(saved["update"]), float(saved.get("wall_time") or 0.0)
+        for g in loggers:
+            g.truncate(ids, done)
 
     stop = num_updates if options.stop_after is None else min(num_updates, options.stop_after)
     rows: list = []
@@ -150,35 +227,47 @@ def run_loop(
     chunk_index = 0
 
     def save(update):
-        ckpt.save(update, state, dict(meta, update=update, wall_time=time.perf_counter() - start))
+        nonlocal saved_step
+        if update == saved_step:
+            return  # never twice: orbax refuses an existing step
+        with signals.held():  # a signal now is raised once the checkpoint is complete
+            ckpt.save(update, state, dict(meta, update=update,
+                                          wall_time=time.perf_counter() - start))  # fmt: skip
+            saved_step = update
 
-    # SIGTERM (a scheduler's stop, `kill`) stops like Ctrl-C: checkpoint, then re-raise.
-    restore_sigterm = _install_sigterm()
+    signals.install()
     recent = float("nan")
     try:
         while done < stop:
             k = min(options.chunk_updates, num_updates - done)
             t0 = time.perf_counter()
-            new_state, metrics = advance(state, k)
+            new_state, metrics = backend.advance(state, k)
             metrics = {key: np.asarray(v) for key, v in metrics.items()}
             dt = time.perf_counter() - t0
-            check_finite(metrics, params_of(new_state), done, f"{ckpt.directory} @ {done}")
+            missing = [g for g in guarded if g not in metrics]
+            if missing:
+                raise ValueError(
+                    f"guarded metrics {missing} are not among the metrics the backend "
+                    f"returned: {sorted(metrics)}"
+                )
+            check_finite(metrics, backend.params_of(new_state), done,
+                         f"{ckpt.directory} @ {done}", guarded)  # fmt: skip
+            shape = (len(seeds), k)
             evaluated = None
             end = done + k
             every = options.eval_every
             if end == num_updates or (every and (end // every) > (done // every)):
-                evaluated = {key: np.asarray(v) for key, v in evaluate(new_state, end).items()}
+                evaluated = backend.evaluate(new_state, end)
+                evaluated = {key: np.asarray(v) for key, v in evaluated.items()}
                 for key, v in evaluated.items():
-                    col = np.full(metrics["policy_loss"].shape, np.nan)
+                    col = np.full(shape, np.nan)
                     col[:, -1] = v
                     metrics[key] = col
-            sps = np.full(metrics["policy_loss"].shape, k * steps_per_update * len(seeds) / dt)
-            extra = {"sps": sps,
-                     "wall_time": np.full(sps.shape, time.perf_counter() - start)}  # fmt: skip
-            if extra_of is not None:
-                extra.update(extra_of(metrics))
+            sps = np.full(shape, k * backend.steps_per_update * len(seeds) / dt)
+            extra = {"sps": sps, "wall_time": np.full(shape, time.perf_counter() - start)}
             new_rows = rows_from_chunk(metrics, seeds, done, ids, extra)
-            log.write(new_rows)
+            for g in loggers:
+                g.write(new_rows)
             rows.extend(new_rows)
             state, done = new_state, end
             if evaluated is not None:
@@ -186,19 +275,18 @@ def run_loop(
             chunk_index += 1
             if chunk_index % options.checkpoint_every == 0 or done >= stop:
                 save(done)
-            if np.isfinite(metrics["episode_return"]).any():  # else keep the last one shown
-                recent = float(np.nanmean(metrics["episode_return"]))
-            bar.set_postfix(sps=f"{sps[0, 0]:.0f}", ret=f"{recent:.1f}")
+            shown = metrics.get(backend.progress_metric)
+            if shown is not None and np.isfinite(shown).any():  # else keep the last one shown
+                recent = float(np.nanmean(shown))
+            bar.set_postfix({"sps": f"{sps[0, 0]:.0f}", backend.progress_metric: f"{recent:.1f}"})
             bar.update(k)
     except KeyboardInterrupt:
+        signals.quiet()  # stopping already: a second Ctrl-C must not cut the last save
         bar.close()
         save(done)
         print(f"\ninterrupted: checkpoint at update {done} in {ckpt.directory}; "
-              "rerun with --resume to continue")  # fmt: skip
+              "rerun with --resume to continue", flush=True)  # fmt: skip
         raise
     finally:
-        restore_sigterm()
         bar.close()
-        log.close()
-        ckpt.close()
     return RunResult(state, rows, done, num_updates, final_eval, ckpt.directory)

@@ -1,28 +1,22 @@
-"""Per-update metrics to CSV and JSONL (and optionally TensorBoard), resumable.
+"""Rows of per-update metrics, and strict JSON for them and for checkpoint metadata.
 
-The CSV has fixed columns (:data:`METRIC_COLUMNS`) so runs of different backends share one
-file format; every metric goes to the JSONL file.
+A row is a flat dict: the run's identifying columns first (in the backend's order), then
+``seed`` and ``update``, then the metrics in the order the backend returned them. Loggers
+rely on that order: the columns before ``seed`` name the run (see :func:`split_row`).
 """
 
 from __future__ import annotations
 
-import csv
-import json
 import math
-import os
 
 import numpy as np
 
-ID_COLUMNS = ("env", "penalty", "kernel", "seed")
-METRIC_COLUMNS = ID_COLUMNS + (
-    "update", "step", "episodes", "episode_return", "episode_length",
-    "eval_return", "eval_length", "policy_loss", "value_loss", "entropy",
-    "approx_kl", "clip_fraction", "kl", "kl_after_update", "cim", "sigma", "beta",
-    "kl_asymmetry", "theorem1_term", "explained_variance", "sps", "wall_time",
-)  # fmt: skip
+#: The columns every row has between the identifying columns and the metrics.
+ROW_KEYS = ("seed", "update")
 
 
 def _scalar(v):
+    """A Python scalar for a row cell: ``str`` kept, integers as ``int``, NaN as ``None``."""
     if isinstance(v, str):
         return v
     a = np.asarray(v)
@@ -33,100 +27,54 @@ def _scalar(v):
 
 
 def rows_from_chunk(metrics: dict, seeds, first_update: int, ids: dict, extra=None) -> list:
-    """Rows (one per seed per update) from a chunk of metrics shaped ``[S, K]``."""
+    """Rows (one per seed per update, update-major) from a chunk of metrics ``[S, K]``."""
     arrays = {k: np.asarray(v) for k, v in metrics.items()}
+    if extra:
+        arrays.update({k: np.asarray(v) for k, v in extra.items()})
     num_seeds, num_updates = next(iter(arrays.values())).shape[:2]
     rows = []
     for k in range(num_updates):
         for s in range(num_seeds):
             row = dict(ids, seed=int(seeds[s]), update=first_update + k + 1)
             row.update({name: _scalar(a[s, k]) for name, a in arrays.items()})
-            if extra:
-                row.update({name: _scalar(np.asarray(v)[s, k]) for name, v in extra.items()})
             rows.append(row)
     return rows
 
 
-class MetricsLog:
-    """Appends rows to ``metrics.csv`` and ``metrics.jsonl`` in ``out_dir``."""
+def split_row(row: dict):
+    """``(ids, seed, update, metrics)`` of a row built by :func:`rows_from_chunk`."""
+    keys = list(row)
+    if "seed" not in row or "update" not in row:
+        raise ValueError(f"a row needs 'seed' and 'update' columns, got {keys}")
+    cut = keys.index("seed")
+    ids = {k: row[k] for k in keys[:cut]}
+    metrics = {k: row[k] for k in keys[cut:] if k not in ROW_KEYS}
+    return ids, row["seed"], row["update"], metrics
 
-    def __init__(self, out_dir, tensorboard: bool = False):
-        self.out_dir = os.fspath(out_dir)
-        os.makedirs(self.out_dir, exist_ok=True)
-        self.csv_path = os.path.join(self.out_dir, "metrics.csv")
-        self.jsonl_path = os.path.join(self.out_dir, "metrics.jsonl")
-        if not os.path.exists(self.csv_path):
-            with open(self.csv_path, "w", newline="") as f:
-                csv.writer(f).writerow(METRIC_COLUMNS)
-        self._tb = None
-        if tensorboard:
-            try:
-                from tensorboardX import SummaryWriter
-            except ImportError as e:
-                raise ImportError(
-                    "TensorBoard logging needs tensorboardX: pip install 'cimppo-jax[tensorboard]'"
-                ) from e
-            self._tb = SummaryWriter(os.path.join(self.out_dir, "tensorboard"))
 
-    def write(self, rows) -> None:
-        """Appends ``rows`` and flushes them to disk."""
-        if not rows:
-            return
-        with open(self.csv_path, "a", newline="") as f:
-            w = csv.DictWriter(f, METRIC_COLUMNS, extrasaction="ignore")
-            for row in rows:
-                w.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in METRIC_COLUMNS})
-            f.flush()
-            os.fsync(f.fileno())
-        with open(self.jsonl_path, "a") as f:
-            for row in rows:
-                f.write(json.dumps(row) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        if self._tb is not None:
-            for row in rows:
-                tag = "/".join(str(row[k]) for k in ID_COLUMNS)
-                for k, v in row.items():
-                    if k not in ID_COLUMNS and isinstance(v, float):
-                        self._tb.add_scalar(f"{tag}/{k}", v, row["step"])
-            self._tb.flush()
+def run_name(ids: dict) -> str:
+    """The run's name: its identifying values joined by ``_`` (path separators replaced)."""
+    name = "_".join(str(v) for v in ids.values())
+    return name.replace("/", "-").replace("\\", "-") or "run"
 
-    def truncate(self, ids: dict, after_update: int) -> int:
-        """Drops rows of run ``ids`` with ``update > after_update`` (for an exact resume).
 
-        Rows written after the last checkpoint would otherwise appear twice. Returns the
-        number of rows dropped. Files are rewritten atomically.
-        """
-        dropped = 0
+def to_json(obj):
+    """``obj`` with NumPy values as Python ones and NaN or infinity as ``None``.
 
-        def keep(row):
-            if any(str(row.get(k)) != str(v) for k, v in ids.items()):
-                return True
-            return int(float(row["update"])) <= after_update
-
-        with open(self.csv_path, newline="") as f:
-            reader = csv.DictReader(f)
-            rows = list(reader)
-        kept = [r for r in rows if keep(r)]
-        dropped = len(rows) - len(kept)
-        if dropped:
-            tmp = self.csv_path + ".tmp"
-            with open(tmp, "w", newline="") as f:
-                w = csv.DictWriter(f, METRIC_COLUMNS)
-                w.writeheader()
-                w.writerows(kept)
-            os.replace(tmp, self.csv_path)
-        if os.path.exists(self.jsonl_path):
-            with open(self.jsonl_path) as f:
-                lines = [json.loads(line) for line in f if line.strip()]
-            kept_json = [r for r in lines if keep(r)]
-            if len(kept_json) != len(lines):
-                tmp = self.jsonl_path + ".tmp"
-                with open(tmp, "w") as f:
-                    f.writelines(json.dumps(r) + "\n" for r in kept_json)
-                os.replace(tmp, self.jsonl_path)
-        return dropped
-
-    def close(self):
-        if self._tb is not None:
-            self._tb.close()
+    ``json.dumps(to_json(obj), allow_nan=False)`` is then strict JSON (no bare ``NaN``).
+    Tuples become lists, as a JSON round trip would make them.
+    """
+    if isinstance(obj, dict):
+        return {str(k): to_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_json(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_json(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    return obj

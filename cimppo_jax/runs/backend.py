@@ -1,0 +1,58 @@
+"""What :func:`cimppo_jax.runs.loop.run_loop` needs from a trainer: the :class:`Backend`.
+
+The loop knows nothing about the learning algorithm: which metrics must stay finite, which
+one the progress bar shows, what identifies a run and which settings a resume must match
+all come from the backend.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Protocol, runtime_checkable
+
+
+@runtime_checkable
+class Backend(Protocol):
+    """A trainer of ``len(seeds)`` seeds stacked in one state, driven in chunks.
+
+    Attributes:
+      num_updates: updates of the whole run.
+      steps_per_update: environment steps per update per seed (for steps/s).
+      seeds: the seed of each row of the stacked state.
+      ids: identifying columns of every row, in order (their values, joined by ``_``,
+        name the run's checkpoint folder). Must not use the names ``seed`` or ``update``.
+      meta: JSON settings stored with every checkpoint; a resume with any of them
+        different is refused.
+      guarded_metrics: metrics that must stay finite; the run stops, naming the update,
+        on the first NaN or infinity in one of them (or in the parameters).
+      progress_metric: the metric the progress bar shows (its mean over seeds, the last
+        finite value kept while it is NaN).
+    """
+
+    num_updates: int
+    steps_per_update: int
+    seeds: Sequence[int]
+    ids: dict
+    meta: dict
+    guarded_metrics: Sequence[str]
+    progress_metric: str
+
+    def init_state(self):
+        """The fresh, seed-stacked state (also the template of a restore)."""
+        ...
+
+    def advance(self, state, k: int):
+        """``k`` updates: ``(state, {name: array [S, k]})``."""
+        ...
+
+    def evaluate(self, state, update: int) -> dict:
+        """Deterministic evaluation after ``update`` updates: ``{name: array [S]}``."""
+        ...
+
+    def params_of(self, state):
+        """The parameters in ``state`` (checked for non-finite values)."""
+        ...
+
+    def close(self) -> None:
+        """Releases what the backend holds (environments, workers); called once, at the end."""
+        ...

@@ -1,0 +1,397 @@
+"""Where a run's rows go: CSV, JSONL, TensorBoard and Weights & Biases loggers.
+
+A logger takes the rows of :func:`cimppo_jax.runs.metrics.rows_from_chunk` (identifying
+columns, ``seed``, ``update``, then the metrics) and has three methods:
+
+* ``write(rows)``: stores them (on disk before it returns, for the file loggers);
+* ``truncate(ids, after_update) -> int``: forgets rows of run ``ids`` past
+  ``after_update``, before a resume replays them; returns how many it dropped;
+* ``close()``.
+
+The file loggers are append-only and survive a kill at any byte: every row ends with a
+newline and is flushed to disk before the checkpoint of its update is written, so an
+unterminated last line is a torn row of an update that a resume replays. It is dropped
+(with a warning) before the next write and by the readers, never glued to the next row.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import time
+import warnings
+from typing import Protocol, runtime_checkable
+
+from cimppo_jax.runs.metrics import run_name, split_row, to_json
+
+
+@runtime_checkable
+class Logger(Protocol):
+    """Receives a run's rows; see the module docstring."""
+
+    def write(self, rows: list) -> None: ...
+
+    def truncate(self, ids: dict, after_update: int) -> int: ...
+
+    def close(self) -> None: ...
+
+
+# ---------------------------------------------------------------------------------------
+# Append-only text files.
+
+
+def _complete_text(path) -> tuple[str, int]:
+    """The text of ``path`` up to its last newline, and the number of bytes after it."""
+    with open(path, "rb") as f:
+        data = f.read()
+    end = data.rfind(b"\n") + 1
+    return data[:end].decode("utf-8"), len(data) - end
+
+
+def _drop_torn_tail(path) -> None:
+    """Cuts an unterminated last line off ``path`` (a row torn by a kill), warning."""
+    if not os.path.exists(path):
+        return
+    _, torn = _complete_text(path)
+    if torn:
+        size = os.path.getsize(path)
+        os.truncate(path, size - torn)
+        warnings.warn(f"{path}: dropped a torn last line ({torn} bytes)", stacklevel=3)
+
+
+def _replace_atomically(path, text: str) -> None:
+    tmp = f"{path}.tmp"
+    with open(tmp, "w", newline="") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _append(path, text: str) -> None:
+    with open(path, "a", newline="") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _matches(row: dict, ids: dict) -> bool:
+    return all(str(row.get(k)) == str(v) for k, v in ids.items())
+
+
+def _update_of(row: dict) -> float:
+    try:
+        return float(row["update"])
+    except (KeyError, TypeError, ValueError):
+        return float("inf")  # unreadable: treat as past any checkpoint
+
+
+def _csv_cell(v) -> str:
+    return "" if v is None else str(v)
+
+
+def _csv_text(columns, rows, header: bool = False) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    if header:
+        w.writerow(columns)
+    for row in rows:
+        w.writerow([_csv_cell(row.get(c)) for c in columns])
+    return buf.getvalue()
+
+
+def read_header(path) -> list | None:
+    """The column names of the CSV file ``path``; ``None`` if it has no complete header."""
+    if not os.path.exists(path):
+        return None
+    with open(path, newline="") as f:
+        line = f.readline()
+    if not line.endswith("\n"):
+        return None
+    return next(csv.reader([line]))
+
+
+def read_rows(path) -> list:
+    """The rows of a CSV file written by :class:`CSVLogger`, as dicts of strings.
+
+    Tolerates a missing file (no rows) and a torn last line (dropped). A complete line
+    with the wrong number of cells (not something this module writes) is skipped with a
+    warning.
+    """
+    if not os.path.exists(path):
+        return []
+    text, _ = _complete_text(path)
+    records = list(csv.reader(io.StringIO(text, newline="")))
+    if not records:
+        return []
+    header, rows = records[0], []
+    for i, rec in enumerate(records[1:], start=2):
+        if len(rec) != len(header):
+            warnings.warn(f"{path}: skipped record {i}: {len(rec)} cells, header has "
+                          f"{len(header)}", stacklevel=2)  # fmt: skip
+            continue
+        rows.append(dict(zip(header, rec, strict=True)))
+    return rows
+
+
+def read_jsonl(path) -> list:
+    """The rows of a JSONL file written by :class:`JSONLLogger` (torn last line dropped).
+
+    A complete line that is not JSON (not something this module writes) is skipped with a
+    warning.
+    """
+    if not os.path.exists(path):
+        return []
+    text, _ = _complete_text(path)
+    rows = []
+    for i, line in enumerate(text.splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            warnings.warn(f"{path}: skipped line {i}: not JSON", stacklevel=2)
+    return rows
+
+
+class CSVLogger:
+    """Rows to one CSV file whose columns follow the metrics the runs return.
+
+    A new file's header is the first row's columns (identifying columns, ``seed``,
+    ``update``, metrics) and then any later column in the order it first appears. When a
+    row brings a column the header lacks (another run in the same directory, an evaluation
+    column, a resume with more metrics), the file is rewritten atomically with the union of
+    the columns, older rows getting empty cells. ``None`` (a NaN) is an empty cell.
+    """
+
+    def __init__(self, path):
+        self.path = os.fspath(path)
+
+    def write(self, rows) -> None:
+        if not rows:
+            return
+        os.makedirs(os.path.dirname(os.path.abspath(self.path)), exist_ok=True)
+        _drop_torn_tail(self.path)
+        header = read_header(self.path)
+        columns = list(header or [])
+        for row in rows:
+            columns.extend(k for k in row if k not in columns)
+        if header is None:
+            _replace_atomically(self.path, _csv_text(columns, rows, header=True))
+        elif columns != header:  # a new column: rewrite, older rows get empty cells
+            old = read_rows(self.path)
+            _replace_atomically(self.path, _csv_text(columns, old + list(rows), header=True))
+        else:
+            _append(self.path, _csv_text(columns, rows))
+
+    def truncate(self, ids: dict, after_update: int) -> int:
+        if not os.path.exists(self.path):
+            return 0
+        _drop_torn_tail(self.path)
+        header = read_header(self.path)
+        if header is None:
+            return 0
+        rows = read_rows(self.path)
+        kept = [r for r in rows if not (_matches(r, ids) and _update_of(r) > after_update)]
+        if len(kept) != len(rows):
+            _replace_atomically(self.path, _csv_text(header, kept, header=True))
+        return len(rows) - len(kept)
+
+    def close(self) -> None:
+        pass
+
+
+class JSONLLogger:
+    """Rows to a JSON Lines file, one strict JSON object a line (``null`` for NaN or inf)."""
+
+    def __init__(self, path):
+        self.path = os.fspath(path)
+
+    def write(self, rows) -> None:
+        if not rows:
+            return
+        os.makedirs(os.path.dirname(os.path.abspath(self.path)), exist_ok=True)
+        _drop_torn_tail(self.path)
+        _append(self.path, "".join(json.dumps(to_json(r), allow_nan=False) + "\n" for r in rows))
+
+    def truncate(self, ids: dict, after_update: int) -> int:
+        if not os.path.exists(self.path):
+            return 0
+        _drop_torn_tail(self.path)
+        text, _ = _complete_text(self.path)
+        kept, dropped = [], 0
+        for line in text.splitlines(keepends=True):
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                kept.append(line)  # not ours to judge: kept as it is
+                continue
+            if isinstance(row, dict) and _matches(row, ids) and _update_of(row) > after_update:
+                dropped += 1
+            else:
+                kept.append(line)
+        if dropped:
+            _replace_atomically(self.path, "".join(kept))
+        return dropped
+
+    def close(self) -> None:
+        pass
+
+
+# ---------------------------------------------------------------------------------------
+# Dashboards.
+
+
+def _numeric(metrics: dict) -> dict:
+    return {k: v for k, v in metrics.items()
+            if isinstance(v, (int, float)) and not isinstance(v, bool)}  # fmt: skip
+
+
+class TensorBoardLogger:
+    """Scalars for TensorBoard (needs ``tensorboardX``), against the update number.
+
+    Each run and seed gets its own event directory, ``log_dir/<run>/seed<k>``, so
+    TensorBoard overlays the seeds of a run in one chart per metric. ``truncate`` makes
+    the next writer of that run purge the events past ``after_update`` (TensorBoard's
+    ``purge_step``); it cannot count them and returns 0.
+    """
+
+    def __init__(self, log_dir):
+        try:
+            from tensorboardX import SummaryWriter
+        except ImportError as e:
+            raise ImportError(
+                "TensorBoard logging needs tensorboardX: pip install 'cimppo-jax[tensorboard]'"
+            ) from e
+        self._writer_cls = SummaryWriter
+        self.log_dir = os.fspath(log_dir)
+        self._writers: dict = {}
+        self._purge: dict = {}
+
+    def _writer(self, name: str, seed):
+        key = (name, str(seed))
+        if key not in self._writers:
+            path = os.path.join(self.log_dir, name, f"seed{seed}")
+            # The name carries only the second: a nanosecond suffix keeps a writer opened
+            # in the same second (a quick resume) from overwriting, and sorts after it.
+            self._writers[key] = self._writer_cls(path, purge_step=self._purge.pop(key, None),
+                                                  filename_suffix=f".{time.time_ns()}")  # fmt: skip
+        return self._writers[key]
+
+    def write(self, rows) -> None:
+        used = set()
+        for row in rows:
+            ids, seed, update, metrics = split_row(row)
+            w = self._writer(run_name(ids), seed)
+            used.add(w)
+            for k, v in _numeric(metrics).items():
+                w.add_scalar(k, v, int(update))
+        for w in used:
+            w.flush()
+
+    def truncate(self, ids: dict, after_update: int) -> int:
+        name = run_name(ids)
+        for key in [k for k in self._writers if k[0] == name]:
+            self._writers.pop(key).close()
+        seeds = ([d[len("seed"):] for d in os.listdir(os.path.join(self.log_dir, name))]
+                 if os.path.isdir(os.path.join(self.log_dir, name)) else [])  # fmt: skip
+        for seed in seeds:
+            self._purge[(name, seed)] = after_update + 1
+        return 0
+
+    def close(self) -> None:
+        for w in self._writers.values():
+            w.close()
+        self._writers.clear()
+
+
+class WandbLogger:
+    """Rows to one Weights & Biases run (needs ``wandb``), logged at ``step=update``.
+
+    Every metric of seed ``k`` is logged as ``seed<k>/<metric>``. The W&B run starts with
+    the first rows; ``name`` defaults to the run's name (its identifying values joined by
+    ``_``) and ``config`` to those values. ``mode="offline"`` writes under ``dir`` only
+    (``wandb sync`` uploads it later). W&B history cannot be rewritten: a resumed run is
+    logged as a new W&B run from the resumed update on, so ``truncate`` drops nothing.
+    """
+
+    def __init__(self, project=None, name=None, mode=None, dir=None, **init_kwargs):
+        try:
+            import wandb
+        except ImportError as e:
+            raise ImportError(
+                "Weights & Biases logging needs wandb: pip install 'cimppo-jax[track]'"
+            ) from e
+        if mode not in (None, "online", "offline", "disabled"):
+            raise ValueError(
+                f"invalid wandb mode {mode!r}; valid choices are 'online', 'offline', 'disabled'"
+            )
+        self._wandb = wandb
+        self.project, self.name, self.mode = project, name, mode
+        self.dir = None if dir is None else os.fspath(dir)
+        self.init_kwargs = init_kwargs
+        self.run = None
+        self._ids = None
+
+    def _start(self, ids: dict):
+        if self.dir is not None:
+            os.makedirs(self.dir, exist_ok=True)
+        kwargs = dict(config=to_json(ids), **self.init_kwargs)
+        self.run = self._wandb.init(project=self.project, name=self.name or run_name(ids),
+                                    mode=self.mode, dir=self.dir, **kwargs)  # fmt: skip
+        self._ids = ids
+
+    def write(self, rows) -> None:
+        pending, at = {}, None
+        for row in rows:
+            ids, seed, update, metrics = split_row(row)
+            if self.run is None:
+                self._start(ids)
+            elif ids != self._ids:
+                raise ValueError(
+                    f"one WandbLogger logs one run: got rows of {ids}, it logs {self._ids}"
+                )
+            if at is not None and update != at:
+                self.run.log(pending, step=int(at))
+                pending = {}
+            at = update
+            pending.update({f"seed{seed}/{k}": v for k, v in _numeric(metrics).items()})
+        if pending:
+            self.run.log(pending, step=int(at))
+
+    def truncate(self, ids: dict, after_update: int) -> int:
+        return 0
+
+    def close(self) -> None:
+        if self.run is not None:
+            self.run.finish()
+            self.run = None
+
+
+def default_loggers(out_dir, tensorboard: bool = False, track=None) -> list:
+    """The standard loggers of a run directory.
+
+    ``out_dir/metrics.csv`` and ``out_dir/metrics.jsonl``; with ``tensorboard``, event
+    files under ``out_dir/tensorboard``; with ``track``, a :class:`WandbLogger`: ``track``
+    is the W&B project name, or a dict of :class:`WandbLogger` arguments (its ``dir``
+    defaults to ``out_dir``).
+    """
+    out_dir = os.fspath(out_dir)
+    loggers = [
+        CSVLogger(os.path.join(out_dir, "metrics.csv")),
+        JSONLLogger(os.path.join(out_dir, "metrics.jsonl")),
+    ]
+    if tensorboard:
+        loggers.append(TensorBoardLogger(os.path.join(out_dir, "tensorboard")))
+    if track is not None:
+        if isinstance(track, str):
+            track = {"project": track}
+        if not isinstance(track, dict):
+            raise ValueError(
+                f"track must be None, a W&B project name or a dict of WandbLogger "
+                f"arguments, got {track!r}"
+            )
+        loggers.append(WandbLogger(**{"dir": out_dir, **track}))
+    return loggers
