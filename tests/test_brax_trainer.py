@@ -1,6 +1,4 @@
-"""The fused Brax trainer: learning, seeds, truncation, resume, config errors."""
-
-import csv
+"""The fused Brax trainer: learning, seeds, truncation, config errors (runner: test_brax_runner)."""
 
 import jax
 import jax.numpy as jnp
@@ -16,8 +14,6 @@ from cimppo_jax.ppo.brax_trainer import (
     train,
 )
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
-from cimppo_jax.ppo.runner import run_brax
-from cimppo_jax.runs.loop import RunOptions
 
 SMALL_PPO = PPOConfig(num_minibatches=4, num_epochs=4, actor_widths=(32, 32),
                       critic_widths=(32, 32))  # fmt: skip
@@ -101,31 +97,6 @@ def test_truncation_keeps_the_true_final_observation():
     # After the time limit the env restarts from its first state.
     np.testing.assert_allclose(batch.obs[3][alive], first_obs[alive], atol=1e-6)
     assert not np.allclose(batch.next_obs[2][alive], batch.obs[3][alive])
-
-
-def _rows(path):
-    with open(path, newline="") as f:
-        return [{k: v for k, v in r.items() if k not in ("sps", "wall_time")}
-                for r in csv.DictReader(f)]  # fmt: skip
-
-
-def test_resume_is_exact(tmp_path):
-    config = small_config("cim", num_envs=32, unroll_length=8, total_steps=32 * 8 * 6,
-                          episode_length=50)  # fmt: skip
-    opts = dict(chunk_updates=2, eval_every=4, progress=False)
-    run_brax(config, [0, 1], out_dir=tmp_path / "a", options=RunOptions(**opts))
-    part = run_brax(config, [0, 1], out_dir=tmp_path / "b",
-                    options=RunOptions(stop_after=2, **opts))  # fmt: skip
-    assert not part.complete and part.updates_done == 2
-    with pytest.raises(FileExistsError, match="resume"):
-        run_brax(config, [0, 1], out_dir=tmp_path / "b", options=RunOptions(**opts))
-    rest = run_brax(config, [0, 1], out_dir=tmp_path / "b", resume=True,
-                    options=RunOptions(**opts))  # fmt: skip
-    assert rest.complete
-    a, b = _rows(tmp_path / "a" / "metrics.csv"), _rows(tmp_path / "b" / "metrics.csv")
-    assert len(a) == len(b) == 2 * 6
-    assert a == b
-    assert [r["eval_return"] != "" for r in a] == [int(r["update"]) in (4, 6) for r in a]
 
 
 def test_config_errors_before_compiling():

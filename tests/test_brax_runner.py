@@ -1,0 +1,118 @@
+"""The Brax runner: exact resume, the backend's ids, and a real process stopped by a signal."""
+
+from __future__ import annotations
+
+import glob
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from cimppo_jax import PenaltyConfig
+from cimppo_jax.ppo.brax_trainer import TrainConfig
+from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.runner import BraxBackend, run_brax
+from cimppo_jax.runs import Checkpointer, RunOptions, read_rows
+
+TINY_PPO = PPOConfig(num_minibatches=2, num_epochs=1, actor_widths=(32, 32),
+                     critic_widths=(32, 32))  # fmt: skip
+TESTS = os.path.dirname(os.path.abspath(__file__))
+
+
+def tiny_config(num_updates=6, penalty="cim"):
+    """16 envs x 8 steps per update on inverted_pendulum: compiles and runs in seconds."""
+    return TrainConfig(env="inverted_pendulum", num_envs=16, unroll_length=8,
+                       total_steps=16 * 8 * num_updates, episode_length=50, num_eval_envs=4,
+                       ppo=TINY_PPO, hparams=Hyperparams(gamma=0.97, actor_lr=1e-3, critic_lr=1e-3,
+                       penalty=PenaltyConfig(penalty=penalty)))  # fmt: skip
+
+
+def _rows(path):
+    return [{k: v for k, v in r.items() if k not in ("sps", "wall_time")}
+            for r in read_rows(path)]  # fmt: skip
+
+
+def test_resume_is_exact(tmp_path):
+    config = tiny_config()
+    opts = dict(chunk_updates=2, eval_every=4, progress=False)
+    run_brax(config, [0, 1], out_dir=tmp_path / "a", options=RunOptions(**opts))
+    part = run_brax(config, [0, 1], out_dir=tmp_path / "b",
+                    options=RunOptions(stop_after=2, **opts))  # fmt: skip
+    assert not part.complete and part.updates_done == 2
+    with pytest.raises(FileExistsError, match="resume"):
+        run_brax(config, [0, 1], out_dir=tmp_path / "b", options=RunOptions(**opts))
+    rest = run_brax(config, [0, 1], out_dir=tmp_path / "b", resume=True,
+                    options=RunOptions(**opts))  # fmt: skip
+    assert rest.complete
+    a, b = _rows(tmp_path / "a" / "metrics.csv"), _rows(tmp_path / "b" / "metrics.csv")
+    assert len(a) == len(b) == 2 * 6
+    assert a == b
+    assert [r["eval_return"] != "" for r in a] == [int(r["update"]) in (4, 6) for r in a]
+    assert os.path.basename(rest.checkpoint_dir) == "inverted_pendulum_cim_gaussian"
+    assert list(a[0])[:4] == ["env", "penalty", "kernel", "seed"]
+
+
+def test_brax_backend_settings():
+    config = tiny_config()
+    backend = BraxBackend(config, [3, 4], ids={"run": "x"})
+    assert backend.ids == {"run": "x"} and backend.seeds == [3, 4]
+    assert backend.num_updates == 6 and backend.steps_per_update == 128
+    assert backend.guarded_metrics == ("policy_loss", "value_loss", "entropy", "approx_kl")
+    assert backend.progress_metric == "episode_return"
+    assert backend.meta == {"env": "inverted_pendulum", "num_envs": 16, "unroll_length": 8,
+                            "total_steps": 768}  # fmt: skip
+    assert BraxBackend(config).ids == {"env": "inverted_pendulum", "penalty": "cim",
+                                       "kernel": "gaussian"}  # fmt: skip
+    with pytest.raises(ValueError, match="config must be a TrainConfig, got dict"):
+        BraxBackend({}, [0])
+
+
+# A run of 400 updates, one per chunk, each checkpointed: it is still running when the
+# signal comes. conftest sets the tests' compilation cache.
+CHILD = """
+import sys
+sys.path.insert(0, sys.argv[2])
+import conftest
+from test_brax_runner import tiny_config
+from cimppo_jax.ppo.runner import run_brax
+from cimppo_jax.runs import RunOptions
+run_brax(tiny_config(400), [0], out_dir=sys.argv[1],
+         options=RunOptions(chunk_updates=1, progress=False))
+"""
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_signal_stops_a_real_run_with_one_checkpoint_and_one_hint(tmp_path, signum):
+    out = tmp_path / "run"
+    ckpt_dir = out / "checkpoints" / "inverted_pendulum_cim_gaussian"
+    env = dict(os.environ, PYTHONPATH=os.path.dirname(TESTS))
+    child = subprocess.Popen([sys.executable, "-c", CHILD, str(out), TESTS], env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 300  # imports and compilation on a busy machine
+        while not (ckpt_dir.is_dir() and any(p.isdigit() for p in os.listdir(ckpt_dir))):
+            assert child.poll() is None, child.communicate()
+            assert time.monotonic() < deadline, "no checkpoint after 300 s"
+            time.sleep(0.02)
+        child.send_signal(signum)
+        stdout, stderr = child.communicate(timeout=120)
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+    assert child.returncode != 0 and "KeyboardInterrupt" in stderr, stderr[-2000:]
+    assert stdout.count("rerun with --resume") == 1, stdout
+    assert not glob.glob(str(ckpt_dir / "*orbax-checkpoint-tmp*"))
+    step = Checkpointer(ckpt_dir).latest_step()
+    assert 1 <= step < 400
+    # it resumes where it stopped: two more updates, no row missing or twice
+    opts = RunOptions(chunk_updates=1, stop_after=step + 2, progress=False)
+    result = run_brax(tiny_config(400), [0], out_dir=out, resume=True, options=opts)
+    assert result.updates_done == step + 2
+    updates = [int(r["update"]) for r in read_rows(out / "metrics.csv")]
+    assert updates == list(range(1, step + 3))
+    assert np.all(np.isfinite([float(r["policy_loss"]) for r in read_rows(out / "metrics.csv")]))
