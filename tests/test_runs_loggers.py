@@ -172,12 +172,12 @@ def test_wandb_logger_offline(tmp_path, monkeypatch):
     pytest.importorskip("wandb")
     monkeypatch.setenv("WANDB_MODE", "offline")
     monkeypatch.setenv("WANDB_SILENT", "true")
-    (logger,) = [g for g in default_loggers(tmp_path, track="cimppo-test")
-                 if isinstance(g, WandbLogger)]  # fmt: skip
+    track = {"project": "cimppo-test", "config": {"lr": float("nan")}}
+    (logger,) = [g for g in default_loggers(tmp_path, track=track) if isinstance(g, WandbLogger)]
     logger.write(chunk(IDS_A, 0))
     logger.write(chunk(IDS_A, 2, k=1))
     run = logger.run
-    assert run.name == "walk_a" and run.config["variant"] == "a"
+    assert run.name == "walk_a" and run.config["variant"] == "a" and run.config["lr"] is None
     with pytest.raises(ValueError, match="one WandbLogger logs one run"):
         logger.write(chunk(IDS_B, 0))
     logger.close()

@@ -50,14 +50,29 @@ def _complete_text(path) -> tuple[str, int]:
     return data[:end].decode("utf-8"), len(data) - end
 
 
+def _torn_bytes(path) -> int:
+    """How many bytes follow the last newline of ``path`` (reads only the file's tail)."""
+    with open(path, "rb") as f:
+        end = f.seek(0, os.SEEK_END)
+        pos = end
+        while pos > 0:
+            start = max(0, pos - 4096)
+            f.seek(start)
+            block = f.read(pos - start)
+            i = block.rfind(b"\n")
+            if i >= 0:
+                return end - (start + i + 1)
+            pos = start
+        return end
+
+
 def _drop_torn_tail(path) -> None:
     """Cuts an unterminated last line off ``path`` (a row torn by a kill), warning."""
     if not os.path.exists(path):
         return
-    _, torn = _complete_text(path)
+    torn = _torn_bytes(path)
     if torn:
-        size = os.path.getsize(path)
-        os.truncate(path, size - torn)
+        os.truncate(path, os.path.getsize(path) - torn)
         warnings.warn(f"{path}: dropped a torn last line ({torn} bytes)", stacklevel=3)
 
 
@@ -312,12 +327,13 @@ class WandbLogger:
 
     Every metric of seed ``k`` is logged as ``seed<k>/<metric>``. The W&B run starts with
     the first rows; ``name`` defaults to the run's name (its identifying values joined by
-    ``_``) and ``config`` to those values. ``mode="offline"`` writes under ``dir`` only
-    (``wandb sync`` uploads it later). W&B history cannot be rewritten: a resumed run is
-    logged as a new W&B run from the resumed update on, so ``truncate`` drops nothing.
+    ``_``); the W&B config holds those values and ``config``. ``mode="offline"`` writes
+    under ``dir`` only (``wandb sync`` uploads it later). W&B history cannot be rewritten:
+    a resumed run is logged as a new W&B run from the resumed update on, so ``truncate``
+    drops nothing.
     """
 
-    def __init__(self, project=None, name=None, mode=None, dir=None, **init_kwargs):
+    def __init__(self, project=None, name=None, mode=None, dir=None, config=None, **init_kwargs):
         try:
             import wandb
         except ImportError as e:
@@ -331,6 +347,7 @@ class WandbLogger:
         self._wandb = wandb
         self.project, self.name, self.mode = project, name, mode
         self.dir = None if dir is None else os.fspath(dir)
+        self.config = dict(config or {})
         self.init_kwargs = init_kwargs
         self.run = None
         self._ids = None
@@ -338,9 +355,10 @@ class WandbLogger:
     def _start(self, ids: dict):
         if self.dir is not None:
             os.makedirs(self.dir, exist_ok=True)
-        kwargs = dict(config=to_json(ids), **self.init_kwargs)
         self.run = self._wandb.init(project=self.project, name=self.name or run_name(ids),
-                                    mode=self.mode, dir=self.dir, **kwargs)  # fmt: skip
+                                    mode=self.mode, dir=self.dir,
+                                    config=to_json({**ids, **self.config}),
+                                    **self.init_kwargs)  # fmt: skip
         self._ids = ids
 
     def write(self, rows) -> None:
