@@ -260,6 +260,12 @@ def test_explicit_loggers_and_the_tensorboard_option(tmp_path):
     tb = TensorBoardLogger(tmp_path / "tb")
     run_loop(CounterBackend(), out_dir=tmp_path / "x", options=opts, loggers=[tb])
     assert not (tmp_path / "x" / "tensorboard").exists()
+    # no loggers at all, and a logger that is not one
+    assert len(run_loop(CounterBackend(), out_dir=tmp_path / "y", loggers=[],
+                        options=RunOptions(**OPTS)).rows) == 12  # fmt: skip
+    assert not (tmp_path / "y" / "metrics.csv").exists()
+    with pytest.raises(ValueError, match="loggers need write, truncate and close"):
+        run_loop(CounterBackend(), out_dir=tmp_path / "z", loggers=[print])
 
 
 def test_run_layer_names_no_algorithm():

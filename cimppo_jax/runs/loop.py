@@ -21,7 +21,7 @@ from tqdm.auto import tqdm
 from cimppo_jax.runs.backend import Backend
 from cimppo_jax.runs.checkpoint import Checkpointer
 from cimppo_jax.runs.guard import check_finite
-from cimppo_jax.runs.loggers import TensorBoardLogger, default_loggers
+from cimppo_jax.runs.loggers import Logger, TensorBoardLogger, default_loggers
 from cimppo_jax.runs.metrics import ROW_KEYS, rows_from_chunk, run_name, to_json
 
 
@@ -159,19 +159,25 @@ def run_loop(
       resume: continue from the latest checkpoint; without it an existing checkpoint of
         the same run is an error (nothing is overwritten silently).
       options: :class:`RunOptions`.
-      loggers: where rows go (see :mod:`cimppo_jax.runs.loggers`); default
-        :func:`~cimppo_jax.runs.loggers.default_loggers` of ``out_dir``. They are closed
-        when the loop ends.
+      loggers: where rows go (see :mod:`cimppo_jax.runs.loggers`); ``None`` means
+        :func:`~cimppo_jax.runs.loggers.default_loggers` of ``out_dir``, ``[]`` none.
+        They are closed when the loop ends (build new ones for the next run).
     """
     options = options or RunOptions()
     signals = _Signals()
-    loggers = [] if loggers is None else list(loggers)
+    given, loggers = loggers, []
     try:
         _check_backend(backend)
         out_dir = os.fspath(out_dir)
-        if not loggers:
+        if given is None:
             loggers = default_loggers(out_dir, tensorboard=options.tensorboard)
-        elif options.tensorboard and not any(isinstance(g, TensorBoardLogger) for g in loggers):
+        else:
+            given = list(given)
+            bad = [g for g in given if not isinstance(g, Logger)]
+            if bad:
+                raise ValueError(f"loggers need write, truncate and close; got {bad}")
+            loggers = given
+        if options.tensorboard and not any(isinstance(g, TensorBoardLogger) for g in loggers):
             loggers.append(TensorBoardLogger(os.path.join(out_dir, "tensorboard")))
         return _run(backend, out_dir, resume, options, loggers, signals)
     finally:
