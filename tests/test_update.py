@@ -71,9 +71,7 @@ def mean_shift_penalty():
     def diagnostics(config, terms):
         return {"mean_shift": jnp.mean(jnp.sum((terms.mean_new - terms.mean_old) ** 2, -1))}
 
-    register_penalty(
-        Penalty("mean_shift", objective, fields=("alpha",), diagnostics=diagnostics)
-    )
+    register_penalty(Penalty("mean_shift", objective, fields=("alpha",), diagnostics=diagnostics))
     yield "mean_shift"
     unregister_penalty("mean_shift")
 
