@@ -113,3 +113,15 @@ def test_config_errors_before_compiling():
         small_config(total_steps=10)
     with pytest.raises(ValueError, match="invalid backend"):
         small_config(backend="bullet")
+
+
+def test_importing_the_trainer_prints_nothing():
+    """MJX's 'Failed to import warp' notice (no NVIDIA Warp on a CPU) stays off the output."""
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-c", "import cimppo_jax.ppo.runner"], capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
+    assert "warp" not in out.stdout.lower() and out.stdout == ""

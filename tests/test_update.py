@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from cimppo_jax import PENALTIES, PenaltyConfig, get_penalty, policy_loss
-from cimppo_jax.networks import NetworkConfig
+from cimppo_jax.networks import NetworkConfig, policy_distribution
 from cimppo_jax.normalizer import init_running_stats, update_running_stats
 from cimppo_jax.penalties import Penalty, PolicyTerms, register_penalty, unregister_penalty
-from cimppo_jax.ppo.agent import make_network
+from cimppo_jax.ppo.agent import apply_agent, make_network
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 from cimppo_jax.ppo.update import Transition, init_learner, lr_fraction, make_update
 
@@ -226,3 +226,21 @@ def test_update_over_a_named_axis(penalty):
     )
     first = jax.tree.map(lambda x: x[0], twin_out.params.network)
     chex.assert_trees_all_close(first, single.params.network, rtol=2e-5, atol=1e-6)
+
+
+def test_carried_old_policy_equals_recomputed():
+    """The rollout's log-prob, Gaussian and value in the Transition: the same update."""
+    hp = Hyperparams(penalty=PenaltyConfig(penalty="kl"))
+    network, learner = learner_for(PPO, hp)
+    data = batch(jax.random.PRNGKey(7))
+    mean, std, value = jax.vmap(lambda o: apply_agent(network, learner.params, o, True))(data.obs)
+    log_prob = policy_distribution(mean, std).log_prob(data.action)
+    carried = data.replace(log_prob=log_prob, mean=mean, std=std, value=value)
+    update = jax.jit(make_update(network, PPO))
+    a, ma = update(learner, data, hp)
+    b, mb = update(learner, carried, hp)
+    chex.assert_trees_all_close(a.params, b.params, rtol=1e-5, atol=1e-6)
+    chex.assert_trees_all_close(ma, mb, rtol=1e-4, atol=1e-6)
+    # What is carried is used: a wrong value changes the advantages and the step.
+    c, _ = update(learner, carried.replace(value=value + 1.0), hp)
+    assert not tree_equal(a.params.network, c.params.network)

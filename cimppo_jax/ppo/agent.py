@@ -40,6 +40,18 @@ def apply_agent(network: ActorCritic, params: AgentParams, obs, normalize_obs: b
     return network.apply(params.network, obs)
 
 
+def sample_action(network, params: AgentParams, obs, key, normalize_obs: bool):
+    """Samples an (unclipped) action and returns what the update needs about it.
+
+    Returns ``(action, log_prob, mean, std, value)``: the rollout keeps the old policy's
+    Gaussian, log-probability and value in the :class:`~cimppo_jax.ppo.update.Transition`
+    so that the update does not compute them again.
+    """
+    mean, std, value = apply_agent(network, params, obs, normalize_obs)
+    action = mean + std * jax.random.normal(key, mean.shape, mean.dtype)
+    return action, policy_distribution(mean, std).log_prob(action), mean, std, value
+
+
 def act(network, params: AgentParams, obs, key, normalize_obs: bool, deterministic=False):
     """Samples an (unclipped) action; ``deterministic`` returns the mean action.
 

@@ -10,17 +10,23 @@ runner (:mod:`cimppo_jax.ppo.runner`) calls in chunks.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import io
 
 import jax
 import jax.numpy as jnp
-from brax import envs
-from brax.envs.base import Wrapper
-from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
 from flax import struct
 
+# MuJoCo's MJX (imported by Brax) prints "Failed to import warp" twice when the optional
+# NVIDIA Warp package is absent, which it always is on a CPU: keep that off the output.
+with contextlib.redirect_stdout(io.StringIO()):
+    from brax import envs
+    from brax.envs.base import Wrapper
+    from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
+
 from cimppo_jax.config import check_choice, check_positive_int
-from cimppo_jax.ppo.agent import act, make_network
+from cimppo_jax.ppo.agent import act, make_network, sample_action
 from cimppo_jax.ppo.config import Hyperparams, RolloutConfig
 from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
 
@@ -168,7 +174,7 @@ def make_rollout(config: TrainConfig):
         env_state, ep_ret, ep_len, key, params = carry
         key, act_key = jax.random.split(key)
         obs = env_state.obs
-        action, _ = act(network, params, obs, act_key, norm)
+        action, log_prob, mean, std, value = sample_action(network, params, obs, act_key, norm)
         next_state = env.step(env_state, jnp.clip(action, -1.0, 1.0))
         done = next_state.done
         truncated = next_state.info["truncation"]
@@ -179,6 +185,10 @@ def make_rollout(config: TrainConfig):
             terminated=done * (1.0 - truncated),
             truncated=truncated,
             next_obs=next_state.info["final_obs"],
+            log_prob=log_prob,
+            mean=mean,
+            std=std,
+            value=value,
         )
         ep_ret = ep_ret + next_state.reward
         ep_len = ep_len + config.action_repeat

@@ -37,6 +37,11 @@ class Transition:
     the episode ended at ``t`` (not the reset one). ``terminated`` means no bootstrap,
     ``truncated`` a time limit (bootstrap from ``next_obs``, cut the lambda-trace).
     ``action`` is the sampled, unclipped action.
+
+    ``log_prob``, ``mean``, ``std`` and ``value`` (optional, all or none of the first
+    three) are the acting policy's log-probability of ``action``, Gaussian and ``V(obs)``,
+    as the rollout computed them with the parameters the update starts from; the update
+    computes what is missing.
     """
 
     obs: jax.Array
@@ -45,6 +50,10 @@ class Transition:
     terminated: jax.Array
     truncated: jax.Array
     next_obs: jax.Array
+    log_prob: jax.Array | None = None
+    mean: jax.Array | None = None
+    std: jax.Array | None = None
+    value: jax.Array | None = None
 
 
 @struct.dataclass
@@ -208,9 +217,14 @@ def make_update(network, config: PPOConfig, axis_name=None):
             reward_stats, return_acc, reward = scale_rewards(
                 reward_stats, return_acc, reward, done, hparams.gamma, axis_name
             )
-        mean_old, std_old, values = apply_agent(network, params, batch.obs, norm)
+        if batch.log_prob is None or batch.value is None:
+            mean_old, std_old, values = apply_agent(network, params, batch.obs, norm)
+            log_prob_old = policy_distribution(mean_old, std_old).log_prob(batch.action)
+        if batch.log_prob is not None:
+            mean_old, std_old, log_prob_old = batch.mean, batch.std, batch.log_prob
+        if batch.value is not None:
+            values = batch.value
         _, _, next_values = apply_agent(network, params, batch.next_obs, norm)
-        log_prob_old = policy_distribution(mean_old, std_old).log_prob(batch.action)
         advantages, returns = gae(
             reward * hparams.reward_scale, values, next_values,
             batch.terminated, batch.truncated, hparams.gamma, hparams.gae_lambda,
