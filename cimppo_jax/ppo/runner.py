@@ -12,6 +12,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from cimppo_jax.ppo import parallel
 from cimppo_jax.ppo.brax_trainer import (
     TrainConfig,
     init_train_state,
@@ -51,17 +52,27 @@ def make_chunk(config: TrainConfig):
 
 
 @functools.cache
-def _programs(config: TrainConfig):
-    # Jitted, seed-vmapped programs, shared by every run of the same config in a process
-    # (a resumed run reuses what the first one compiled).
-    init = jax.jit(jax.vmap(functools.partial(init_train_state, config)))
+def _programs(config: TrainConfig, num_seeds: int, mesh, placement: str):
+    # Jitted, seed-vmapped programs with their inputs and outputs placed on ``mesh``,
+    # shared by every run of the same config, seed count and mesh in a process (a resumed
+    # run reuses what the first one compiled).
+    init = jax.vmap(functools.partial(init_train_state, config))
+    keys = jax.ShapeDtypeStruct((num_seeds, 2), jnp.uint32)
+    state_sharding = parallel.train_state_sharding(jax.eval_shape(init, keys), mesh, placement)
+    per_seed = parallel.seed_sharding(mesh, placement)
+    init = jax.jit(init, out_shardings=state_sharding)
     chunk = make_chunk(config)
+    rep = parallel.replicated(mesh)
 
     @functools.cache
     def chunk_of(length):
-        return jax.jit(jax.vmap(functools.partial(chunk, length=length), in_axes=(0, None)))
+        return jax.jit(
+            jax.vmap(functools.partial(chunk, length=length), in_axes=(0, None)),
+            in_shardings=(state_sharding, rep),
+            out_shardings=(state_sharding, per_seed),
+        )
 
-    return init, chunk_of, jax.jit(jax.vmap(make_evaluate(config)))
+    return init, chunk_of, jax.jit(jax.vmap(make_evaluate(config)), out_shardings=per_seed)
 
 
 class BraxBackend:
@@ -71,12 +82,18 @@ class BraxBackend:
     updates is one compiled call (cached per config and ``k``). ``ids`` defaults to
     :func:`default_ids`. Evaluation after update ``u`` uses keys folded from the seeds'
     keys and ``u``, so it is the same in a resumed run.
+
+    ``devices`` (default: every device of the process, or of the job when several
+    processes run) and ``placement`` spread the program over a mesh
+    (:mod:`cimppo_jax.ppo.parallel`): ``"envs"`` splits each seed's environments,
+    ``"seeds"`` splits the seeds. The results do not depend on either, beyond float
+    summation order, so a checkpoint resumes under another device count.
     """
 
     guarded_metrics = GUARDED_METRICS
     progress_metric = PROGRESS_METRIC
 
-    def __init__(self, config: TrainConfig, seeds=(0,), ids=None):
+    def __init__(self, config: TrainConfig, seeds=(0,), ids=None, devices=None, placement="envs"):
         if not isinstance(config, TrainConfig):
             raise ValueError(f"config must be a TrainConfig, got {type(config).__name__}")
         self.config = config
@@ -89,8 +106,11 @@ class BraxBackend:
         self.meta = {"env": config.env, "num_envs": config.num_envs,
                      "unroll_length": config.unroll_length,
                      "total_steps": config.total_steps}  # fmt: skip
+        self.mesh = parallel.make_mesh(devices)
+        parallel.check_divides(placement, len(self.seeds), config.num_envs, self.mesh.size)
         self._keys = seed_keys(self.seeds)
-        self._init, self._chunk_of, self._evaluate = _programs(config)
+        programs = _programs(config, len(self.seeds), self.mesh, placement)
+        self._init, self._chunk_of, self._evaluate = programs
 
     def init_state(self):
         return self._init(self._keys)
@@ -118,13 +138,16 @@ def run_brax(
     resume: bool = False,
     options: RunOptions | None = None,
     loggers=None,
+    devices: int | None = None,
+    placement: str = "envs",
 ) -> RunResult:
     """Trains ``len(seeds)`` seeds of ``config`` in one program, logging to ``out_dir``.
 
     Rows go to ``loggers`` (default: ``out_dir/metrics.csv`` and ``metrics.jsonl``, see
     :mod:`cimppo_jax.runs.loggers`), checkpoints to
     ``out_dir/checkpoints/<env>_<penalty>_<kernel>`` (the values of ``ids``, which
-    defaults to the config's env, penalty and kernel).
+    defaults to the config's env, penalty and kernel). ``devices`` and ``placement``: see
+    :class:`BraxBackend`.
     """
-    backend = BraxBackend(config, seeds, ids=ids)
+    backend = BraxBackend(config, seeds, ids=ids, devices=devices, placement=placement)
     return run_loop(backend, out_dir=out_dir, resume=resume, options=options, loggers=loggers)

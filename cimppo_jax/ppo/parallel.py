@@ -1,0 +1,90 @@
+"""Data-parallel training over the devices of a mesh, with JAX's own SPMD partitioner.
+
+The fused trainer's step is one program over the whole batch. To spread it over several
+devices (GPUs of a node, a TPU slice, or forced CPU host devices) nothing in it changes:
+its inputs are *placed* on a one-axis :class:`jax.sharding.Mesh` and ``jax.jit`` partitions
+the program (GSPMD). Two placements:
+
+* ``"envs"``: the environments (and everything per env in the state: Brax states,
+  episode accumulators, the reward normaliser's return accumulator) are split over the
+  devices; parameters, optimiser state and statistics are replicated. Env stepping and the
+  rollout run where their envs live; the update's gradients, metrics, KL-PPO's
+  post-update KL and the normalisers' statistics are reduced over the whole batch by the
+  collectives XLA inserts, so every device holds identical parameters and a run on D
+  devices computes the same numbers as on one (to float summation order).
+* ``"seeds"``: the stacked seeds (and grid points) of a sweep are split over the devices;
+  each device trains whole runs, with no communication at all.
+
+With several processes (``jax.distributed.initialize``, see docs/SCALING.md) the same
+placement spans the devices of every process.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+MESH_AXIS = "devices"
+PLACEMENTS = ("envs", "seeds")
+
+
+def make_mesh(devices: int | None = None) -> Mesh:
+    """A one-axis mesh over the first ``devices`` devices (default: all of them)."""
+    available = jax.devices()
+    n = len(available) if devices is None else devices
+    if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= len(available):
+        raise ValueError(
+            f"invalid devices {devices!r}; valid choices are 1 to {len(available)} "
+            f"(the {jax.default_backend()} devices this process sees)"
+        )
+    return Mesh(np.asarray(available[:n]), (MESH_AXIS,))
+
+
+def check_placement(placement: str) -> None:
+    if placement not in PLACEMENTS:
+        raise ValueError(f"invalid placement {placement!r}; valid choices are {list(PLACEMENTS)}")
+
+
+def check_divides(placement: str, num_seeds: int, num_envs: int, num_devices: int) -> None:
+    """One-line ``ValueError`` unless the placed axis divides evenly over the devices."""
+    check_placement(placement)
+    size, what = (num_envs, "num_envs") if placement == "envs" else (num_seeds, "seeds")
+    if size % num_devices:
+        raise ValueError(
+            f"{what}={size} does not divide over {num_devices} devices; choose a multiple "
+            f"of {num_devices} or another device count"
+        )
+
+
+def replicated(mesh: Mesh) -> NamedSharding:
+    """Every device holds the whole array."""
+    return NamedSharding(mesh, P())
+
+
+def train_state_sharding(state, mesh: Mesh, placement: str = "envs"):
+    """A sharding for every leaf of a seed-stacked :class:`TrainState` ``[S, ...]``.
+
+    ``"envs"`` splits axis 1 (the env axis) of the per-env leaves; ``"seeds"`` splits
+    axis 0 of every leaf. Everything else is replicated.
+    """
+    check_placement(placement)
+    if placement == "seeds":
+        return jax.tree.map(lambda _: NamedSharding(mesh, P(MESH_AXIS)), state)
+    rep = replicated(mesh)
+    per_env = NamedSharding(mesh, P(None, MESH_AXIS))
+    sharding = jax.tree.map(lambda _: rep, state)
+    learner = sharding.learner.replace(return_acc=per_env)
+    return sharding.replace(
+        learner=learner,
+        env_state=jax.tree.map(lambda _: per_env, state.env_state),
+        episode_return=per_env,
+        episode_length=per_env,
+    )
+
+
+def seed_sharding(mesh: Mesh, placement: str) -> NamedSharding:
+    """For arrays stacked over seeds ``[S, ...]``: split over the mesh for ``"seeds"``."""
+    check_placement(placement)
+    return NamedSharding(mesh, P(MESH_AXIS) if placement == "seeds" else P())
