@@ -1,4 +1,8 @@
-"""Smoke test of the benchmark's measurement functions at tiny sizes (no timing thresholds)."""
+"""The benchmark package at tiny sizes: every section measured once, no timing thresholds.
+
+One module-scoped run of all four sections (Brax's own trainer among them) feeds every
+section test, so each program compiles once; the rest are unit tests of the helpers.
+"""
 
 import dataclasses
 import json
@@ -8,16 +12,23 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from experiments import bench
-from experiments import bench_utils as bu
+from experiments.bench import cli, fused, host, limits, report, scaling
+from experiments.bench import table as t
+from experiments.bench.brax_reference import device_put_replicated_shim
+from experiments.bench.flops import matmul_flops
+from experiments.bench.settings import Setting, Sizes
+from experiments.bench.stats import compare, finite_positive, median, pair_ratios, penalty_cost
 
 # Tiny but complete: a real Brax run beside ours on Brax's trivial test env "fast"
-# (compiles in seconds), one epoch of 2 minibatches.
-TINY = bench.Setting("fast", 8, 2, 1, num_minibatches=2, num_epochs=1)
+# (compiles in seconds), one epoch of 2 minibatches. The scaling section's one num_envs
+# (8 envs x 2 steps x 1 call = scaling_steps) is this same Setting, so it reuses the
+# fused section's compiled program.
+TINY = Setting("fast", 8, 2, 1, num_minibatches=2, num_epochs=1)
+HAD_DEVICE_PUT_REPLICATED = hasattr(jax, "device_put_replicated")
 
 
 def tiny_sizes(**changes):
-    sizes = bench.Sizes(
+    sizes = Sizes(
         name="tiny", repeats=2, fused=(TINY,), limits=(TINY,), limit_targets=(TINY.label,),
         scaling_env="fast", scaling_unroll=2, scaling_num_envs=(8,),
         scaling_steps=16, scaling_minibatches=2, scaling_epochs=1, seeds=(1, 2),
@@ -27,31 +38,30 @@ def tiny_sizes(**changes):
     return dataclasses.replace(sizes, **changes)
 
 
-def positive_finite(x):
-    return bu.finite_positive(x)
-
-
 def check_comparison(c, b_name, ratio_key):
     a, b = c["steps_per_s"], c[f"{b_name}_steps_per_s"]
-    assert positive_finite(a) and positive_finite(b)
-    assert positive_finite(c[ratio_key])
+    assert finite_positive(a) and finite_positive(b)
+    assert finite_positive(c[ratio_key])
     assert len(c["pair_ratios"]) == c["repeats"]
-    assert all(positive_finite(r) for r in c["pair_ratios"])
-    assert c[ratio_key] == pytest.approx(bu.median(c["pair_ratios"]))
+    assert all(finite_positive(r) for r in c["pair_ratios"])
+    assert c[ratio_key] == pytest.approx(median(c["pair_ratios"]))
+
+
+# ---------------------------------------------------------------------------- unit tests
 
 
 def test_compare_takes_pair_ratios_not_ratio_of_medians():
     a, b = [10.0, 30.0, 20.0], [5.0, 10.0, 40.0]
-    c = bu.compare(a, b, b_name="brax", ratio_key="ratio_vs_brax", target=1.25)
+    c = compare(a, b, b_name="brax", ratio_key="ratio_vs_brax", target=1.25)
     assert c["pair_ratios"] == [2.0, 3.0, 0.5]
     assert c["ratio_vs_brax"] == 2.0  # median of pairs; ratio of medians would be 2.0 too
     assert c["steps_per_s"] == 20.0 and c["brax_steps_per_s"] == 10.0
     assert c["met"] is True
-    cost = bu.penalty_cost([9.0, 9.0], [10.0, 10.0])
+    cost = penalty_cost([9.0, 9.0], [10.0, 10.0])
     assert cost["cost_over_clip"] == pytest.approx(10 / 9 - 1)
     assert cost["met"] is False
     with pytest.raises(ValueError):
-        bu.pair_ratios([1.0], [1.0, 2.0])
+        pair_ratios([1.0], [1.0, 2.0])
 
 
 def test_matmul_flops_multiplies_scans_and_takes_the_dearer_branch():
@@ -65,118 +75,189 @@ def test_matmul_flops_multiplies_scans_and_takes_the_dearer_branch():
         z = jax.lax.cond(ys.sum() > 0, lambda: jnp.dot(x, w @ w.T), lambda: x)
         return ys, z
 
-    flops, whiles = bu.matmul_flops(f, x, w)
+    flops, whiles = matmul_flops(f, x, w)
     assert whiles == 0
     assert flops == 5 * 2 * 8 * 4 * 3 + (2 * 4 * 3 * 4 + 2 * 8 * 4 * 4)
 
 
+def test_table_renders_paths_functions_compound_cells_and_missing_values():
+    rows = t.labelled(
+        {
+            "a": {"x": {"y": 1.234}, "n": 2048.0, "m": {"peak_bytes": 3 * 2**20}, "z": 0.5},
+            "b": {"x": {}, "n": None, "m": None, "z": float("nan")},
+        }
+    )
+    columns = [
+        t.Column("label", "label"),
+        t.Column("ratio", "x.y", t.ratio),
+        t.Column("rate", "n", t.rate),
+        t.Column("pair", ("z", "x.y"), t.num(".2f"), template="{} ({})"),
+        t.Column("memory", ("m.peak_bytes", "m.peak_bytes"), t.nbytes),
+        t.Column("fn", lambda r: "fixed" if r["label"] == "b" else r["z"] * 2, t.num(".1f")),
+    ]
+    lines = t.render([t.Heading("Title"), "Intro.", t.Table(columns, rows)])
+    assert lines == [
+        "### Title",
+        "",
+        "Intro.",
+        "",
+        "| label | ratio | rate | pair | memory | fn |",
+        "|---|---|---|---|---|---|",
+        "| a | 1.23x | 2.0k | 0.50 (1.23) | 3.0 MiB / 3.0 MiB | 1.0 |",
+        "| b | - | - | - (-) | - / - | fixed |",
+        "",
+    ]
+    with pytest.raises(ValueError, match="invalid report block"):
+        t.render([42])
+
+
 def test_generated_section_keeps_hand_written_text(tmp_path):
     doc = tmp_path / "B.md"
-    bu.write_generated_section(doc, "table one")
+    report.write_generated_section(doc, "table one")
     assert "table one" in doc.read_text()
     doc.write_text(
         "# Benchmarks\n\nIntro.\n\n" + doc.read_text().split("\n\n", 1)[1] + "\n## Notes\n"
     )
-    bu.write_generated_section(doc, "table two")
+    report.write_generated_section(doc, "table two")
     text = doc.read_text()
     assert "Intro." in text and "## Notes" in text and "table two" in text
     assert "table one" not in text
-    assert text.count(bu.DOC_BEGIN) == 1 and text.count(bu.DOC_END) == 1
+    assert text.count(report.DOC_BEGIN) == 1 and text.count(report.DOC_END) == 1
 
 
 def test_parse_args_validates_sections():
-    args = bench.parse_args(["--quick", "--sections", "fused,host", "--out", "x"])
+    args = cli.parse_args(["--quick", "--sections", "fused,host", "--out", "x"])
     assert args.sections == ["fused", "host"] and args.quick
+    assert cli.SECTIONS == ("fused", "limits", "scaling", "host")
     with pytest.raises(SystemExit):
-        bench.parse_args(["--sections", "fused,nope"])
+        cli.parse_args(["--sections", "fused,nope"])
+    with pytest.raises(SystemExit):
+        cli.parse_args(["--repeats", "0"])
 
 
-def test_host_section_measures_or_says_why_not():
-    reason = bench.host_unavailable()
-    if reason is not None:
-        assert isinstance(reason, str) and reason
-        assert bench.section_host(tiny_sizes()) == {"skipped": reason}
-        return
-    r = bench.section_host(tiny_sizes())["Pendulum-v1"]
-    assert r["config"]["unroll_length"] == 16 and r["config"]["preset"] == "tuned"
-    check_comparison(r["train_vs_raw_env"], "raw_env", "ratio_vs_limit")
-    split = r["time_split_per_update"]
-    assert positive_finite(split["env_stepping_s"]) and positive_finite(split["update_s"])
-    assert split["env_share"] + split["policy_and_host_share"] + split["update_share"] == (
-        pytest.approx(1.0)
-    )
+def test_setting_rejects_an_unknown_network():
+    with pytest.raises(ValueError, match="invalid net 'big'"):
+        Setting("fast", 8, 2, 1, net="big")
+
+
+def test_device_put_replicated_shim_stacks_per_device_and_is_removed_after():
+    before = getattr(jax, "device_put_replicated", None)
+    devices = jax.local_devices()[:1]
+    with device_put_replicated_shim():
+        out = jax.device_put_replicated({"a": jnp.arange(3.0)}, devices)
+    assert out["a"].shape == (1, 3)
+    assert jnp.array_equal(out["a"][0], jnp.arange(3.0))
+    assert getattr(jax, "device_put_replicated", None) is before  # nothing left behind
+
+
+# ------------------------------------------------------------------ one run of everything
 
 
 @pytest.fixture(scope="module")
-def measured():
-    """The fused and limits sections at tiny sizes, sharing one compiled trainer."""
-    sizes = tiny_sizes()
-    cache = {}
-    peak = bu.measure_matmul_peak(sizes.matmul_sizes, repeats=2)
-    return {
-        "machine": bu.machine_info(["--tiny"]),
-        "sizes": "tiny",
-        "repeats": sizes.repeats,
-        "matmul_peak": peak,
-        "fused": bench.section_fused(sizes, cache),
-        "limits": bench.section_limits(sizes, cache, peak),
-        "scaling": bench.section_scaling(sizes, cache),
-        "host": {"skipped": "not measured in the test"},
-    }
+def bench_run(tmp_path_factory):
+    """All four sections at tiny sizes through :func:`cli.run`, sharing compiled programs."""
+    out = tmp_path_factory.mktemp("bench")
+    doc = out / "BENCHMARKS.md"
+    doc.write_text("# Benchmarks\n\nHand-written intro.\n")
+    results = cli.run(tiny_sizes(), list(cli.SECTIONS), out, ["--tiny"], doc=doc)
+    return {"results": results, "json": out / "bench.json", "doc": doc}
 
 
-def test_fused_section_compares_ours_with_brax(measured):
-    r = measured["fused"][TINY.label]
+def test_run_writes_json_and_doc_and_from_json_renders_the_same(bench_run, tmp_path):
+    results = bench_run["results"]
+    back = json.loads(bench_run["json"].read_text())
+    assert back["sections"] == list(cli.SECTIONS)
+    assert set(back["section_times"]) == {"matmul_peak", *cli.SECTIONS}
+    assert back["fused"][TINY.label]["comparisons"]["ours_vs_brax"]["ratio_vs_brax"] > 0
+    names = {row["target"].split(" (")[0] for row in back["targets"]}
+    assert names >= {"fused >= 1.25x Brax", "training >= 0.5x rollout-only"}
+    for row in back["targets"]:
+        assert row["value"] is None or math.isfinite(row["value"])
+    text = bench_run["doc"].read_text()
+    assert text.startswith("# Benchmarks\n\nHand-written intro.\n")
+    for heading in ("### Targets", "### 1. Fused", "### 2. Limits", "### 3. Scaling",
+                    "### 4. Host adapter"):  # fmt: skip
+        assert heading in text
+    assert "| setting | ours steps/s | Brax steps/s |" in text
+    assert f"| {TINY.label} | " in text
+    # the tables are a function of bench.json alone
+    again = tmp_path / "again.md"
+    cli.main(["--from-json", str(bench_run["json"]), "--doc", str(again)])
+    assert again.read_text().split(report.DOC_BEGIN)[1] == text.split(report.DOC_BEGIN)[1]
+    assert cli.targets(back) == back["targets"]
+    assert results["sizes"] == back["sizes"] == "tiny"
+
+
+def test_fused_section_compares_ours_with_brax(bench_run):
+    r = bench_run["results"]["fused"][TINY.label]
     assert r["setting"]["env_steps_per_training_step"] == TINY.batch
     assert r["setting"]["brax_batch_size"] * TINY.num_minibatches == TINY.num_envs
     ours, brax = r["runs"]["ours_clip"], r["runs"]["brax_clip"]
     for run in (ours, brax):
         assert len(run["steps_per_s_repeats"]) == 2
-        assert positive_finite(run["compile_s"])
-        assert positive_finite(run["memory"]["peak_bytes"])
+        assert finite_positive(run["compile_s"])
+        assert finite_positive(run["memory"]["peak_bytes"])
     c = r["comparisons"]["ours_vs_brax"]
     check_comparison(c, "brax", "ratio_vs_brax")
-    pairs = bu.pair_ratios(ours["steps_per_s_repeats"], brax["steps_per_s_repeats"])
+    pairs = pair_ratios(ours["steps_per_s_repeats"], brax["steps_per_s_repeats"])
     assert c["pair_ratios"] == pytest.approx(pairs)
     assert isinstance(c["met"], bool)
+    # Brax's trainer ran on this jax; its stand-in for device_put_replicated is gone again
+    assert hasattr(jax, "device_put_replicated") == HAD_DEVICE_PUT_REPLICATED
+    assert [row["target"] for row in fused.targets(bench_run["results"]["fused"])] == [
+        f"fused >= 1.25x Brax ({TINY.label})"
+    ]
 
 
-def test_limits_section_splits_the_step(measured):
-    r = measured["limits"][TINY.label]
+def test_limits_section_splits_the_step(bench_run):
+    r = bench_run["results"]["limits"][TINY.label]
     check_comparison(r["train_vs_rollout_limit"], "rollout_only", "ratio_vs_limit")
     split = r["time_split_per_training_step"]
     for key in ("train_s", "rollout_s", "update_s"):
-        assert positive_finite(split[key])
+        assert finite_positive(split[key])
     assert 0 < split["update_share"] < 1
     flops = r["update_flops"]
-    assert positive_finite(flops["matmul_flops_per_update"])
-    assert positive_finite(flops["flops_per_s"]) and positive_finite(flops["efficiency_vs_peak"])
+    assert finite_positive(flops["matmul_flops_per_update"])
+    assert finite_positive(flops["flops_per_s"]) and finite_positive(flops["efficiency_vs_peak"])
+    assert flops["matmul_size"] == 64
+    (row,) = limits.targets(bench_run["results"]["limits"])
+    assert row["value"] == r["train_vs_rollout_limit"]["ratio_vs_limit"]
 
 
-def test_results_serialise_and_render(measured, tmp_path):
-    results = dict(measured, targets=bench.targets(measured), wall_s=1.0)
-    text = json.dumps(bu.to_jsonable(results))
-    back = json.loads(text)
-    assert back["fused"][TINY.label]["comparisons"]["ours_vs_brax"]["ratio_vs_brax"] > 0
-    assert {t["target"].split(" (")[0] for t in back["targets"]} >= {
-        "fused >= 1.25x Brax",
-        "training >= 0.5x rollout-only",
-    }
-    for t in back["targets"]:
-        assert t["value"] is None or math.isfinite(t["value"])
-    md = bench.render_markdown(results)
-    assert "| setting | ours steps/s | Brax steps/s |" in md
-    assert "Skipped: not measured in the test" in md
-
-
-def test_scaling_section_compares_vmapped_with_sequential_seeds(measured):
-    r = measured["scaling"]
+def test_scaling_section_compares_vmapped_with_sequential_seeds(bench_run):
+    r = bench_run["results"]["scaling"]
     (row,) = r["num_envs"]
-    assert row["num_envs"] == 8 and positive_finite(row["steps_per_s"])
+    assert row["num_envs"] == 8 and finite_positive(row["steps_per_s"])
+    assert row["ratio_vs_smallest"] == 1.0
     one, two = r["seeds"]
-    assert "vmapped" not in one and positive_finite(one["sequential"]["seconds"])
+    assert "vmapped" not in one and finite_positive(one["sequential"]["seconds"])
     assert two["num_seeds"] == 2 and isinstance(two["met"], bool)
-    assert positive_finite(two["ratio_vs_sequential"])
-    pairs = bu.pair_ratios(two["sequential"]["seconds_repeats"], two["vmapped"]["seconds_repeats"])
+    assert finite_positive(two["ratio_vs_sequential"])
+    pairs = pair_ratios(two["sequential"]["seconds_repeats"], two["vmapped"]["seconds_repeats"])
     assert two["pair_ratios"] == pytest.approx(pairs)
-    assert two["ratio_vs_sequential"] == pytest.approx(bu.median(pairs))
+    assert two["ratio_vs_sequential"] == pytest.approx(median(pairs))
+    md = "\n".join(t.render(scaling.report(r, bench_run["results"])))
+    assert "| 1 x 8 | (one program) |" in md and "| 2 x 8 | " in md
+
+
+def test_host_section_measures_or_says_why_not(bench_run):
+    r = bench_run["results"]["host"]
+    reason = host.host_unavailable()
+    if reason is not None:
+        assert r == {"skipped": reason}
+        (row,) = host.targets(r)
+        assert row["met"] is None and row["note"] == reason
+        return
+    p = r["Pendulum-v1"]
+    assert p["config"]["unroll_length"] == 16 and p["config"]["preset"] == "tuned"
+    check_comparison(p["train_vs_raw_env"], "raw_env", "ratio_vs_limit")
+    split = p["time_split_per_update"]
+    assert finite_positive(split["env_stepping_s"]) and finite_positive(split["update_s"])
+    assert split["env_share"] + split["policy_and_host_share"] + split["update_share"] == (
+        pytest.approx(1.0)
+    )
+
+
+def test_host_report_says_why_it_was_skipped():
+    blocks = host.report({"skipped": "no gymnasium"}, {})
+    assert t.render(blocks)[2] == "Skipped: no gymnasium"

@@ -1,0 +1,173 @@
+"""What a benchmark run measures: training settings, networks and the run's sizes.
+
+Plain descriptions, no cimppo_jax configs: :mod:`experiments.bench.configs` turns a
+:class:`Setting` into the trainers' configs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+
+PENALTIES = ("clip", "kl", "cim")
+
+
+@dataclasses.dataclass(frozen=True)
+class Net:
+    """Hidden widths and activation of the policy and the value network."""
+
+    actor: tuple
+    critic: tuple
+    activation: str
+
+
+NETS = {
+    "ours": Net((64, 64), (64, 64), "tanh"),  # PPOConfig's defaults
+    "brax": Net((32,) * 4, (256,) * 5, "swish"),  # ppo_networks.make_ppo_networks' defaults
+}
+
+# Brax's published inverted_pendulum / ant PPO settings (brax README and training notebook):
+# num_envs=2048 (ant 4096), batch_size=1024 (ant 2048), num_minibatches=32, unroll_length=5,
+# num_updates_per_batch=4, discounting=0.97, learning_rate=3e-4, entropy_cost=1e-2,
+# reward_scaling=10, normalize_observations=True, episode_length=1000. The clip range and
+# the gradient-norm clip are not published for these tasks; both trainers use 0.2 and 0.5.
+PUBLISHED = {
+    "discounting": 0.97,
+    "gae_lambda": 0.95,
+    "learning_rate": 3e-4,
+    "entropy_cost": 1e-2,
+    "reward_scaling": 10.0,
+    "clipping_epsilon": 0.2,
+    "vf_loss_coefficient": 0.5,
+    "max_grad_norm": 0.5,
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Setting:
+    """One training configuration, identical for both trainers.
+
+    ``train_steps`` training steps (each one rollout of ``num_envs x unroll_length`` and one
+    update) make one timed call, as one Brax "epoch" between two evaluations.
+    """
+
+    env: str
+    num_envs: int
+    unroll_length: int
+    train_steps: int
+    net: str = "ours"
+    num_minibatches: int = 32
+    num_epochs: int = 4
+    backend: str = "generalized"
+    episode_length: int = 1000
+
+    def __post_init__(self):
+        if self.net not in NETS:
+            raise ValueError(f"invalid net {self.net!r}; valid choices are {list(NETS)}")
+
+    @property
+    def batch(self) -> int:
+        return self.num_envs * self.unroll_length
+
+    @property
+    def steps_per_call(self) -> int:
+        return self.batch * self.train_steps
+
+    @property
+    def label(self) -> str:
+        return f"{self.env}/{self.net}/{self.num_envs}x{self.unroll_length}"
+
+    def describe(self) -> dict:
+        net = NETS[self.net]
+        return {
+            **dataclasses.asdict(self),
+            "network": {
+                "policy_hidden": list(net.actor),
+                "value_hidden": list(net.critic),
+                "activation": net.activation,
+            },
+            "env_steps_per_training_step": self.batch,
+            "minibatch_size": self.batch // self.num_minibatches,
+            "brax_batch_size": self.num_envs // self.num_minibatches,
+            "normalize_observations": True,
+            **PUBLISHED,
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class Sizes:
+    """Everything a run measures."""
+
+    name: str
+    repeats: int
+    fused: tuple  # Settings compared with Brax (and kl / cim against clip)
+    limits: tuple  # Settings whose rollout and update are measured alone
+    limit_targets: tuple  # labels of the Settings the 0.5x rollout-limit target applies to
+    scaling_env: str
+    scaling_unroll: int
+    scaling_num_envs: tuple
+    scaling_steps: int  # env steps per timed call (sets train_steps per num_envs)
+    seeds: tuple
+    seed_num_envs: int
+    seed_updates: int
+    matmul_sizes: tuple
+    host_envs: tuple
+    host_repeats: int
+    host_unroll: dict  # env -> shorter unroll than the preset's (quick sizes), or absent
+    scaling_minibatches: int = 32
+    scaling_epochs: int = 4
+    penalties: tuple = PENALTIES  # ours, each against clip (clip is always run)
+    penalty_envs: tuple | None = None  # envs whose fused Settings run them (None: all)
+
+
+def quick_sizes() -> Sizes:
+    # Short calls, many pairs: on a shared machine more pairs make a steadier median.
+    ip = Setting("inverted_pendulum", 2048, 5, 2)  # Brax's published sizes
+    ant = Setting("ant", 512, 5, 1)  # ant compiles slowly and steps ~20x slower on a CPU
+    return Sizes(
+        name="quick",
+        repeats=7,
+        fused=(ip, ant),
+        # kl / cim cost the same update time on any env; ant's physics would only dilute it
+        penalty_envs=("inverted_pendulum",),
+        limits=(ip, Setting("inverted_pendulum", 2048, 5, 1, net="brax"), ant),
+        limit_targets=(ip.label,),
+        scaling_env="inverted_pendulum",
+        scaling_unroll=5,
+        scaling_num_envs=(256, 1024, 2048, 8192),  # 2048 x 5 x 2 = the fused program
+        scaling_steps=20_480,
+        seeds=(1, 4, 16),
+        seed_num_envs=256,
+        seed_updates=8,
+        matmul_sizes=(1024, 2048),
+        host_envs=("BipedalWalker-v3", "Pendulum-v1"),
+        host_repeats=3,
+        host_unroll={"BipedalWalker-v3": 256},  # 32 envs x 256, minibatches of 64 as tuned
+    )
+
+
+def full_sizes() -> Sizes:
+    ip = Setting("inverted_pendulum", 2048, 5, 20)
+    ip_b = Setting("inverted_pendulum", 2048, 5, 10, net="brax")
+    ant = Setting("ant", 4096, 5, 10)
+    ant_b = Setting("ant", 4096, 5, 5, net="brax")
+    gpu = jax.default_backend() != "cpu"
+    return Sizes(
+        name="full",
+        repeats=10,
+        fused=(ip, ant, ip_b, ant_b),
+        limits=(ip, ip_b, ant, ant_b),
+        limit_targets=(ip.label,),
+        scaling_env="inverted_pendulum",
+        scaling_unroll=5,
+        scaling_num_envs=(256, 512, 1024, 2048, 4096, 8192) + ((16384, 32768) if gpu else ()),
+        scaling_steps=327_680,
+        seeds=(1, 4, 16),
+        seed_num_envs=2048 if gpu else 512,
+        seed_updates=20,
+        matmul_sizes=(2048, 4096, 8192) if gpu else (1024, 2048, 4096),
+        host_envs=("BipedalWalker-v3", "Pendulum-v1"),
+        host_repeats=5,
+        host_unroll={},
+    )
