@@ -125,3 +125,18 @@ def test_importing_the_trainer_prints_nothing():
     )
     assert out.returncode == 0, out.stderr
     assert "warp" not in out.stdout.lower() and out.stdout == ""
+
+
+def test_the_cpu_scheduler_workaround_is_set_before_any_compile():
+    """XLA_FLAGS gets the scheduler flag that avoids jax 0.10's CPU hang; a user's wins."""
+    import os
+    import subprocess
+    import sys
+
+    code = "import os, cimppo_jax; print(os.environ['XLA_FLAGS'])"
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.stdout.strip() == "--xla_cpu_enable_concurrency_optimized_scheduler=false"
+    env["XLA_FLAGS"] = "--xla_cpu_enable_concurrency_optimized_scheduler=true"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.stdout.strip() == env["XLA_FLAGS"]

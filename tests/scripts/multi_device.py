@@ -89,7 +89,8 @@ whole, split = rows(f"{out_dir}/whole/metrics.csv"), rows(f"{out_dir}/split/metr
 numeric = [k for k in whole[0] if k not in ("env", "penalty", "kernel")]
 report["resume_4_to_1"] = {
     "rows": [len(whole), len(split)],
-    "same_keys": [(r["seed"], r["update"]) for r in whole] == [(r["seed"], r["update"]) for r in split],
+    "same_keys": [(r["seed"], r["update"]) for r in whole]
+    == [(r["seed"], r["update"]) for r in split],
     "max_rel": max(
         max_rel(float(a[k]), float(b[k]))
         for a, b in zip(whole, split, strict=True) for k in numeric if a[k] not in ("", None)
