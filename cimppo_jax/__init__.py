@@ -32,6 +32,7 @@ from cimppo_jax.normalizer import (
 )
 from cimppo_jax.objectives import adapt_kl_beta, cim_objective, clip_objective, kl_objective
 from cimppo_jax.penalties import Penalty, PolicyTerms, get_penalty, register_penalty
+from cimppo_jax.variants import CIM_VARIANTS, cim_variant
 
 __version__ = "0.1.0"
 
@@ -42,6 +43,7 @@ __all__ = [
     "PENALTIES",
     "POSITIVE_DEFINITE_KERNELS",
     "SIGMA_RULES",
+    "CIM_VARIANTS",
     "ActorCritic",
     "NetworkConfig",
     "Penalty",
@@ -52,6 +54,7 @@ __all__ = [
     "cim",
     "cim_objective",
     "cim_squared",
+    "cim_variant",
     "clip_objective",
     "component_sigma",
     "correntropy",

@@ -27,6 +27,7 @@ from cimppo_jax import (
     silverman_sigma,
     value_loss,
 )
+from cimppo_jax.penalties import PAPER_PENALTIES
 
 KERNEL_NAMES = sorted(KERNELS)
 
@@ -284,7 +285,7 @@ def test_policy_loss_diagnostics_at_equal_policies(penalty):
 _policy_loss = fast_jit(policy_loss)
 
 
-@pytest.mark.parametrize("penalty", PENALTIES)
+@pytest.mark.parametrize("penalty", PAPER_PENALTIES)
 def test_policy_loss_values_away_from_equality(penalty):
     a, adv, mo, so = _batch(3)
     mn, sn = mo + 0.2, so * 1.3

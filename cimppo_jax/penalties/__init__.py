@@ -4,7 +4,7 @@ Importing this package registers the built-in penalties, in this order. To add o
 module that calls :func:`register_penalty` and import it below.
 """
 
-from cimppo_jax.penalties import clip, kl, cim  # noqa: F401, I001  (registration order)
+from cimppo_jax.penalties import clip, kl, cim, cim_taylor  # noqa: F401, I001  (registration order)
 from cimppo_jax.penalties.registry import (
     PENALTIES,
     Penalty,
@@ -14,7 +14,11 @@ from cimppo_jax.penalties.registry import (
     unregister_penalty,
 )
 
+#: The three surrogates the paper compares (what a sweep's ``--penalty all`` runs).
+PAPER_PENALTIES = ("clip", "kl", "cim")
+
 __all__ = [
+    "PAPER_PENALTIES",
     "PENALTIES",
     "Penalty",
     "PolicyTerms",
