@@ -21,6 +21,8 @@ placement spans the devices of every process.
 
 from __future__ import annotations
 
+import os
+
 import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding
@@ -88,3 +90,57 @@ def seed_sharding(mesh: Mesh, placement: str) -> NamedSharding:
     """For arrays stacked over seeds ``[S, ...]``: split over the mesh for ``"seeds"``."""
     check_placement(placement)
     return NamedSharding(mesh, P(MESH_AXIS) if placement == "seeds" else P())
+
+
+#: Environment variables read by :func:`initialize_distributed` when no argument is given.
+DISTRIBUTED_ENV = ("JAX_COORDINATOR_ADDRESS", "JAX_NUM_PROCESSES", "JAX_PROCESS_ID")
+
+
+def initialize_distributed(coordinator_address=None, num_processes=None, process_id=None):
+    """Joins a multi-process (multi-host) job with ``jax.distributed.initialize``.
+
+    Arguments default to the environment variables of :data:`DISTRIBUTED_ENV`; with none
+    of them set this does nothing and returns ``False`` (a single-process run). On CPU the
+    processes talk through gloo collectives. After it, ``jax.devices()`` lists the devices
+    of every process and :func:`make_mesh` spans them; each process runs the same program
+    (the seeds' keys are the same everywhere, so no per-process key is needed), and only
+    process 0 writes logs (orbax writes checkpoints from all of them together).
+    """
+    env = dict(zip(DISTRIBUTED_ENV, (coordinator_address, num_processes, process_id),
+                   strict=True))  # fmt: skip
+    for name in DISTRIBUTED_ENV:
+        if env[name] is None and os.environ.get(name):
+            env[name] = os.environ[name]
+    if all(v is None for v in env.values()):
+        return False
+    missing = [name for name, v in env.items() if v is None]
+    if missing:
+        raise ValueError(
+            f"a multi-process run needs all of {list(DISTRIBUTED_ENV)}; missing {missing}"
+        )
+    if jax.config.jax_platforms in (None, "", "cpu") or jax.config.jax_platforms.startswith("cpu"):
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(
+        coordinator_address=str(env["JAX_COORDINATOR_ADDRESS"]),
+        num_processes=int(env["JAX_NUM_PROCESSES"]),
+        process_id=int(env["JAX_PROCESS_ID"]),
+    )
+    return True
+
+
+def to_host(tree):
+    """NumPy copies of a pytree's arrays, also of global arrays of a multi-process job.
+
+    A replicated array is read from this process's copy; a sharded one is gathered from
+    every process (``multihost_utils.process_allgather``).
+    """
+    from jax.experimental import multihost_utils
+
+    def get(x):
+        if not isinstance(x, jax.Array) or x.is_fully_addressable:
+            return np.asarray(x)
+        if x.sharding.is_fully_replicated:
+            return np.asarray(x.addressable_shards[0].data)
+        return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+
+    return jax.tree.map(get, tree)

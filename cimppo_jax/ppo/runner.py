@@ -11,11 +11,14 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from cimppo_jax.ppo import parallel
 from cimppo_jax.ppo.brax_trainer import (
     TrainConfig,
     init_train_state,
+    make_env,
+    make_eval_env,
     make_evaluate,
     make_train_step,
 )
@@ -33,6 +36,9 @@ PROGRESS_METRIC = "episode_return"
 def seed_keys(seeds):
     """One PRNG key per seed, stacked: ``[S, 2]``."""
     return jnp.stack([jax.random.PRNGKey(int(s)) for s in seeds])
+
+
+_fold = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)))
 
 
 def default_ids(config) -> dict:
@@ -56,6 +62,10 @@ def _programs(config: TrainConfig, num_seeds: int, mesh, placement: str):
     # Jitted, seed-vmapped programs with their inputs and outputs placed on ``mesh``,
     # shared by every run of the same config, seed count and mesh in a process (a resumed
     # run reuses what the first one compiled).
+    # Build (and cache) the envs outside any trace, so their arrays are plain host-local
+    # constants, never arrays placed on a multi-process mesh.
+    make_env(config.env, config.backend, config.episode_length, config.action_repeat)
+    make_eval_env(config.env, config.backend, config.episode_length, config.action_repeat)
     init = jax.vmap(functools.partial(init_train_state, config))
     keys = jax.ShapeDtypeStruct((num_seeds, 2), jnp.uint32)
     state_sharding = parallel.train_state_sharding(jax.eval_shape(init, keys), mesh, placement)
@@ -108,7 +118,9 @@ class BraxBackend:
                      "total_steps": config.total_steps}  # fmt: skip
         self.mesh = parallel.make_mesh(devices)
         parallel.check_divides(placement, len(self.seeds), config.num_envs, self.mesh.size)
-        self._keys = seed_keys(self.seeds)
+        # Host (NumPy) keys: the same in every process of a multi-process job.
+        self._keys = np.asarray(seed_keys(self.seeds))
+        self.writes_logs = jax.process_index() == 0
         programs = _programs(config, len(self.seeds), self.mesh, placement)
         self._init, self._chunk_of, self._evaluate = programs
 
@@ -116,14 +128,16 @@ class BraxBackend:
         return self._init(self._keys)
 
     def advance(self, state, k):
-        return self._chunk_of(k)(state, self.config.hparams)
+        state, metrics = self._chunk_of(k)(state, self.config.hparams)
+        return state, parallel.to_host(metrics)
 
     def evaluate(self, state, update):
-        fold = jax.vmap(jax.random.fold_in, in_axes=(0, None))
-        return self._evaluate(state.learner.params, fold(self._keys, EVAL_KEY_SALT + update))
+        keys = np.asarray(_fold(self._keys, EVAL_KEY_SALT + update))
+        return parallel.to_host(self._evaluate(state.learner.params, keys))
 
     def params_of(self, state):
-        return state.learner.params
+        params = state.learner.params
+        return params if jax.process_count() == 1 else parallel.to_host(params)
 
     def close(self):
         pass  # the compiled programs stay cached for the next run of this config

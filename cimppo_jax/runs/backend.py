@@ -27,6 +27,10 @@ class Backend(Protocol):
         on the first NaN or infinity in one of them (or in the parameters).
       progress_metric: the metric the progress bar shows (its mean over seeds, the last
         finite value kept while it is NaN).
+
+    Optional: ``writes_logs`` (default ``True``): ``False`` in all but one process of a
+    multi-process job, whose loop then writes no rows (checkpoints are still written by
+    every process together).
     """
 
     num_updates: int

@@ -169,6 +169,9 @@ def run_loop(
     try:
         _check_backend(backend)
         out_dir = os.fspath(out_dir)
+        writes = getattr(backend, "writes_logs", True)
+        if not writes:
+            given = []  # another process of a multi-process job writes them
         if given is None:
             loggers = default_loggers(out_dir, tensorboard=options.tensorboard)
         else:
@@ -177,7 +180,8 @@ def run_loop(
             if bad:
                 raise ValueError(f"loggers need write, truncate and close; got {bad}")
             loggers = given
-        if options.tensorboard and not any(isinstance(g, TensorBoardLogger) for g in loggers):
+        tensorboard = options.tensorboard and writes
+        if tensorboard and not any(isinstance(g, TensorBoardLogger) for g in loggers):
             loggers.append(TensorBoardLogger(os.path.join(out_dir, "tensorboard")))
         return _run(backend, out_dir, resume, options, loggers, signals)
     finally:
