@@ -7,8 +7,6 @@ observations) with fewer environments and longer unrolls.
 
 from __future__ import annotations
 
-import dataclasses
-
 from cimppo_jax.config import PenaltyConfig
 from cimppo_jax.ppo.brax_trainer import TrainConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
@@ -45,29 +43,19 @@ def brax_config(
     penalty: PenaltyConfig,
     *,
     total_steps: int | None = None,
-    num_envs: int | None = None,
-    unroll_length: int | None = None,
     backend: str = "generalized",
     num_eval_envs: int = 128,
 ) -> TrainConfig:
-    """The preset :class:`TrainConfig` of ``env`` with ``penalty``; flags override it."""
+    """The preset :class:`TrainConfig` of ``env`` with ``penalty``.
+
+    ``total_steps`` replaces the preset's budget (at least one update, as the Gymnasium
+    presets do). The sweep's other flags are applied to the result by
+    :func:`experiments.sweep.cell_config`, the same way for both backends.
+    """
     preset = dict(PRESETS.get(env, _DEFAULT))
     hp = Hyperparams(penalty=penalty, **preset.pop("hparams"))
     preset.setdefault("episode_length", 1000)
     if total_steps is not None:
-        preset["total_steps"] = total_steps
-    if num_envs is not None:
-        preset["num_envs"] = num_envs
-        ppo = preset["ppo"]
-        batch = num_envs * (unroll_length or preset["unroll_length"])
-        if batch % ppo.num_minibatches:
-            preset["ppo"] = dataclasses.replace(ppo, num_minibatches=_divisor(batch, ppo))
-    if unroll_length is not None:
-        preset["unroll_length"] = unroll_length
+        preset["total_steps"] = max(int(total_steps), preset["num_envs"] * preset["unroll_length"])
     return TrainConfig(env=env, backend=backend, num_eval_envs=num_eval_envs, hparams=hp,
                        **preset)  # fmt: skip
-
-
-def _divisor(batch: int, ppo: PPOConfig) -> int:
-    # The largest minibatch count <= the preset's that divides the new batch.
-    return max(m for m in range(1, ppo.num_minibatches + 1) if batch % m == 0)

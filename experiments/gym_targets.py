@@ -28,10 +28,11 @@ the penalty; the comparison there is taken at the budget all of them reached.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import sys
+
+from cimppo_jax import analysis
 
 TASKS = {
     # name: (env, target return, at steps, SB3 zoo PPO reference (return, steps))
@@ -69,48 +70,22 @@ def merge_split(root, task) -> str | None:
     """Merges ``<root>/<task>-{clip,kl,cim}`` into ``<root>/<task>-merged``; returns it.
 
     ``None`` when there is no split run of ``task``. Raises ``ValueError`` when the split
-    runs differ in anything but the penalty (their comparison would not be fair).
+    runs differ in anything but the penalty (their comparison would not be fair); see
+    :func:`cimppo_jax.analysis.merge_runs`.
     """
-    from experiments import sweep
-
-    parts = [(p, os.path.join(root, f"{task}-{p}")) for p in PENALTIES]
-    parts = [(p, d) for p, d in parts if os.path.exists(os.path.join(d, "metrics.csv"))]
+    parts = [os.path.join(root, f"{task}-{p}") for p in PENALTIES]
+    parts = [d for d in parts if os.path.exists(os.path.join(d, "metrics.csv"))]
     if not parts:
         return None
-    settings = {}
-    for _, d in parts:
-        with open(os.path.join(d, "config.json")) as f:
-            args = json.load(f)["args"]
-        settings[d] = {k: v for k, v in args.items() if k != "penalty"}
-    first = parts[0][1]
-    for _, d in parts[1:]:
-        diff = sorted(k for k in settings[d].keys() | settings[first].keys()
-                      if settings[d].get(k) != settings[first].get(k))  # fmt: skip
-        if diff:
-            raise ValueError(
-                f"cannot merge {d!r} with {first!r}: they differ in {diff}, not only in the penalty"
-            )
-    out = os.path.join(root, f"{task}-merged")
-    os.makedirs(out, exist_ok=True)
-    rows, fields = [], None
-    for _, d in parts:
-        part = sweep.read_rows(d)
-        if part:
-            fields = fields or list(part[0])
-            rows += [r for r in part if None not in r.values()]  # a run may be writing
-    with open(os.path.join(out, "metrics.csv"), "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fields or [])
-        w.writeheader()
-        w.writerows(rows)
-    with open(os.path.join(out, "sources.json"), "w") as f:
-        json.dump({"merged_from": [d for _, d in parts],
-                   "note": "derived: rewritten from the split runs by each results step"},
-                  f, indent=2)  # fmt: skip
-    cells = list(dict.fromkeys(("gym", r["env"], r["penalty"], r["kernel"]) for r in rows))
-    cells.sort(key=lambda c: PENALTIES.index(c[2]) if c[2] in PENALTIES else len(PENALTIES))
-    sweep.summarize(out, cells)
-    print(f"merged {', '.join(d for _, d in parts)} -> {out}")
+    out = analysis.merge_runs(parts, os.path.join(root, f"{task}-merged"), vary=("penalty",),
+                              order=PENALTIES)  # fmt: skip
+    print(f"merged {', '.join(parts)} -> {out}")
     return out
+
+
+def _number(v):
+    # summary.json holds null where a number is missing (no evaluation yet, one seed).
+    return float("nan") if v is None else float(v)
 
 
 def check(root) -> list:
@@ -133,13 +108,14 @@ def check(root) -> list:
             at = spec[2] if spec and task != "paper" else None
             met = None
             eval_step = s.get("final_return_step", s["steps"])
+            mean = _number(s["final_return_mean"])
             if target is not None:
-                met = bool(s["final_return_mean"] >= target and eval_step <= at)
+                met = bool(mean >= target and eval_step <= at)
             rows.append({
                 "task": task, "env": env, "penalty": s["penalty"], "kernel": s["kernel"],
                 "seeds": len(s["seeds"]), "steps": s["steps"], "eval_step": eval_step,
-                "mean": s["final_return_mean"], "ci95": s["final_return_ci95"],
-                "train_mean": s["final_train_return_mean"], "target": target,
+                "mean": mean, "ci95": _number(s["final_return_ci95"]),
+                "train_mean": _number(s["final_train_return_mean"]), "target": target,
                 "target_steps": at, "met": met,
                 "reference": spec[3] if spec else None,
                 "comparison": (s.get("task_comparison") or {}).get("sentence"),
@@ -194,8 +170,7 @@ def main(argv=None):
     print()
     print_rows(rows)
     os.makedirs(args.root, exist_ok=True)
-    with open(os.path.join(args.root, "targets.json"), "w") as f:
-        json.dump(rows, f, indent=2)
+    analysis.write_json(os.path.join(args.root, "targets.json"), rows)
     print(f"\ntargets in {os.path.join(args.root, 'targets.json')}")
     return 0
 

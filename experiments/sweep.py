@@ -5,39 +5,67 @@ Examples::
     python -m experiments.sweep                      # a few-minute default, on Brax
     python -m experiments.sweep --env inverted_pendulum --penalty cim --kernel gaussian --seeds 4
     python -m experiments.sweep --env paper --penalty all --preset tuned --seeds 5
+    python -m experiments.sweep --env Pendulum-v1 --penalty cim --alpha 0.5 --actor-lr 3e-4
 
 Brax tasks run on the fused trainer (seeds vmapped in one program); Gymnasium Box2D tasks
-run on the host adapter (seeds stepped together, the update vmapped over them). Output in
-``--out``: ``config.json``, ``metrics.csv`` (+ ``metrics.jsonl``), ``summary.json``,
-``curves.png``, and ``checkpoints/`` for ``--resume``.
+run on the host adapter (seeds stepped together, the update vmapped over them). Every
+traced hyper-parameter of :class:`~cimppo_jax.ppo.config.Hyperparams` and
+:class:`~cimppo_jax.PenaltyConfig` has a flag (``--actor-lr``, ``--alpha``, ...; default:
+the preset's value), generated from the fields, for both backends.
+
+Output in ``--out``: ``config.json`` (the arguments and the resolved config of every run,
+which :mod:`experiments.evaluate` rebuilds the runs from), ``metrics.csv`` (+
+``metrics.jsonl``), ``summary.json``, ``curves.png`` (+ ``curves_episodes.png`` for the
+Gymnasium tasks), ``checkpoints/`` for ``--resume`` and, with ``--video``, ``videos/``.
+Every run's config is built (validated) before ``--out`` is created.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
+import dataclasses
 import datetime
 import json
 import os
+import re
 import sys
 
-import numpy as np
-
+from cimppo_jax import analysis
 from cimppo_jax.config import PENALTIES, PenaltyConfig
+from cimppo_jax.configio import config_to_dict, dict_diff, field_docs, traced_fields
+from cimppo_jax.gym.envs import PAPER_ALIAS, PAPER_TASKS, VECTOR_MODES, is_gym_env, paper_kernel
+from cimppo_jax.gym.envs import expand_envs as expand_gym_envs
+from cimppo_jax.gym.presets import make_config
 from cimppo_jax.kernels import KERNELS, SIGMA_RULES
 from cimppo_jax.ppo.brax_trainer import BACKENDS, brax_env_names
+from cimppo_jax.ppo.config import Hyperparams
 from cimppo_jax.runs.loop import RunOptions
-from experiments import stats
-from experiments.plots import plot_curves
-
-try:  # the Gymnasium tasks (host adapter)
-    from experiments import sweep_gym
-except ImportError:  # pragma: no cover - only while the adapter is not installed
-    sweep_gym = None
+from experiments.brax_presets import brax_config
 
 DEFAULT_BRAX_KERNEL = "gaussian"
 #: Flags that do not change results: a resumed run may differ in them.
 RUN_ONLY_FLAGS = ("resume", "no_progress", "tensorboard", "argv")
+#: The config classes whose traced numbers get a flag each, and where a run's config holds
+#: them (``config.hparams``, ``config.hparams.penalty``).
+TRACED = ((Hyperparams, ("hparams",)), (PenaltyConfig, ("hparams", "penalty")))
+
+
+def hyperparam_flags() -> list[tuple[str, type, tuple[str, ...]]]:
+    """``[(field, class, path)]``: one flag ``--field-name`` per traced field of ``TRACED``."""
+    out, seen = [], {}
+    for cls, path in TRACED:
+        for name in traced_fields(cls):
+            if name in seen:  # two classes with one field name: one flag cannot set both
+                raise ValueError(f"field {name!r} is in both {seen[name]} and {cls.__name__}")
+            seen[name] = cls.__name__
+            out.append((name, cls, path))
+    return out
+
+
+def _plain_text(doc: str) -> str:
+    # Sphinx roles and literals read badly in --help; argparse formats '%'.
+    doc = re.sub(r":\w+:`~?([^`]+)`", r"\1", doc).replace("``", "")
+    return doc.rstrip(".").replace("%", "%%")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -68,7 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--total-steps",
         type=int,
         default=None,
-        help="env steps per run (default: the preset's; 500k for the no-flag run)",
+        help="env steps per run, at least one update (default: the preset's; 500k for the "
+        "no-flag run)",
     )
     p.add_argument(
         "--preset",
@@ -78,19 +107,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", default=None, help="output directory (default: runs/sweep-<time>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
-    p.add_argument("--num-envs", type=int, default=None, help="override the preset's env count")
-    p.add_argument("--unroll-length", type=int, default=None, help="override the unroll length")
+    size_rule = (
+        "the preset's minibatch count is kept (a full-batch preset stays full-batch) "
+        "unless --num-minibatches is given; it must divide num-envs x unroll-length"
+    )
+    p.add_argument(
+        "--num-envs", type=int, default=None, help=f"override the preset's env count; {size_rule}"
+    )
+    p.add_argument(
+        "--unroll-length",
+        type=int,
+        default=None,
+        help=f"override the preset's unroll length; {size_rule}",
+    )
+    p.add_argument(
+        "--num-minibatches",
+        type=int,
+        default=None,
+        help="override the preset's minibatches per epoch",
+    )
     p.add_argument(
         "--brax-backend", default="generalized", choices=list(BACKENDS), help="Brax physics backend"
     )
-    p.add_argument("--alpha", type=float, default=1.0, help="CIM penalty weight")
-    p.add_argument("--sigma", type=float, default=1.0, help="CIM kernel size")
     p.add_argument("--sigma-rule", default="fixed", choices=list(SIGMA_RULES))
     p.add_argument("--estimator", default="params", choices=["params", "samples"])
     p.add_argument("--squared", action="store_true", help="penalise CIM^2")
-    p.add_argument("--epsilon", type=float, default=0.2, help="clip range")
-    p.add_argument("--d-targ", type=float, default=0.1, help="KL target")
-    p.add_argument("--init-beta", type=float, default=0.5, help="initial KL beta")
     p.add_argument(
         "--chunk-updates",
         type=int,
@@ -101,7 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--eval-every",
         type=int,
         default=None,
-        help="deterministic evaluation every N updates (default: about 10 per run)",
+        help="deterministic evaluation every N updates (default: about 5 per run)",
     )
     p.add_argument(
         "--num-eval-envs",
@@ -111,28 +152,55 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--tensorboard", action="store_true", help="also log to TensorBoard")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    if sweep_gym is not None:
-        sweep_gym.add_arguments(p)
-    return p  # fmt: skip
+    g = p.add_argument_group("hyper-parameters (each defaults to the preset's value)")
+    for name, cls, _ in hyperparam_flags():
+        doc = field_docs(cls).get(name, f"{cls.__name__}.{name}")
+        g.add_argument(
+            "--" + name.replace("_", "-"),
+            type=float,
+            default=None,
+            metavar="X",
+            help=f"{_plain_text(doc)} ({cls.__name__}.{name})",
+        )
+    g = p.add_argument_group("Gymnasium tasks")
+    g.add_argument(
+        "--gym-vector",
+        default="sync",
+        choices=list(VECTOR_MODES),
+        help="step the Gymnasium envs in this process (sync) or in worker processes (async)",
+    )
+    g.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=10,
+        help="deterministic episodes per evaluation and seed (Gymnasium tasks)",
+    )
+    g.add_argument(
+        "--video",
+        action="store_true",
+        help="save a GIF of one deterministic episode per run in <out>/videos/",
+    )
+    return p
 
 
 def expand_envs(names):
-    """``[(kind, env)]`` with kind ``"brax"`` or ``"gym"``; unknown names raise ValueError."""
+    """``[(kind, env)]`` with kind ``"brax"`` or ``"gym"``; unknown names raise ValueError.
+
+    A Gymnasium paper id is mapped to its current id with a one-line notice; ``"paper"``
+    is the paper's four tasks.
+    """
     brax_names = brax_env_names()
     out = []
     for name in names:
         if name in brax_names:
             out.append(("brax", name))
-            continue
-        gym = sweep_gym.expand_env(name) if sweep_gym is not None else None
-        if gym:
-            out.extend(("gym", g) for g in gym)
-            continue
-        gym_names = sweep_gym.task_names() if sweep_gym is not None else []
-        raise ValueError(
-            f"unknown env {name!r}; valid choices are Brax envs {brax_names}"
-            + (f", Gymnasium tasks {gym_names} or 'paper'" if gym_names else "")
-        )
+        elif name == PAPER_ALIAS or is_gym_env(name):
+            out.extend(("gym", g) for g in expand_gym_envs([name]))
+        else:
+            raise ValueError(
+                f"unknown env {name!r}; valid choices are Brax envs {brax_names}, "
+                f"Gymnasium tasks {list(PAPER_TASKS)} or {PAPER_ALIAS!r}"
+            )
     return list(dict.fromkeys(out))
 
 
@@ -146,7 +214,7 @@ def expand_penalties(names):
 
 
 def make_cells(args):
-    """The (kind, env, penalty, kernel) runs of the sweep, validated before any compile."""
+    """The ``(kind, env, penalty, kernel)`` runs of the sweep (names checked, no config)."""
     envs = expand_envs(args.env)
     penalties = expand_penalties(args.penalty)
     for k in args.kernel or []:
@@ -159,7 +227,7 @@ def make_cells(args):
         if args.kernel:
             kernels = list(args.kernel)
         elif kind == "gym":
-            kernels = [sweep_gym.default_kernel(env)]
+            kernels = [paper_kernel(env)]
         else:
             kernels = [DEFAULT_BRAX_KERNEL]
         for pen in penalties:
@@ -167,52 +235,184 @@ def make_cells(args):
             # the first kernel so that every row of metrics.csv has one.
             for kern in kernels if pen == "cim" else kernels[:1]:
                 cells.append((kind, env, pen, kern))
-    for cell in cells:
-        penalty_config(args, cell[2], cell[3])  # raises on bad numbers
     return cells
 
 
-def penalty_config(args, penalty, kernel) -> PenaltyConfig:
-    return PenaltyConfig(
-        penalty=penalty, kernel=kernel, sigma_rule=args.sigma_rule, estimator=args.estimator,
-        squared=args.squared, alpha=args.alpha, sigma=args.sigma, epsilon=args.epsilon,
-        d_targ=args.d_targ, init_beta=args.init_beta,
-    )  # fmt: skip
+def _replace_at(obj, path, changes):
+    # dataclasses.replace re-runs __post_init__: every change is validated.
+    if not path:
+        return dataclasses.replace(obj, **changes)
+    inner = _replace_at(getattr(obj, path[0]), path[1:], changes)
+    return dataclasses.replace(obj, **{path[0]: inner})
+
+
+def _get_at(obj, path):
+    for name in path:
+        obj = getattr(obj, name)
+    return obj
+
+
+def resize(config, num_envs=None, unroll_length=None, num_minibatches=None):
+    """``config`` with another env count, unroll length or minibatch count (either backend).
+
+    One rule for both: the preset's minibatch count is kept unless ``num_minibatches`` is
+    given, and must divide the new batch (``num_envs x unroll_length``); the budget is at
+    least one update.
+    """
+    if num_envs is None and unroll_length is None and num_minibatches is None:
+        return config
+    n = num_envs or config.num_envs
+    t = unroll_length or config.unroll_length
+    m = num_minibatches or config.ppo.num_minibatches
+    if n < 1 or t < 1 or m < 1:
+        raise ValueError(
+            f"--num-envs {n}, --unroll-length {t} and --num-minibatches {m} must be >= 1"
+        )
+    batch = n * t
+    if batch % m:
+        whose = "" if num_minibatches else " (the preset's; set --num-minibatches)"
+        raise ValueError(
+            f"--num-envs {n} x --unroll-length {t} = {batch} transitions do not "
+            f"split into {m} minibatches{whose}"
+        )
+    steps_per_update = config.steps_per_update // (config.num_envs * config.unroll_length) * batch
+    return dataclasses.replace(
+        config,
+        num_envs=n,
+        unroll_length=t,
+        total_steps=max(config.total_steps, steps_per_update),
+        ppo=dataclasses.replace(config.ppo, num_minibatches=m),
+    )
+
+
+def cell_config(args, cell):
+    """The validated config (``TrainConfig`` or ``GymTrainConfig``) of one sweep cell.
+
+    The preset of the cell's backend, then the same flags on either: the size rule of
+    :func:`resize`, the penalty's choices, and every hyper-parameter flag that was given.
+    """
+    kind, env, penalty, kernel = cell
+    if kind == "brax":
+        config = brax_config(
+            env,
+            PenaltyConfig(penalty=penalty, kernel=kernel),
+            total_steps=args.total_steps,
+            backend=args.brax_backend,
+            num_eval_envs=args.num_eval_envs,
+        )
+    else:
+        config = make_config(
+            args.preset,
+            env,
+            penalty,
+            kernel,
+            total_steps=args.total_steps,
+            vector=args.gym_vector,
+            num_eval_episodes=args.eval_episodes,
+        )
+    config = resize(config, args.num_envs, args.unroll_length, args.num_minibatches)
+    choices = dict(
+        penalty=penalty,
+        kernel=kernel,
+        sigma_rule=args.sigma_rule,
+        estimator=args.estimator,
+        squared=args.squared,
+    )
+    config = _replace_at(config, ("hparams", "penalty"), choices)
+    for cls, path in TRACED:
+        given = {n: getattr(args, n) for n in traced_fields(cls) if getattr(args, n) is not None}
+        if given:
+            config = _replace_at(config, path, given)
+    return config
+
+
+def seeds_of(args) -> list[int]:
+    return list(range(args.seed_offset, args.seed_offset + args.seeds))
 
 
 def run_options(args, num_updates) -> RunOptions:
     chunk = args.chunk_updates or max(1, num_updates // 100)
     # An evaluation runs whole episodes without learning: about 5 per run keeps it cheap.
     every = args.eval_every if args.eval_every is not None else max(chunk, num_updates // 5)
-    return RunOptions(chunk_updates=chunk, eval_every=every, progress=not args.no_progress,
-                      tensorboard=args.tensorboard)  # fmt: skip
+    return RunOptions(
+        chunk_updates=chunk,
+        eval_every=every,
+        progress=not args.no_progress,
+        tensorboard=args.tensorboard,
+    )
 
 
-def run_brax_cell(args, env, penalty, kernel, out_dir):
-    from cimppo_jax.ppo.runner import run_brax
-    from experiments.brax_presets import brax_config
+def cell_name(cell) -> str:
+    """The run's name: its checkpoint directory under ``checkpoints/``."""
+    return "_".join(cell[1:])
 
-    config = brax_config(
-        env, penalty_config(args, penalty, kernel), total_steps=args.total_steps,
-        num_envs=args.num_envs, unroll_length=args.unroll_length, backend=args.brax_backend,
-        num_eval_envs=args.num_eval_envs,
-    )  # fmt: skip
-    seeds = range(args.seed_offset, args.seed_offset + args.seeds)
-    return run_brax(config, seeds, out_dir=out_dir, resume=args.resume,
-                    ids={"env": env, "penalty": penalty, "kernel": kernel},
-                    options=run_options(args, config.num_updates))  # fmt: skip
+
+def cell_record(args, cell, config) -> dict:
+    """What ``config.json`` holds of one run: its ids, seeds, options and resolved config."""
+    kind, env, penalty, kernel = cell
+    options = dataclasses.asdict(run_options(args, config.num_updates))
+    for key in ("progress", "tensorboard"):  # how it is shown, not what runs
+        options.pop(key)
+    return {
+        "name": cell_name(cell),
+        "kind": kind,
+        "env": env,
+        "penalty": penalty,
+        "kernel": kernel,
+        "seeds": seeds_of(args),
+        "options": options,
+        "config": config_to_dict(config),
+    }
+
+
+def plan(args):
+    """``(cells, configs, records)`` of the sweep, every config built (validated)."""
+    cells = make_cells(args)
+    configs = [cell_config(args, c) for c in cells]
+    records = [cell_record(args, c, cfg) for c, cfg in zip(cells, configs, strict=True)]
+    return cells, configs, json.loads(json.dumps(records))
 
 
 def comparable_args(args) -> dict:
     return {k: v for k, v in sorted(vars(args).items()) if k not in RUN_ONLY_FLAGS + ("out",)}
 
 
-def prepare_out_dir(args) -> str:
-    """Creates ``--out`` (never reusing a non-empty one unless resuming the same sweep)."""
+def _resume_diff(saved: dict, args, records, configs) -> list[str]:
+    """How this sweep differs from the recorded one (``[]``: it may resume)."""
+    if "cells" in saved:  # the resolved configs: compare what runs
+        was = {c["name"]: c for c in saved["cells"]}
+        now = {c["name"]: c for c in records}
+        if list(was) != list(now):
+            return [f"runs: were {list(was)}, now {list(now)}"]
+        return [
+            f"{name}.{path}: was {a!r}, now {b!r}"
+            for name in now
+            for path, a, b in dict_diff(was[name], now[name])
+        ]
+    # Recorded before the configs were: compare the arguments. A flag now left to the
+    # preset (None) stands for the value every run resolved it to.
+    old = saved.get("args", {})
+    now = json.loads(json.dumps(comparable_args(args)))
+    for name, _, path in hyperparam_flags():
+        if now.get(name) is None and old.get(name) is not None:
+            values = {_get_at(cfg, (*path, name)) for cfg in configs}
+            if len(values) == 1:
+                now[name] = values.pop()
+    return [
+        f"{k}: was {old.get(k)!r}, now {now.get(k)!r}"
+        for k in sorted(now.keys() | old.keys())
+        if old.get(k) != now.get(k)
+    ]
+
+
+def prepare_out_dir(args, records, configs) -> str:
+    """Creates ``--out`` and its ``config.json`` (never reusing a non-empty one unless
+    resuming the same sweep: the same runs with the same resolved configs)."""
     out = args.out or os.path.join(
         "runs", "sweep-" + datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     )
     cfg_path = os.path.join(out, "config.json")
+    saved = None
     if os.path.isdir(out) and os.listdir(out):
         if not args.resume:
             raise FileExistsError(
@@ -220,20 +420,16 @@ def prepare_out_dir(args) -> str:
                 "that sweep, or choose another --out"
             )
         if os.path.exists(cfg_path):
-            with open(cfg_path) as f:
-                saved = json.load(f)["args"]
-            now = json.loads(json.dumps(comparable_args(args)))
-            diff = {k: (saved.get(k), now.get(k)) for k in now.keys() | saved.keys()
-                    if saved.get(k) != now.get(k)}  # fmt: skip
+            saved = analysis.load_record(out)
+            diff = _resume_diff(saved, args, records, configs)
             if diff:
                 raise ValueError(
-                    f"--resume with different settings than {cfg_path}: "
-                    + ", ".join(f"{k}: was {a!r}, now {b!r}" for k, (a, b) in sorted(diff.items()))
+                    f"--resume with different settings than {cfg_path}: " + "; ".join(diff)
                 )
     elif args.resume:
         raise FileNotFoundError(f"--resume: nothing to resume in {out!r}")
     os.makedirs(out, exist_ok=True)
-    if not os.path.exists(cfg_path):
+    if saved is None:
         import jax
 
         import cimppo_jax
@@ -243,137 +439,35 @@ def prepare_out_dir(args) -> str:
             "command": "python -m experiments.sweep " + " ".join(args.argv),
             "versions": {"cimppo_jax": cimppo_jax.__version__, "jax": jax.__version__},
             "created": datetime.datetime.now().isoformat(timespec="seconds"),
+            "cells": records,
         }
-        with open(cfg_path, "w") as f:
-            json.dump(record, f, indent=2)
+        analysis.write_json(cfg_path, record)
+    elif "cells" not in saved:  # an older record: add what runs, keep everything it held
+        analysis.write_json(cfg_path, {**saved, "cells": records})
+        print(f"{cfg_path}: recorded the resolved config of every run")
     return out
 
 
-def read_rows(out_dir):
-    path = os.path.join(out_dir, "metrics.csv")
-    if not os.path.exists(path):
-        return []
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+def run_cell(args, cell, config, out_dir):
+    """Trains one cell's seeds (Brax: fused; Gymnasium: host adapter) into ``out_dir``."""
+    kind, env, penalty, kernel = cell
+    common = dict(
+        out_dir=out_dir,
+        resume=args.resume,
+        ids={"env": env, "penalty": penalty, "kernel": kernel},
+        options=run_options(args, config.num_updates),
+    )
+    if kind == "brax":
+        from cimppo_jax.ppo.runner import run_brax
 
+        return run_brax(config, seeds_of(args), **common)
+    from cimppo_jax.gym.runner import run_gym
 
-def _f(v):
-    return float(v) if v not in (None, "") else float("nan")
-
-
-def final_returns(rows, last_fraction=0.1):
-    """Per (env, penalty, kernel): per-seed final returns and the step they were taken at.
-
-    The final return of a seed is its last deterministic evaluation (``eval_step`` is
-    the latest step one was taken at, ``steps`` the last step logged); the final training
-    return is the mean episode return over the last ``last_fraction`` of its updates.
-    """
-    by_cell = {}
-    for r in rows:
-        key = (r["env"], r["penalty"], r["kernel"])
-        by_cell.setdefault(key, {}).setdefault(int(r["seed"]), []).append(r)
-    out = {}
-    for key, seeds in by_cell.items():
-        evals, trains, steps, eval_steps = [], [], [], []
-        for seed in sorted(seeds):
-            rs = sorted(seeds[seed], key=lambda r: int(r["update"]))
-            ev = [r for r in rs if r.get("eval_return") not in (None, "")]
-            evals.append(_f(ev[-1]["eval_return"]) if ev else float("nan"))
-            eval_steps.append(int(_f(ev[-1]["step"])) if ev else 0)
-            tail = rs[-max(1, int(len(rs) * last_fraction)) :]
-            vals = np.array([_f(r["episode_return"]) for r in tail])
-            trains.append(float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan"))
-            steps.append(int(_f(rs[-1]["step"])))
-        out[key] = {"seeds": sorted(seeds), "eval": evals, "train": trains,
-                    "steps": max(steps), "eval_step": max(eval_steps)}  # fmt: skip
-    return out
-
-
-def common_eval_step(rows) -> int | None:
-    """The largest step at which every (cell, seed) in ``rows`` has been evaluated.
-
-    ``None`` when some seed has no evaluation. Cells of one sweep share the evaluation
-    schedule, so a comparison capped at this step compares every penalty at the same
-    budget, also when a sweep was stopped part-way (later penalties shorter).
-    """
-    last = {}
-    for r in rows:
-        if r.get("eval_return") not in (None, ""):
-            key = (r["env"], r["penalty"], r["kernel"], r["seed"])
-            last[key] = max(last.get(key, 0), int(_f(r["step"])))
-    seeds = {(r["env"], r["penalty"], r["kernel"], r["seed"]) for r in rows}
-    if not seeds or seeds - last.keys():
-        return None
-    return min(last.values())
-
-
-def summarize(out_dir, cells):
-    """Writes ``summary.json`` and ``curves.png``; returns the summary and the comparisons.
-
-    Each cell's final return is taken at its own last evaluation; the comparison between
-    the penalties of a task is taken at the largest step every one of them was evaluated
-    at (:func:`common_eval_step`), and says so when that is short of a cell's own.
-    """
-    rows = [r for r in read_rows(out_dir) if None not in r.values()]  # drop a torn last line
-    finals = final_returns(rows)
-    summary, by_env = [], {}
-    for _, env, pen, kern in cells:
-        f = finals.get((env, pen, kern))
-        if f is None:
-            continue
-        mean, half = stats.mean_ci95(f["eval"])
-        tmean, thalf = stats.mean_ci95(f["train"])
-        summary.append({
-            "env": env, "penalty": pen, "kernel": kern, "seeds": f["seeds"], "steps": f["steps"],
-            "final_return_mean": mean, "final_return_ci95": half,
-            "final_return_step": f["eval_step"],
-            "final_return_per_seed": f["eval"],
-            "final_train_return_mean": tmean, "final_train_return_ci95": thalf,
-        })  # fmt: skip
-        if np.isfinite(f["eval"]).any():  # a cell not evaluated yet has nothing to compare
-            by_env.setdefault(env, {})[(pen, kern)] = f["steps"]
-    comparisons = {}
-    for env, d in by_env.items():
-        if len(d) < 2:
-            continue
-        env_rows = [r for r in rows if r["env"] == env and (r["penalty"], r["kernel"]) in d]
-        step = common_eval_step(env_rows)
-        if step is not None:
-            env_rows = [r for r in env_rows if int(_f(r["step"])) <= step]
-        capped = final_returns(env_rows)
-        pens = {}
-        for pen, kern in d:
-            # One CIM kernel per comparison: the last one listed, as before.
-            pens[pen] = capped[(env, pen, kern)]["eval"]
-        comp = stats.compare_penalties(pens)
-        comp["step"] = step
-        sentence = stats.describe_comparison(env, comp)
-        if step is not None and any(steps > step for steps in d.values()):
-            sentence = sentence[:-1] + f" (compared at {step:,} steps, the common budget)."
-        comp["sentence"] = sentence
-        comparisons[env] = comp
-    for s in summary:
-        if s["env"] in comparisons:
-            s["task_comparison"] = comparisons[s["env"]]
-    with open(os.path.join(out_dir, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=2)
-    if rows:
-        plot_curves(rows, os.path.join(out_dir, "curves.png"))
-        if any(r.get("episodes") not in (None, "") for r in rows) and sweep_gym is not None:
-            sweep_gym.extra_plots(rows, out_dir)
-    return summary, comparisons
-
-
-def print_table(summary, comparisons, out_dir):
-    head = f"{'env':<28} {'penalty':<8} {'kernel':<13} {'seeds':>5} {'steps':>10}  final return"
-    print("\n" + head + "\n" + "-" * len(head))
-    for s in summary:
-        ci = "" if np.isnan(s["final_return_ci95"]) else f" ± {s['final_return_ci95']:.1f}"
-        print(f"{s['env']:<28} {s['penalty']:<8} {s['kernel']:<13} {len(s['seeds']):>5} "
-              f"{s['steps']:>10}  {s['final_return_mean']:.1f}{ci}")  # fmt: skip
-    for c in comparisons.values():
-        print(c["sentence"])
-    print(f"\nresults in {out_dir}/ (metrics.csv, summary.json, curves.png)")
+    video = None
+    if args.video:
+        os.makedirs(os.path.join(out_dir, "videos"), exist_ok=True)
+        video = os.path.join(out_dir, "videos", f"{cell_name(cell)}.gif")
+    return run_gym(config, seeds_of(args), video_path=video, **common)
 
 
 def main(argv=None):
@@ -381,28 +475,27 @@ def main(argv=None):
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
     args.argv = argv
-    no_flags = not argv
-    if no_flags and args.total_steps is None:
+    if not argv and args.total_steps is None:
         args.total_steps = 500_000
     try:
-        cells = make_cells(args)
-        out_dir = prepare_out_dir(args)
+        cells, configs, records = plan(args)
+        out_dir = prepare_out_dir(args, records, configs)
     except (ValueError, FileExistsError, FileNotFoundError) as e:
         parser.error(str(e))
     print(f"sweep: {len(cells)} runs x {args.seeds} seeds -> {out_dir}")
     try:
-        for kind, env, pen, kern in cells:
-            if kind == "brax":
-                run_brax_cell(args, env, pen, kern, out_dir)
-            else:
-                sweep_gym.run_cell(args, env, pen, kern, out_dir)
+        for cell, config in zip(cells, configs, strict=True):
+            run_cell(args, cell, config, out_dir)
     except KeyboardInterrupt:
-        print(f"stopped; continue with: python -m experiments.sweep {' '.join(argv)}"
-              f"{'' if args.resume else ' --resume'} --out {out_dir}")  # fmt: skip
-        summary, comparisons = summarize(out_dir, cells)
+        print(
+            f"stopped; continue with: python -m experiments.sweep {' '.join(argv)}"
+            f"{'' if args.resume else ' --resume'} --out {out_dir}"
+        )
+        analysis.summarize(out_dir, cells)
         return 130
-    summary, comparisons = summarize(out_dir, cells)
-    print_table(summary, comparisons, out_dir)
+    summary, comparisons = analysis.summarize(out_dir, cells)
+    print("\n" + analysis.format_table(summary, comparisons))
+    print(f"\nresults in {out_dir}/ (metrics.csv, summary.json, curves.png)")
     return 0
 
 

@@ -1,4 +1,5 @@
-"""Results bookkeeping of the experiments: statistics, comparisons, merged split runs, plots.
+"""Results bookkeeping (:mod:`cimppo_jax.analysis`): statistics, comparisons, merged split
+runs, plots; and the split runs of ``experiments.gym_targets``.
 
 These run on synthetic ``metrics.csv`` rows (no training), so every number is known.
 """
@@ -7,11 +8,15 @@ import csv
 import json
 import math
 import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
-from experiments import gym_targets, plots, stats, sweep, sweep_gym
+from cimppo_jax import analysis
+from cimppo_jax.analysis import plots, stats
+from experiments import gym_targets
 
 FIELDS = ["env", "penalty", "kernel", "seed", "update", "step", "episodes", "episode_return",
           "eval_return"]  # fmt: skip
@@ -63,8 +68,8 @@ def test_compare_penalties_orders_and_flags_significance():
 def test_common_eval_step_is_the_budget_every_seed_reached():
     rows = _rows("clip", "biweight", 20, 5, lambda s, u: u) + _rows(
         "kl", "biweight", 12, 5, lambda s, u: u)  # fmt: skip
-    assert sweep.common_eval_step(rows) == 1000  # kl's last evaluation: update 10
-    assert sweep.common_eval_step(_rows("cim", "biweight", 4, 5, lambda s, u: u)) is None
+    assert analysis.common_eval_step(rows) == 1000  # kl's last evaluation: update 10
+    assert analysis.common_eval_step(_rows("cim", "biweight", 4, 5, lambda s, u: u)) is None
 
 
 def test_summary_compares_penalties_at_their_common_budget(tmp_path):
@@ -75,7 +80,7 @@ def test_summary_compares_penalties_at_their_common_budget(tmp_path):
             + _rows("cim", "biweight", 20, 5, lambda s, u: 2 * u + s))  # fmt: skip
     _write(tmp_path, rows)
     cells = [("gym", ENV, p, "biweight") for p in ("clip", "kl", "cim")]
-    summary, comparisons = sweep.summarize(str(tmp_path), cells)
+    summary, comparisons = analysis.summarize(str(tmp_path), cells)
     by_pen = {s["penalty"]: s for s in summary}
     assert by_pen["clip"]["final_return_mean"] == 21.0  # its own last evaluation
     assert by_pen["clip"]["final_return_step"] == 2000
@@ -97,7 +102,7 @@ def test_merge_split_runs_into_one_comparison(tmp_path, capsys):
                k * u + s), {**args, "penalty": [pen]})  # fmt: skip
     out = gym_targets.merge_split(str(tmp_path), "bipedal")
     assert out == str(tmp_path / "bipedal-merged")
-    merged = sweep.read_rows(out)
+    merged = analysis.read_rows(out)
     assert len(merged) == 3 * 3 * 10
     rows = gym_targets.check(str(tmp_path))
     assert [(r["task"], r["penalty"], r["mean"]) for r in rows] == [
@@ -131,7 +136,7 @@ def test_gym_targets_split_penalty_has_its_own_out_dir(tmp_path):
 
 def test_curves_on_a_common_grid_and_an_empty_figure(tmp_path):
     rows = _rows("clip", "biweight", 10, 5, lambda s, u: float(u))
-    curves = sweep_gym.seed_curves(rows, x="episodes", points=50)
+    curves = plots.grid_curves(rows, x="episodes", points=50)
     grid, mat = curves[(ENV, "clip", "biweight")]
     assert mat.shape == (3, 50)
     assert grid[0] == 5 and grid[-1] == 30  # from the latest first to the earliest last
@@ -148,8 +153,49 @@ def test_a_penalty_not_evaluated_yet_is_left_out_of_the_comparison(tmp_path):
             + _rows("cim", "biweight", 3, 5, lambda s, u: 100.0))  # fmt: skip
     _write(tmp_path, rows)
     cells = [("gym", ENV, p, "biweight") for p in ("clip", "kl", "cim")]
-    summary, comparisons = sweep.summarize(str(tmp_path), cells)
+    summary, comparisons = analysis.summarize(str(tmp_path), cells)
     assert math.isnan(summary[2]["final_return_mean"])  # cim: no evaluation yet
     comp = comparisons[ENV]
     assert set(comp["penalties"]) == {"clip", "kl"} and comp["ordering_holds_means"] is None
     assert comp["sentence"].endswith("kl > clip (not all three penalties ran).")
+
+
+def _strict(text):
+    def refuse(name):
+        raise ValueError(f"{name} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_summary_json_is_strict_and_targets_read_its_nulls(tmp_path):
+    rows = (_rows("clip", "biweight", 10, 5, lambda s, u: u + s, seeds=1)
+            + _rows("cim", "biweight", 3, 5, lambda s, u: 100.0, seeds=1))  # fmt: skip
+    _write(tmp_path / "bipedal", rows)
+    cells = [("gym", ENV, p, "biweight") for p in ("clip", "cim")]
+    summary, _ = analysis.summarize(str(tmp_path / "bipedal"), cells)
+    assert math.isnan(summary[0]["final_return_ci95"])  # one seed: no interval
+    saved = _strict((tmp_path / "bipedal" / "summary.json").read_text())
+    assert saved[0]["final_return_ci95"] is None and saved[1]["final_return_mean"] is None
+    assert saved[0]["final_return_mean"] == 10.0
+    rows = gym_targets.check(str(tmp_path))
+    assert [(r["penalty"], r["met"]) for r in rows] == [("clip", False), ("cim", False)]
+    assert math.isnan(rows[1]["mean"])
+    gym_targets.print_rows(rows)  # formats the missing numbers
+
+
+def test_episode_curves_only_for_gymnasium_cells(tmp_path):
+    rows = _rows("clip", "biweight", 10, 5, lambda s, u: float(u))
+    _write(tmp_path, rows)
+    analysis.summarize(str(tmp_path), [("brax", ENV, "clip", "biweight")])
+    assert (tmp_path / "curves.png").exists()
+    assert not (tmp_path / "curves_episodes.png").exists()
+
+
+def test_analysis_imports_neither_the_gymnasium_registry_nor_the_scripts():
+    code = ("import sys, cimppo_jax.analysis; "
+            "bad = [m for m in sys.modules if m.startswith(('cimppo_jax.gym', 'experiments'))]; "
+            "print(bad); sys.exit(1 if bad else 0)")  # fmt: skip
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    done = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True,
+                          env=dict(os.environ, PYTHONPATH=root))  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr

@@ -1,13 +1,21 @@
-"""Learning curves: mean and 95% band over seeds, one curve per penalty, one panel per env."""
+"""Learning curves: mean and 95% band over seeds, one curve per penalty, one panel per env.
+
+Two ways to put the seeds of a run on one x-axis: :func:`seed_curves` for an x logged at
+the same values by every seed (``step``, ``update``), :func:`grid_curves` for one that
+differs per seed (``episodes``), interpolated onto a common grid. :func:`draw_curves`
+draws either. Figures are bare :class:`matplotlib.figure.Figure` objects (no pyplot), so
+drawing works headless and leaves a notebook's backend alone.
+"""
 
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from experiments.stats import mean_ci95
+from cimppo_jax.analysis.stats import mean_ci95
 
 COLORS = {"cim": "tab:red", "clip": "tab:blue", "kl": "tab:green"}
 
@@ -37,13 +45,13 @@ def seed_curves(rows, x="step", y="episode_return", smooth=5):
     """``{(env, penalty, kernel): (xs, [S, len(xs)] values)}`` from metric rows.
 
     ``x`` must be logged at the same values for every seed (``step`` or ``update``); for
-    curves against episodes, which differ per seed, use
-    :func:`experiments.sweep_gym.plot_curves`, which interpolates onto a common grid.
+    curves against episodes, which differ per seed, use :func:`grid_curves`, which
+    interpolates onto a common grid.
     """
     if x not in ("step", "update"):
         raise ValueError(
             f"x={x!r} is not aligned across seeds; valid choices are ['step', 'update'] "
-            "(for episodes use experiments.sweep_gym.plot_curves)"
+            "(for episodes use grid_curves)"
         )
     groups = {}
     for r in rows:
@@ -73,8 +81,7 @@ def draw_curves(curves, path, x="step", y="episode_return", title=None):
     """Draws ``{(env, penalty, kernel): (xs, [S, len(xs)])}`` curves: mean and 95% band.
 
     One panel per env (2 x 2 for the paper's four tasks, Fig. 5), one curve per penalty.
-    ``curves`` comes from :func:`seed_curves` or from
-    :func:`experiments.sweep_gym.seed_curves` (per-seed curves on a common grid).
+    ``curves`` comes from :func:`seed_curves` or :func:`grid_curves`.
     """
     envs = list(dict.fromkeys(k[0] for k in curves))
     cols = max(1, min(len(envs), 2 if len(envs) == 4 else 3))
@@ -110,3 +117,75 @@ def draw_curves(curves, path, x="step", y="episode_return", title=None):
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     return path
+
+
+# Per-update rows of a host-stepped run often hold no finished episode (one env, 32 steps
+# per update in the paper preset), so each seed's curve is interpolated onto a common grid
+# before the mean and band are taken.
+
+
+def _float(v):
+    return float(v) if v not in (None, "") else float("nan")
+
+
+def grid_curves(rows, x="step", y="episode_return", points=200, window=0.02):
+    """``{(env, penalty, kernel): (grid, [S, points])}``: per-seed curves on a common grid.
+
+    Each seed's points with a finite ``y`` are smoothed by a moving average over
+    ``window`` of the x-range, then interpolated onto ``points`` x values up to the
+    smallest final x over seeds (so that every grid point has every seed).
+    """
+    groups = {}
+    for r in rows:
+        key = (r["env"], r["penalty"], r["kernel"])
+        groups.setdefault(key, {}).setdefault(int(r["seed"]), []).append(
+            (_float(r.get(x)), _float(r.get(y)))
+        )
+    out = {}
+    for key, by_seed in groups.items():
+        series = []
+        for pts in by_seed.values():
+            a = np.array(sorted(pts))
+            a = a[np.isfinite(a).all(axis=1)]
+            if len(a):
+                series.append(a)
+        if not series:
+            continue
+        hi = min(s[-1, 0] for s in series)
+        lo = max(s[0, 0] for s in series)
+        if not hi > lo:  # a single common point (e.g. one episode so far)
+            hi = lo = max(s[-1, 0] for s in series)
+        grid = np.linspace(lo, hi, points if hi > lo else 1)
+        width = window * (hi - lo)
+        mat = []
+        for s in series:
+            xs, ys = s[:, 0], s[:, 1]
+            csum = np.concatenate([[0.0], np.cumsum(ys)])
+            left = np.searchsorted(xs, xs - width, side="left")
+            count = np.arange(1, len(xs) + 1) - left
+            mat.append(np.interp(grid, xs, (csum[1:] - csum[left]) / count))
+        out[key] = (grid, np.array(mat))
+    return out
+
+
+def plot_grid_curves(rows, path, x="step", y="episode_return", title=None):
+    """Like :func:`plot_curves`, but each seed's curve is interpolated onto a common grid
+    first (:func:`grid_curves`), so ``x`` may be ``episodes``, which differ per seed."""
+    return draw_curves(grid_curves(rows, x, y), path, x=x, y=y, title=title)
+
+
+def episode_plots(rows, out_dir, envs):
+    """``curves_episodes.png`` (return against episodes, Fig. 5's x-axis) for ``envs``.
+
+    ``envs`` are the host-stepped (Gymnasium) tasks of the rows. When every row is one of
+    them, ``curves.png`` (against steps) is redrawn with the interpolated curves, which
+    have no gaps where updates saw no episode end. Returns the paths written.
+    """
+    envs = set(envs)
+    mine = [r for r in rows if r["env"] in envs]
+    if not mine or not any(r.get("episodes") not in (None, "") for r in mine):
+        return []
+    paths = [plot_grid_curves(mine, os.path.join(out_dir, "curves_episodes.png"), x="episodes")]
+    if len(mine) == len(rows):
+        paths.append(plot_grid_curves(mine, os.path.join(out_dir, "curves.png"), x="step"))
+    return paths

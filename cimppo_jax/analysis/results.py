@@ -1,0 +1,292 @@
+"""Results of a run directory: ``metrics.csv`` rows, final returns, comparisons, summary.
+
+A run directory (what :func:`cimppo_jax.ppo.runner.run_brax` and
+:func:`cimppo_jax.gym.runner.run_gym` write to) holds one ``metrics.csv`` row per seed per
+update, identified by ``env``, ``penalty``, ``kernel`` and ``seed``. Here it becomes:
+
+- per cell ``(env, penalty, kernel)``, the per-seed final returns (:func:`final_returns`);
+- per task, the comparison of its penalties at the budget all of them were evaluated at
+  (:func:`common_eval_step`, :func:`cimppo_jax.analysis.stats.compare_penalties`);
+- ``summary.json`` (strict JSON: ``null`` where a number is missing) and the curves
+  (:func:`summarize`);
+- one directory merged from several that differ in one setting only (:func:`merge_runs`).
+
+A *cell* is ``(kind, env, penalty, kernel)`` with kind ``"brax"`` or ``"gym"``; the kind
+only decides which tasks also get a plot against episodes.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+
+import numpy as np
+
+from cimppo_jax.analysis import stats
+from cimppo_jax.analysis.plots import episode_plots, plot_curves
+
+#: The penalties in the paper's order of its claim (CIM >= Clip > KL), for sorting.
+PENALTY_ORDER = ("clip", "kl", "cim")
+
+
+def read_rows(out_dir) -> list[dict]:
+    """The rows of ``out_dir/metrics.csv`` as dicts of strings (``[]`` if there is none).
+
+    A row torn by a run that is writing (fewer fields than the header) is dropped.
+    """
+    path = os.path.join(os.fspath(out_dir), "metrics.csv")
+    if not os.path.exists(path):
+        return []
+    with open(path, newline="") as f:
+        return [r for r in csv.DictReader(f) if None not in r.values()]
+
+
+def _f(v):
+    return float(v) if v not in (None, "") else float("nan")
+
+
+def final_returns(rows, last_fraction=0.1):
+    """Per (env, penalty, kernel): per-seed final returns and the step they were taken at.
+
+    The final return of a seed is its last deterministic evaluation (``eval_step`` is
+    the latest step one was taken at, ``steps`` the last step logged); the final training
+    return is the mean episode return over the last ``last_fraction`` of its updates.
+    """
+    by_cell = {}
+    for r in rows:
+        key = (r["env"], r["penalty"], r["kernel"])
+        by_cell.setdefault(key, {}).setdefault(int(r["seed"]), []).append(r)
+    out = {}
+    for key, seeds in by_cell.items():
+        evals, trains, steps, eval_steps = [], [], [], []
+        for seed in sorted(seeds):
+            rs = sorted(seeds[seed], key=lambda r: int(r["update"]))
+            ev = [r for r in rs if r.get("eval_return") not in (None, "")]
+            evals.append(_f(ev[-1]["eval_return"]) if ev else float("nan"))
+            eval_steps.append(int(_f(ev[-1]["step"])) if ev else 0)
+            tail = rs[-max(1, int(len(rs) * last_fraction)) :]
+            vals = np.array([_f(r["episode_return"]) for r in tail])
+            trains.append(float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan"))
+            steps.append(int(_f(rs[-1]["step"])))
+        out[key] = {
+            "seeds": sorted(seeds),
+            "eval": evals,
+            "train": trains,
+            "steps": max(steps),
+            "eval_step": max(eval_steps),
+        }
+    return out
+
+
+def common_eval_step(rows) -> int | None:
+    """The largest step at which every (cell, seed) in ``rows`` has been evaluated.
+
+    ``None`` when some seed has no evaluation. Cells of one sweep share the evaluation
+    schedule, so a comparison capped at this step compares every penalty at the same
+    budget, also when a sweep was stopped part-way (later penalties shorter).
+    """
+    last = {}
+    for r in rows:
+        if r.get("eval_return") not in (None, ""):
+            key = (r["env"], r["penalty"], r["kernel"], r["seed"])
+            last[key] = max(last.get(key, 0), int(_f(r["step"])))
+    seeds = {(r["env"], r["penalty"], r["kernel"], r["seed"]) for r in rows}
+    if not seeds or seeds - last.keys():
+        return None
+    return min(last.values())
+
+
+def strict_json(obj):
+    """``obj`` with every non-finite float replaced by ``None`` (tuples become lists).
+
+    What ``json.dump(..., allow_nan=False)`` accepts: NaN is not JSON.
+    """
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def write_json(path, obj) -> None:
+    """Writes ``obj`` as strict JSON (NaN as ``null``), atomically (a temp file, renamed)."""
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as f:
+        json.dump(strict_json(obj), f, indent=2, allow_nan=False)
+    os.replace(tmp, path)
+
+
+def compare_tasks(rows, cells) -> dict:
+    """``{env: comparison}`` of the penalties of every task with two or more evaluated.
+
+    The comparison (:func:`cimppo_jax.analysis.stats.compare_penalties`, plus ``step`` and
+    ``sentence``) is taken at the largest step every compared cell was evaluated at
+    (:func:`common_eval_step`), and its sentence says so when that is short of a cell's
+    own. A cell not evaluated yet has nothing to compare and is left out.
+    """
+    finals = final_returns(rows)
+    by_env = {}
+    for _, env, pen, kern in cells:
+        f = finals.get((env, pen, kern))
+        if f is not None and np.isfinite(f["eval"]).any():
+            by_env.setdefault(env, {})[(pen, kern)] = f["steps"]
+    comparisons = {}
+    for env, d in by_env.items():
+        if len(d) < 2:
+            continue
+        env_rows = [r for r in rows if r["env"] == env and (r["penalty"], r["kernel"]) in d]
+        step = common_eval_step(env_rows)
+        if step is not None:
+            env_rows = [r for r in env_rows if int(_f(r["step"])) <= step]
+        capped = final_returns(env_rows)
+        # One CIM kernel per comparison: the last one listed.
+        pens = {pen: capped[(env, pen, kern)]["eval"] for pen, kern in d}
+        comp = stats.compare_penalties(pens)
+        comp["step"] = step
+        sentence = stats.describe_comparison(env, comp)
+        if step is not None and any(steps > step for steps in d.values()):
+            sentence = sentence[:-1] + f" (compared at {step:,} steps, the common budget)."
+        comp["sentence"] = sentence
+        comparisons[env] = comp
+    return comparisons
+
+
+def summarize(out_dir, cells, plots: bool = True):
+    """Writes ``summary.json`` and the curves of ``out_dir``; returns (summary, comparisons).
+
+    ``summary`` has one entry per cell of ``cells`` with rows: its per-seed final returns
+    (each at its own last evaluation), their mean and t 95% CI, the training return, and
+    the task's comparison (:func:`compare_tasks`). The returned values keep NaN where a
+    number is missing; ``summary.json`` holds ``null`` there. ``curves.png`` has every
+    cell against steps; ``curves_episodes.png`` the Gymnasium (``kind == "gym"``) cells
+    against episodes (:func:`cimppo_jax.analysis.plots.episode_plots`).
+    """
+    out_dir = os.fspath(out_dir)
+    rows = read_rows(out_dir)
+    finals = final_returns(rows)
+    summary = []
+    for _, env, pen, kern in cells:
+        f = finals.get((env, pen, kern))
+        if f is None:
+            continue
+        mean, half = stats.mean_ci95(f["eval"])
+        tmean, thalf = stats.mean_ci95(f["train"])
+        summary.append(
+            {
+                "env": env,
+                "penalty": pen,
+                "kernel": kern,
+                "seeds": f["seeds"],
+                "steps": f["steps"],
+                "final_return_mean": mean,
+                "final_return_ci95": half,
+                "final_return_step": f["eval_step"],
+                "final_return_per_seed": f["eval"],
+                "final_train_return_mean": tmean,
+                "final_train_return_ci95": thalf,
+            }
+        )
+    comparisons = compare_tasks(rows, cells)
+    for s in summary:
+        if s["env"] in comparisons:
+            s["task_comparison"] = comparisons[s["env"]]
+    write_json(os.path.join(out_dir, "summary.json"), summary)
+    if rows and plots:
+        plot_curves(rows, os.path.join(out_dir, "curves.png"))
+        episode_plots(rows, out_dir, {c[1] for c in cells if c[0] == "gym"})
+    return summary, comparisons
+
+
+def format_table(summary, comparisons) -> str:
+    """The results table of a summary, then one sentence per task's comparison."""
+    head = f"{'env':<28} {'penalty':<8} {'kernel':<13} {'seeds':>5} {'steps':>10}  final return"
+    lines = [head, "-" * len(head)]
+    for s in summary:
+        half = s["final_return_ci95"]
+        ci = "" if half is None or np.isnan(half) else f" ± {half:.1f}"
+        mean = s["final_return_mean"]
+        mean = "n/a" if mean is None or np.isnan(mean) else f"{mean:.1f}"
+        lines.append(
+            f"{s['env']:<28} {s['penalty']:<8} {s['kernel']:<13} {len(s['seeds']):>5} "
+            f"{s['steps']:>10}  {mean}{ci}"
+        )
+    lines += [c["sentence"] for c in comparisons.values()]
+    return "\n".join(lines)
+
+
+def load_json(path):
+    """The JSON in ``path``; ``ValueError`` (one line) if it is missing or unreadable."""
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"cannot read {path}: {e}") from e
+
+
+def load_record(out_dir) -> dict:
+    """``out_dir/config.json``: what a sweep ran (its arguments and resolved configs)."""
+    return load_json(os.path.join(os.fspath(out_dir), "config.json"))
+
+
+def merge_runs(sources, out_dir, vary=("penalty",), order=PENALTY_ORDER) -> str:
+    """Merges run directories that differ only in ``vary`` into ``out_dir``; returns it.
+
+    Each source needs ``metrics.csv`` and ``config.json``; their ``args`` must agree in
+    everything but the keys in ``vary`` (else ``ValueError`` naming the keys: their
+    comparison would not be fair). Writes ``metrics.csv`` (the rows of all sources),
+    ``sources.json`` and, by :func:`summarize`, ``summary.json`` and the curves, whose
+    comparison is taken at the budget all sources reached. Cells are sorted by
+    ``order`` of their penalty. A source's kind is read from its recorded cells (runs
+    recorded before cells were: ``"gym"``).
+    """
+    sources = [os.fspath(d) for d in sources]
+    if not sources:
+        raise ValueError("merge_runs needs at least one source directory")
+    settings, kinds = {}, {}
+    for d in sources:
+        record = load_record(d)
+        settings[d] = {k: v for k, v in record.get("args", {}).items() if k not in vary}
+        for c in record.get("cells", []):
+            kinds[(c["env"], c["penalty"], c["kernel"])] = c["kind"]
+    first = sources[0]
+    for d in sources[1:]:
+        diff = sorted(
+            k
+            for k in settings[d].keys() | settings[first].keys()
+            if settings[d].get(k) != settings[first].get(k)
+        )
+        if diff:
+            raise ValueError(
+                f"cannot merge {d!r} with {first!r}: they differ in {diff}, "
+                f"not only in {list(vary)}"
+            )
+    os.makedirs(out_dir, exist_ok=True)
+    rows, fields = [], None
+    for d in sources:
+        with open(os.path.join(d, "metrics.csv"), newline="") as f:
+            reader = csv.DictReader(f)
+            fields = fields or reader.fieldnames
+            rows += [r for r in reader if None not in r.values()]  # a run may be writing
+    tmp = os.path.join(out_dir, "metrics.csv.tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields or [])
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, os.path.join(out_dir, "metrics.csv"))
+    write_json(
+        os.path.join(out_dir, "sources.json"),
+        {"merged_from": sources, "note": "derived: rewritten from the sources by each merge"},
+    )
+    ids = list(dict.fromkeys((r["env"], r["penalty"], r["kernel"]) for r in rows))
+    cells = [(kinds.get(i, "gym"), *i) for i in ids]
+    cells.sort(key=lambda c: order.index(c[2]) if c[2] in order else len(order))
+    summarize(out_dir, cells)
+    return out_dir
