@@ -311,6 +311,9 @@ def cell_config(args, cell):
             num_eval_episodes=args.eval_episodes,
         )
     config = resize(config, args.num_envs, args.unroll_length, args.num_minibatches)
+    if args.total_steps is not None:  # of the resized updates, at least one
+        steps = max(args.total_steps, config.steps_per_update)
+        config = dataclasses.replace(config, total_steps=steps)
     choices = dict(
         penalty=penalty,
         kernel=kernel,

@@ -1,0 +1,188 @@
+"""``python -m experiments.sweep``: flags generated from the configs, the size rule, what is
+validated before ``--out`` exists, and the resume check against config.json (no training)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from flax import struct
+
+from cimppo_jax.config import PenaltyConfig
+from cimppo_jax.configio import config_from_dict, traced_fields
+from cimppo_jax.gym.presets import make_config
+from cimppo_jax.gym.trainer import GymTrainConfig
+from cimppo_jax.ppo.brax_trainer import TrainConfig
+from cimppo_jax.ppo.config import Hyperparams
+from experiments import sweep
+from experiments.brax_presets import brax_config
+
+TRACED = [(n, Hyperparams) for n in traced_fields(Hyperparams)] + [
+    (n, PenaltyConfig) for n in traced_fields(PenaltyConfig)
+]
+
+
+def _options(parser):
+    return {a.dest: a for a in parser._actions}
+
+
+def test_every_traced_field_has_a_flag_defaulting_to_the_preset():
+    actions = _options(sweep.build_parser())
+    assert len(TRACED) >= 14
+    for name, cls in TRACED:
+        action = actions[name]
+        assert action.option_strings == ["--" + name.replace("_", "-")]
+        assert action.default is None, name
+        assert f"{cls.__name__}.{name}" in action.help
+    assert "Table III" in actions["alpha"].help  # the field's docstring line
+    for static in ("kernel", "sigma_rule", "estimator", "squared"):
+        assert static in actions
+
+
+def test_a_field_added_later_gets_its_flag(monkeypatch):
+    @struct.dataclass
+    class Extra:
+        """Made up.
+
+        Attributes:
+          new_rate: a rate that is new.
+        """
+
+        new_rate: float = 0.5
+        mode: str = struct.field(pytree_node=False, default="x")
+
+    monkeypatch.setattr(sweep, "TRACED", (*sweep.TRACED, (Extra, ("extra",))))
+    action = _options(sweep.build_parser())["new_rate"]
+    assert action.option_strings == ["--new-rate"] and "a rate that is new" in action.help
+    assert "mode" not in _options(sweep.build_parser())
+
+
+@pytest.mark.parametrize(
+    "env, cls", [("inverted_pendulum", TrainConfig), ("Pendulum-v1", GymTrainConfig)]
+)
+def test_every_flag_value_reaches_the_config_a_cell_runs_with(env, cls):
+    values = {name: round(0.51 + 0.01 * i, 2) for i, (name, _) in enumerate(TRACED)}
+    argv = ["--env", env, "--penalty", "kl", "--sigma-rule", "silverman", "--squared"]
+    for name, v in values.items():
+        argv += ["--" + name.replace("_", "-"), str(v)]
+    args = sweep.build_parser().parse_args(argv)
+    cells = sweep.make_cells(args)
+    config = sweep.cell_config(args, cells[0])
+    assert isinstance(config, cls)
+    hp, pen = config.hparams, config.hparams.penalty
+    for name, owner in TRACED:
+        assert getattr(pen if owner is PenaltyConfig else hp, name) == values[name], name
+    assert (pen.penalty, pen.sigma_rule, pen.squared) == ("kl", "silverman", True)
+    # Not given: the preset's values.
+    preset = _config(["--env", env, "--penalty", "kl"])
+    if cls is TrainConfig:
+        expected = brax_config(env, PenaltyConfig(penalty="kl", kernel="gaussian"))
+    else:
+        expected = make_config("tuned", env, "kl")
+    assert preset.hparams == expected.hparams
+
+
+def _config(argv):
+    args = sweep.build_parser().parse_args(argv)
+    return sweep.cell_config(args, sweep.make_cells(args)[0])
+
+
+def test_one_size_rule_for_both_backends():
+    # Brax inverted_pendulum: 512 envs x 16 steps in 8 minibatches; Gymnasium paper
+    # preset: 1 env x 32 steps in one full batch. The minibatch count is kept.
+    c = _config(["--env", "inverted_pendulum", "--num-envs", "64"])
+    assert (c.num_envs, c.unroll_length, c.ppo.num_minibatches) == (64, 16, 8)
+    c = _config(["--env", "Pendulum-v1", "--preset", "paper", "--num-envs", "2"])
+    assert (c.num_envs, c.unroll_length, c.ppo.num_minibatches) == (2, 32, 1)
+    c = _config(["--env", "Pendulum-v1", "--preset", "paper", "--unroll-length", "8",
+                 "--num-minibatches", "4", "--total-steps", "1"])  # fmt: skip
+    assert (c.unroll_length, c.ppo.num_minibatches, c.total_steps) == (8, 4, 8)
+    for env in ("inverted_pendulum", "Pendulum-v1"):
+        with pytest.raises(ValueError, match=r"= 15 transitions do not split into \d+ minib"):
+            _config(["--env", env, "--num-envs", "3", "--unroll-length", "5"])
+
+
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--alpha", "-1"], "alpha must be >= 0"),
+        (["--gamma", "2"], "gamma must be < 1"),
+        (["--num-envs", "3", "--unroll-length", "5"], "do not split into 8 minibatches (the pre"),
+        (["--penalty", "ppo"], "unknown penalty 'ppo'; valid choices are"),
+        (["--env", "Pendulum-v1", "--kernel", "box"], "unknown kernel 'box'"),
+    ],
+)
+def test_user_errors_exit_2_before_out_is_created(tmp_path, capsys, flags, message):
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit) as e:
+        sweep.main(["--env", "inverted_pendulum", *flags, "--out", str(out), "--no-progress"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()[-1]) > 0
+    assert not out.exists()
+
+
+def _records(argv):
+    args = sweep.build_parser().parse_args(argv)
+    args.argv = argv
+    cells, configs, records = sweep.plan(args)
+    return args, configs, records
+
+
+def test_records_hold_the_resolved_config_of_every_cell():
+    argv = ["--env", "inverted_pendulum", "Pendulum-v1", "--penalty", "clip", "cim",
+            "--kernel", "gaussian", "biweight", "--ent-coef", "0.01"]  # fmt: skip
+    _, configs, records = _records(argv)
+    assert [r["name"] for r in records] == [
+        "inverted_pendulum_clip_gaussian", "inverted_pendulum_cim_gaussian",
+        "inverted_pendulum_cim_biweight", "Pendulum-v1_clip_gaussian",
+        "Pendulum-v1_cim_gaussian", "Pendulum-v1_cim_biweight",
+    ]  # fmt: skip
+    classes = {"brax": TrainConfig, "gym": GymTrainConfig}
+    for record, config in zip(records, configs, strict=True):
+        assert config_from_dict(classes[record["kind"]], record["config"]) == config
+        assert record["config"]["hparams"]["ent_coef"] == 0.01
+        assert record["seeds"] == [0, 1] and record["options"]["chunk_updates"] >= 1
+    json.dumps(records, allow_nan=False)
+
+
+def test_resume_compares_resolved_configs_and_upgrades_an_older_record(tmp_path):
+    argv = ["--env", "Pendulum-v1", "--penalty", "clip", "--preset", "paper"]
+    out = tmp_path / "run"
+    args, configs, records = _records(argv + ["--out", str(out)])
+    assert sweep.prepare_out_dir(args, records, configs) == str(out)
+    (out / "metrics.csv").write_text("")
+    args, configs, records = _records(argv + ["--out", str(out), "--resume"])
+    sweep.prepare_out_dir(args, records, configs)  # same configs: fine
+    # An explicit flag equal to the preset's value is the same run.
+    args, configs, records = _records(argv + ["--out", str(out), "--resume", "--alpha", "1"])
+    sweep.prepare_out_dir(args, records, configs)
+    args, configs, records = _records(argv + ["--out", str(out), "--resume", "--gamma", "0.5"])
+    with pytest.raises(ValueError, match=r"config\.hparams\.gamma: was 0\.9, now 0\.5"):
+        sweep.prepare_out_dir(args, records, configs)
+
+    # A record written before configs were (flags then defaulted to Table III's numbers).
+    legacy = {"args": {**sweep.comparable_args(args), "gamma": None, "alpha": 1.0,
+                       "epsilon": 0.2}, "command": "python -m experiments.sweep ..."}  # fmt: skip
+    for k in ("actor_lr", "sigma_floor"):  # flags that did not exist then
+        legacy["args"].pop(k)
+    (out / "config.json").write_text(json.dumps(legacy))
+    args, configs, records = _records(argv + ["--out", str(out), "--resume", "--alpha", "0.5"])
+    with pytest.raises(ValueError, match=r"alpha: was 1\.0, now 0\.5"):
+        sweep.prepare_out_dir(args, records, configs)
+    args, configs, records = _records(argv + ["--out", str(out), "--resume"])
+    sweep.prepare_out_dir(args, records, configs)
+    upgraded = json.loads((out / "config.json").read_text())
+    assert upgraded["command"] == legacy["command"] and upgraded["args"] == legacy["args"]
+    assert [c["name"] for c in upgraded["cells"]] == ["Pendulum-v1_clip_triangular"]
+
+
+def test_a_non_empty_out_needs_resume(tmp_path):
+    (tmp_path / "x").write_text("")
+    args, configs, records = _records(["--env", "Pendulum-v1", "--out", str(tmp_path)])
+    with pytest.raises(FileExistsError, match="pass --resume"):
+        sweep.prepare_out_dir(args, records, configs)
+    args, configs, records = _records(["--env", "Pendulum-v1", "--resume",
+                                       "--out", str(tmp_path / "none")])  # fmt: skip
+    with pytest.raises(FileNotFoundError, match="nothing to resume"):
+        sweep.prepare_out_dir(args, records, configs)
