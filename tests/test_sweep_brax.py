@@ -1,0 +1,28 @@
+"""A tiny Brax sweep (one update) and ``python -m experiments.evaluate`` of its checkpoint."""
+
+from __future__ import annotations
+
+import json
+
+from cimppo_jax.configio import config_from_dict
+from cimppo_jax.ppo.brax_trainer import TrainConfig
+from experiments import evaluate, sweep
+
+
+def test_brax_sweep_records_its_config_and_evaluates_from_it(tmp_path, capsys):
+    out = tmp_path / "brax"
+    argv = ["--env", "inverted_pendulum", "--penalty", "clip", "--seeds", "1",
+            "--num-envs", "8", "--unroll-length", "8", "--num-minibatches", "2",
+            "--total-steps", "64", "--num-eval-envs", "2", "--actor-lr", "1e-3",
+            "--no-progress", "--out", str(out)]  # fmt: skip
+    assert sweep.main(argv) == 0
+    (cell,) = json.loads((out / "config.json").read_text())["cells"]
+    config = config_from_dict(TrainConfig, cell["config"])
+    assert (config.num_envs, config.ppo.num_minibatches, config.num_updates) == (8, 2, 1)
+    assert config.hparams.actor_lr == 1e-3 and config.hparams.critic_lr == 3e-4  # flag, preset
+    capsys.readouterr()
+    assert evaluate.main(["--out", str(out), "--episodes", "2"]) == 0
+    assert "inverted_pendulum" in capsys.readouterr().out
+    (result,) = json.loads((out / "evaluation.json").read_text())
+    assert result["kind"] == "brax" and result["update"] == 1 and result["episodes"] == 2
+    assert len(result["mean_return_per_seed"]) == 1 and result["mean_return"] > 0
