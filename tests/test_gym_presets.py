@@ -45,8 +45,8 @@ def test_overrides_and_budget():
     c = make_config("tuned", "LunarLanderContinuous-v2", "cim", "gaussian", total_steps=20_000)
     assert c.hparams.penalty.kernel == "gaussian"
     assert c.num_updates == 1  # 16 x 1024 steps per update, rounded down as on Brax
-    with pytest.raises(ValueError, match="total_steps=10 is less than one update"):
-        make_config("tuned", "LunarLanderContinuous-v2", "cim", total_steps=10)
+    c = make_config("tuned", "LunarLanderContinuous-v2", "cim", total_steps=10)
+    assert c.num_updates == 1 and c.total_steps == 16 * 1024  # at least one update
     tuned = make_config("tuned", "Pendulum-v1", "clip")
     assert tuned.total_steps == 300_000 and tuned.ppo.anneal_lr and tuned.ppo.normalize_reward
     assert make_config("tuned", "Pendulum-v1", "clip", vector="async").vector == "async"

@@ -132,9 +132,9 @@ def make_config(
     """The :class:`GymTrainConfig` of ``preset`` for ``(env, penalty, kernel)``.
 
     ``kernel=None`` uses the paper's kernel for the task. ``total_steps`` replaces the
-    preset's budget (rounded down to whole updates; less than one update is an error, as
-    on Brax). ``overrides`` replace other :class:`GymTrainConfig` fields (e.g.
-    ``vector="async"``, ``num_eval_episodes``).
+    preset's budget (rounded down to whole updates, at least one, as the Brax presets do).
+    ``overrides`` replace other :class:`GymTrainConfig` fields (e.g. ``vector="async"``,
+    ``num_eval_episodes``).
     """
     check_choice("preset", preset, PRESETS)
     env = resolve_env(env, notify=None)
@@ -152,7 +152,7 @@ def make_config(
         ppo = PPOConfig(**ppo_kw)
         hp = Hyperparams(**hp_kw, penalty=pen)
     if total_steps is not None:
-        steps = total_steps
+        steps = max(int(total_steps), kwargs["num_envs"] * kwargs["unroll_length"])
     config = GymTrainConfig(env=env, total_steps=steps, ppo=ppo, hparams=hp, **kwargs)
     return dataclasses.replace(config, **overrides) if overrides else config
 
