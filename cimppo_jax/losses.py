@@ -73,14 +73,30 @@ def policy_loss(
             raise ValueError("penalty 'cim' with estimator 'samples' needs a PRNG `key`")
         cim_key = jax.random.PRNGKey(0)  # the CIM is only a diagnostic here
     cim_values = policy_cim(
-        mean_old, std_old, mean_new, std_new, config.kernel, sigma,
-        config.estimator, cim_key, config.num_samples, config.squared,
-    )  # fmt: skip
+        mean_old,
+        std_old,
+        mean_new,
+        std_new,
+        config.kernel,
+        sigma,
+        config.estimator,
+        cim_key,
+        config.num_samples,
+        config.squared,
+    )
 
     terms = PolicyTerms(
-        ratio=ratio, advantages=advantages, mean_old=mean_old, std_old=std_old,
-        mean_new=mean_new, std_new=std_new, kl=kl, cim=cim_values, coef=beta, key=key,
-    )  # fmt: skip
+        ratio=ratio,
+        advantages=advantages,
+        mean_old=mean_old,
+        std_old=std_old,
+        mean_new=mean_new,
+        std_new=std_new,
+        kl=kl,
+        cim=cim_values,
+        coef=beta,
+        key=key,
+    )
     objective = spec.objective(config, terms)
 
     sg = jax.lax.stop_gradient

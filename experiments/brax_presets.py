@@ -13,31 +13,49 @@ from cimppo_jax.ppo.brax_trainer import TrainConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 
 _DEFAULT = dict(
-    num_envs=2048, unroll_length=16, total_steps=20_000_000,
+    num_envs=2048,
+    unroll_length=16,
+    total_steps=20_000_000,
     ppo=PPOConfig(num_minibatches=32, num_epochs=4),
     hparams=dict(gamma=0.97, gae_lambda=0.95, actor_lr=3e-4, critic_lr=3e-4, ent_coef=1e-3),
-)  # fmt: skip
+)
 
 PRESETS = {
     "inverted_pendulum": dict(
-        num_envs=512, unroll_length=16, total_steps=2_000_000,
+        num_envs=512,
+        unroll_length=16,
+        total_steps=2_000_000,
         ppo=PPOConfig(num_minibatches=8, num_epochs=4),
         hparams=dict(gamma=0.97, gae_lambda=0.95, actor_lr=3e-4, critic_lr=3e-4),
     ),
     "inverted_double_pendulum": dict(
-        num_envs=1024, unroll_length=16, total_steps=20_000_000,
+        num_envs=1024,
+        unroll_length=16,
+        total_steps=20_000_000,
         ppo=PPOConfig(num_minibatches=16, num_epochs=4),
         hparams=dict(gamma=0.97, gae_lambda=0.95, actor_lr=3e-4, critic_lr=3e-4),
     ),
     "ant": dict(
-        num_envs=2048, unroll_length=16, total_steps=50_000_000,
-        ppo=PPOConfig(num_minibatches=32, num_epochs=4,
-                      network=NetworkConfig(actor_widths=(128, 128), critic_widths=(256, 256),
-                                            activation="swish")),
-        hparams=dict(gamma=0.97, gae_lambda=0.95, actor_lr=3e-4, critic_lr=3e-4,
-                     reward_scale=0.1, ent_coef=1e-3),
+        num_envs=2048,
+        unroll_length=16,
+        total_steps=50_000_000,
+        ppo=PPOConfig(
+            num_minibatches=32,
+            num_epochs=4,
+            network=NetworkConfig(
+                actor_widths=(128, 128), critic_widths=(256, 256), activation="swish"
+            ),
+        ),
+        hparams=dict(
+            gamma=0.97,
+            gae_lambda=0.95,
+            actor_lr=3e-4,
+            critic_lr=3e-4,
+            reward_scale=0.1,
+            ent_coef=1e-3,
+        ),
     ),
-}  # fmt: skip
+}
 
 
 def brax_config(
@@ -58,5 +76,6 @@ def brax_config(
     hp = Hyperparams(penalty=penalty, **preset.pop("hparams"))
     if total_steps is not None:
         preset["total_steps"] = max(int(total_steps), preset["num_envs"] * preset["unroll_length"])
-    return TrainConfig(env=env, backend=backend, num_eval_episodes=num_eval_episodes, hparams=hp,
-                       **preset)  # fmt: skip
+    return TrainConfig(
+        env=env, backend=backend, num_eval_episodes=num_eval_episodes, hparams=hp, **preset
+    )

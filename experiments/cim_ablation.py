@@ -26,20 +26,28 @@ VARIANTS = {
     "clip": PenaltyConfig(penalty="clip"),
     "cim gaussian alpha=1": PenaltyConfig(penalty="cim", kernel="gaussian"),
     "cim triangular alpha=1": PenaltyConfig(penalty="cim", kernel="triangular"),
-    "cim triangular alpha=1 squared": PenaltyConfig(penalty="cim", kernel="triangular",
-                                                    squared=True),
+    "cim triangular alpha=1 squared": PenaltyConfig(
+        penalty="cim", kernel="triangular", squared=True
+    ),
     "cim triangular alpha=0.1": PenaltyConfig(penalty="cim", kernel="triangular", alpha=0.1),
-}  # fmt: skip
+}
 
 
 def config_for(penalty: PenaltyConfig) -> TrainConfig:
     return TrainConfig(
-        env="inverted_pendulum", num_envs=128, unroll_length=16, total_steps=128 * 16 * 50,
-        max_episode_steps=200, num_eval_episodes=8,
-        ppo=PPOConfig(num_minibatches=4, num_epochs=4,
-                      network=NetworkConfig(actor_widths=(32, 32), critic_widths=(32, 32))),
+        env="inverted_pendulum",
+        num_envs=128,
+        unroll_length=16,
+        total_steps=128 * 16 * 50,
+        max_episode_steps=200,
+        num_eval_episodes=8,
+        ppo=PPOConfig(
+            num_minibatches=4,
+            num_epochs=4,
+            network=NetworkConfig(actor_widths=(32, 32), critic_widths=(32, 32)),
+        ),
         hparams=Hyperparams(gamma=0.97, actor_lr=1e-3, critic_lr=1e-3, penalty=penalty),
-    )  # fmt: skip
+    )
 
 
 def main(argv=None):
@@ -56,8 +64,11 @@ def main(argv=None):
             "last5_return_per_seed": np.nanmean(ret[:, -5:], axis=1).round(1).tolist(),
             "mean_approx_kl": float(np.mean(m["approx_kl"])),
         }
-        print(f"{name:<32} last-5 return {results[name]['last5_return_per_seed']}  "
-              f"approx KL {results[name]['mean_approx_kl']:.2e}", flush=True)  # fmt: skip
+        print(
+            f"{name:<32} last-5 return {results[name]['last5_return_per_seed']}  "
+            f"approx KL {results[name]['mean_approx_kl']:.2e}",
+            flush=True,
+        )
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     with open(args.out, "w") as f:
         json.dump(results, f, indent=2)

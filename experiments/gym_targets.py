@@ -78,8 +78,9 @@ def merge_split(root, task) -> str | None:
     parts = [d for d in parts if os.path.exists(os.path.join(d, "metrics.csv"))]
     if not parts:
         return None
-    out = analysis.merge_runs(parts, os.path.join(root, f"{task}-merged"), vary=("penalty",),
-                              order=PENALTIES)  # fmt: skip
+    out = analysis.merge_runs(
+        parts, os.path.join(root, f"{task}-merged"), vary=("penalty",), order=PENALTIES
+    )
     print(f"merged {', '.join(parts)} -> {out}")
     return out
 
@@ -112,30 +113,48 @@ def check(root) -> list:
             mean = _number(s["final_return_mean"])
             if target is not None:
                 met = bool(mean >= target and eval_step <= at)
-            rows.append({
-                "task": task, "env": env, "penalty": s["penalty"], "kernel": s["kernel"],
-                "seeds": len(s["seeds"]), "steps": s["steps"], "eval_step": eval_step,
-                "mean": mean, "ci95": _number(s["final_return_ci95"]),
-                "train_mean": _number(s["final_train_return_mean"]), "target": target,
-                "target_steps": at, "met": met,
-                "reference": spec[3] if spec else None,
-                "comparison": (s.get("task_comparison") or {}).get("sentence"),
-            })  # fmt: skip
+            rows.append(
+                {
+                    "task": task,
+                    "env": env,
+                    "penalty": s["penalty"],
+                    "kernel": s["kernel"],
+                    "seeds": len(s["seeds"]),
+                    "steps": s["steps"],
+                    "eval_step": eval_step,
+                    "mean": mean,
+                    "ci95": _number(s["final_return_ci95"]),
+                    "train_mean": _number(s["final_train_return_mean"]),
+                    "target": target,
+                    "target_steps": at,
+                    "met": met,
+                    "reference": spec[3] if spec else None,
+                    "comparison": (s.get("task_comparison") or {}).get("sentence"),
+                }
+            )
     return rows
 
 
 def print_rows(rows):
-    head = (f"{'task':<9} {'env':<26} {'penalty':<7} {'seeds':>5} {'ran':>9} {'eval at':>9}  "
-            f"{'final return':>16}  target")  # fmt: skip
+    head = (
+        f"{'task':<9} {'env':<26} {'penalty':<7} {'seeds':>5} {'ran':>9} {'eval at':>9}  "
+        f"{'final return':>16}  target"
+    )
     print(head + "\n" + "-" * len(head))
     sentences = {}
     for r in rows:
         ci = f" ± {r['ci95']:.1f}" if r["ci95"] == r["ci95"] else ""
-        tgt = "" if r["target"] is None else (
-            f">= {r['target']:g} by {r['target_steps']:,}: {'met' if r['met'] else 'NOT met'}"
-        )  # fmt: skip
-        print(f"{r['task']:<9} {r['env']:<26} {r['penalty']:<7} {r['seeds']:>5} "
-              f"{r['steps']:>9} {r['eval_step']:>9}  {r['mean']:>9.1f}{ci:<7}  {tgt}")  # fmt: skip
+        tgt = (
+            ""
+            if r["target"] is None
+            else (
+                f">= {r['target']:g} by {r['target_steps']:,}: {'met' if r['met'] else 'NOT met'}"
+            )
+        )
+        print(
+            f"{r['task']:<9} {r['env']:<26} {r['penalty']:<7} {r['seeds']:>5} "
+            f"{r['steps']:>9} {r['eval_step']:>9}  {r['mean']:>9.1f}{ci:<7}  {tgt}"
+        )
         if r["comparison"]:
             sentences[(r["task"], r["env"])] = f"[{r['task']}] {r['comparison']}"
     for s in sentences.values():
@@ -143,15 +162,24 @@ def print_rows(rows):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m experiments.gym_targets", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    p.add_argument("--task", nargs="+", default=["pendulum"],
-                   choices=list(TASKS) + ["paper", "all"])  # fmt: skip
-    p.add_argument("--penalty", default="all", choices=["all", *PENALTIES],
-                   help="run one penalty only, in <root>/<task>-<penalty> (see above)")  # fmt: skip
+    p = argparse.ArgumentParser(
+        prog="python -m experiments.gym_targets",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--task", nargs="+", default=["pendulum"], choices=list(TASKS) + ["paper", "all"]
+    )
+    p.add_argument(
+        "--penalty",
+        default="all",
+        choices=["all", *PENALTIES],
+        help="run one penalty only, in <root>/<task>-<penalty> (see above)",
+    )
     p.add_argument("--seeds", type=int, default=5)
-    p.add_argument("--total-steps", type=int, default=None,
-                   help="override the preset's budget (a partial run)")  # fmt: skip
+    p.add_argument(
+        "--total-steps", type=int, default=None, help="override the preset's budget (a partial run)"
+    )
     p.add_argument("--root", default=os.path.join("runs", "gym-targets"))
     p.add_argument("--gym-vector", default="sync", choices=["sync", "async"])
     p.add_argument("--no-progress", action="store_true")

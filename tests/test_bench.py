@@ -29,12 +29,26 @@ HAD_DEVICE_PUT_REPLICATED = hasattr(jax, "device_put_replicated")
 
 def tiny_sizes(**changes):
     sizes = Sizes(
-        name="tiny", repeats=2, fused=(TINY,), limits=(TINY,), limit_targets=(TINY.label,),
-        scaling_env="fast", scaling_unroll=2, scaling_num_envs=(8,),
-        scaling_steps=16, scaling_minibatches=2, scaling_epochs=1, seeds=(1, 2),
-        seed_num_envs=8, seed_updates=1, matmul_sizes=(64,), host_envs=("Pendulum-v1",),
-        host_repeats=1, host_unroll={"Pendulum-v1": 16}, penalties=("clip",),
-    )  # fmt: skip
+        name="tiny",
+        repeats=2,
+        fused=(TINY,),
+        limits=(TINY,),
+        limit_targets=(TINY.label,),
+        scaling_env="fast",
+        scaling_unroll=2,
+        scaling_num_envs=(8,),
+        scaling_steps=16,
+        scaling_minibatches=2,
+        scaling_epochs=1,
+        seeds=(1, 2),
+        seed_num_envs=8,
+        seed_updates=1,
+        matmul_sizes=(64,),
+        host_envs=("Pendulum-v1",),
+        host_repeats=1,
+        host_unroll={"Pendulum-v1": 16},
+        penalties=("clip",),
+    )
     return dataclasses.replace(sizes, **changes)
 
 
@@ -175,8 +189,13 @@ def test_run_writes_json_and_doc_and_from_json_renders_the_same(bench_run, tmp_p
         assert row["value"] is None or math.isfinite(row["value"])
     text = bench_run["doc"].read_text()
     assert text.startswith("# Benchmarks\n\nHand-written intro.\n")
-    for heading in ("### Targets", "### 1. Fused", "### 2. Limits", "### 3. Scaling",
-                    "### 4. Host adapter"):  # fmt: skip
+    for heading in (
+        "### Targets",
+        "### 1. Fused",
+        "### 2. Limits",
+        "### 3. Scaling",
+        "### 4. Host adapter",
+    ):
         assert heading in text
     assert "| setting | ours steps/s | Brax steps/s |" in text
     assert f"| {TINY.label} | " in text

@@ -29,28 +29,35 @@ TESTS = os.path.dirname(os.path.abspath(__file__))
 
 def tiny_config(num_updates=6, penalty="cim"):
     """16 envs x 8 steps per update on inverted_pendulum: compiles and runs in seconds."""
-    return TrainConfig(env="inverted_pendulum", num_envs=16, unroll_length=8,
-                       total_steps=16 * 8 * num_updates, max_episode_steps=50, num_eval_episodes=4,
-                       ppo=TINY_PPO, hparams=Hyperparams(gamma=0.97, actor_lr=1e-3, critic_lr=1e-3,
-                       penalty=PenaltyConfig(penalty=penalty)))  # fmt: skip
+    return TrainConfig(
+        env="inverted_pendulum",
+        num_envs=16,
+        unroll_length=8,
+        total_steps=16 * 8 * num_updates,
+        max_episode_steps=50,
+        num_eval_episodes=4,
+        ppo=TINY_PPO,
+        hparams=Hyperparams(
+            gamma=0.97, actor_lr=1e-3, critic_lr=1e-3, penalty=PenaltyConfig(penalty=penalty)
+        ),
+    )
 
 
 def _rows(path):
-    return [{k: v for k, v in r.items() if k not in ("sps", "wall_time")}
-            for r in read_rows(path)]  # fmt: skip
+    return [{k: v for k, v in r.items() if k not in ("sps", "wall_time")} for r in read_rows(path)]
 
 
 def test_resume_is_exact(tmp_path):
     config = tiny_config()
     opts = dict(chunk_updates=2, eval_every=4, progress=False)
     run_brax(config, [0, 1], out_dir=tmp_path / "a", options=RunOptions(**opts))
-    part = run_brax(config, [0, 1], out_dir=tmp_path / "b",
-                    options=RunOptions(stop_after=2, **opts))  # fmt: skip
+    part = run_brax(
+        config, [0, 1], out_dir=tmp_path / "b", options=RunOptions(stop_after=2, **opts)
+    )
     assert not part.complete and part.updates_done == 2
     with pytest.raises(FileExistsError, match="resume"):
         run_brax(config, [0, 1], out_dir=tmp_path / "b", options=RunOptions(**opts))
-    rest = run_brax(config, [0, 1], out_dir=tmp_path / "b", resume=True,
-                    options=RunOptions(**opts))  # fmt: skip
+    rest = run_brax(config, [0, 1], out_dir=tmp_path / "b", resume=True, options=RunOptions(**opts))
     assert rest.complete
     a, b = _rows(tmp_path / "a" / "metrics.csv"), _rows(tmp_path / "b" / "metrics.csv")
     assert len(a) == len(b) == 2 * 6
@@ -67,10 +74,17 @@ def test_brax_backend_settings():
     assert backend.num_updates == 6 and backend.steps_per_update == 128
     assert backend.guarded_metrics == ("policy_loss", "value_loss", "entropy", "approx_kl")
     assert backend.progress_metric == "episode_return"
-    assert backend.meta == {"env": "inverted_pendulum", "num_envs": 16, "unroll_length": 8,
-                            "total_steps": 768}  # fmt: skip
-    assert BraxBackend(config).ids == {"env": "inverted_pendulum", "penalty": "cim",
-                                       "kernel": "gaussian"}  # fmt: skip
+    assert backend.meta == {
+        "env": "inverted_pendulum",
+        "num_envs": 16,
+        "unroll_length": 8,
+        "total_steps": 768,
+    }
+    assert BraxBackend(config).ids == {
+        "env": "inverted_pendulum",
+        "penalty": "cim",
+        "kernel": "gaussian",
+    }
     with pytest.raises(ValueError, match="config must be a TrainConfig, got dict"):
         BraxBackend({}, [0])
 
@@ -94,8 +108,13 @@ def test_signal_stops_a_real_run_with_one_checkpoint_and_one_hint(tmp_path, sign
     out = tmp_path / "run"
     ckpt_dir = out / "checkpoints" / "inverted_pendulum_cim_gaussian"
     env = dict(os.environ, PYTHONPATH=os.path.dirname(TESTS))
-    child = subprocess.Popen([sys.executable, "-c", CHILD, str(out), TESTS], env=env,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    child = subprocess.Popen(
+        [sys.executable, "-c", CHILD, str(out), TESTS],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + 300  # imports and compilation on a busy machine
         while not (ckpt_dir.is_dir() and any(p.isdigit() for p in os.listdir(ckpt_dir))):

@@ -21,10 +21,18 @@ SMALL_PPO = PPOConfig(num_minibatches=4, num_epochs=4, network=SMALL_NET)
 
 
 def small_config(penalty="clip", **kw):
-    base = dict(env="inverted_pendulum", num_envs=128, unroll_length=16, total_steps=128 * 16 * 30,
-                max_episode_steps=200, num_eval_episodes=8, ppo=SMALL_PPO,
-                hparams=Hyperparams(gamma=0.97, actor_lr=1e-3, critic_lr=1e-3,
-                                    penalty=PenaltyConfig(penalty=penalty)))  # fmt: skip
+    base = dict(
+        env="inverted_pendulum",
+        num_envs=128,
+        unroll_length=16,
+        total_steps=128 * 16 * 30,
+        max_episode_steps=200,
+        num_eval_episodes=8,
+        ppo=SMALL_PPO,
+        hparams=Hyperparams(
+            gamma=0.97, actor_lr=1e-3, critic_lr=1e-3, penalty=PenaltyConfig(penalty=penalty)
+        ),
+    )
     base.update(kw)
     return TrainConfig(**base)
 
@@ -61,8 +69,18 @@ def test_vmapped_seeds_differ_and_repeat(trained):
 
 def test_penalty_diagnostics_are_logged(trained):
     penalty, _, _, metrics = trained
-    for name in ("approx_kl", "clip_fraction", "kl", "cim", "beta", "kl_asymmetry",
-                 "theorem1_term", "explained_variance", "entropy", "value_loss"):  # fmt: skip
+    for name in (
+        "approx_kl",
+        "clip_fraction",
+        "kl",
+        "cim",
+        "beta",
+        "kl_asymmetry",
+        "theorem1_term",
+        "explained_variance",
+        "entropy",
+        "value_loss",
+    ):
         assert np.all(np.isfinite(metrics[name])), name
     if penalty == "kl":
         assert np.any(metrics["beta"] != 0.5)  # Algorithm 1 adapted beta

@@ -30,12 +30,18 @@ def _json_round_trip(config):
 
 def test_train_config_round_trips_through_json():
     config = TrainConfig(
-        env="inverted_pendulum", num_envs=8, unroll_length=4, total_steps=64,
+        env="inverted_pendulum",
+        num_envs=8,
+        unroll_length=4,
+        total_steps=64,
         num_eval_episodes=3,
-        ppo=PPOConfig(num_minibatches=2, max_grad_norm=None,
-                      network=NetworkConfig(actor_widths=(8, 4), shared_torso=True)),
+        ppo=PPOConfig(
+            num_minibatches=2,
+            max_grad_norm=None,
+            network=NetworkConfig(actor_widths=(8, 4), shared_torso=True),
+        ),
         hparams=Hyperparams(gamma=0.9, penalty=PenaltyConfig(penalty="kl", squared=True)),
-    )  # fmt: skip
+    )
     back = _json_round_trip(config)
     assert back == config
     assert back.ppo.network.actor_widths == (8, 4) and back.ppo.max_grad_norm is None
@@ -44,11 +50,19 @@ def test_train_config_round_trips_through_json():
 
 def test_gym_train_config_round_trips_through_json():
     config = GymTrainConfig(
-        env="Pendulum-v1", num_envs=2, unroll_length=16, total_steps=64, max_episode_steps=50,
-        ppo=PPOConfig(num_minibatches=4, normalize_reward=True, anneal_lr=True,
-                      network=NetworkConfig(activation="relu")),
+        env="Pendulum-v1",
+        num_envs=2,
+        unroll_length=16,
+        total_steps=64,
+        max_episode_steps=50,
+        ppo=PPOConfig(
+            num_minibatches=4,
+            normalize_reward=True,
+            anneal_lr=True,
+            network=NetworkConfig(activation="relu"),
+        ),
         hparams=Hyperparams(actor_lr=1e-3, penalty=PenaltyConfig(kernel="biweight", alpha=0.5)),
-    )  # fmt: skip
+    )
     d = config_to_dict(config)
     assert d["max_episode_steps"] == 50 and d["ppo"]["normalize_reward"] is True
     assert d["hparams"]["penalty"]["alpha"] == 0.5

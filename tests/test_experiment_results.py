@@ -18,8 +18,17 @@ from cimppo_jax import analysis
 from cimppo_jax.analysis import plots, stats
 from experiments import gym_targets
 
-FIELDS = ["env", "penalty", "kernel", "seed", "update", "step", "episodes", "episode_return",
-          "eval_return"]  # fmt: skip
+FIELDS = [
+    "env",
+    "penalty",
+    "kernel",
+    "seed",
+    "update",
+    "step",
+    "episodes",
+    "episode_return",
+    "eval_return",
+]
 ENV = "BipedalWalker-v3"
 
 
@@ -29,10 +38,19 @@ def _rows(penalty, kernel, updates, eval_every, value, seeds=3, steps_per_update
     for seed in range(seeds):
         for u in range(1, updates + 1):
             v = value(seed, u)
-            rows.append({"env": ENV, "penalty": penalty, "kernel": kernel, "seed": str(seed),
-                         "update": str(u), "step": str(u * steps_per_update),
-                         "episodes": str(3 * u + seed), "episode_return": str(v),
-                         "eval_return": str(v) if u % eval_every == 0 else ""})  # fmt: skip
+            rows.append(
+                {
+                    "env": ENV,
+                    "penalty": penalty,
+                    "kernel": kernel,
+                    "seed": str(seed),
+                    "update": str(u),
+                    "step": str(u * steps_per_update),
+                    "episodes": str(3 * u + seed),
+                    "episode_return": str(v),
+                    "eval_return": str(v) if u % eval_every == 0 else "",
+                }
+            )
     return rows
 
 
@@ -67,7 +85,8 @@ def test_compare_penalties_orders_and_flags_significance():
 
 def test_common_eval_step_is_the_budget_every_seed_reached():
     rows = _rows("clip", "biweight", 20, 5, lambda s, u: u) + _rows(
-        "kl", "biweight", 12, 5, lambda s, u: u)  # fmt: skip
+        "kl", "biweight", 12, 5, lambda s, u: u
+    )
     assert analysis.common_eval_step(rows) == 1000  # kl's last evaluation: update 10
     assert analysis.common_eval_step(_rows("cim", "biweight", 4, 5, lambda s, u: u)) is None
 
@@ -75,9 +94,11 @@ def test_common_eval_step_is_the_budget_every_seed_reached():
 def test_summary_compares_penalties_at_their_common_budget(tmp_path):
     # clip ran 20 updates and keeps improving; kl stopped at 12. Compared at update 20,
     # clip (20) would beat kl (12); at the common budget (update 10) they tie below cim.
-    rows = (_rows("clip", "biweight", 20, 5, lambda s, u: u + s)
-            + _rows("kl", "biweight", 12, 5, lambda s, u: u + s)
-            + _rows("cim", "biweight", 20, 5, lambda s, u: 2 * u + s))  # fmt: skip
+    rows = (
+        _rows("clip", "biweight", 20, 5, lambda s, u: u + s)
+        + _rows("kl", "biweight", 12, 5, lambda s, u: u + s)
+        + _rows("cim", "biweight", 20, 5, lambda s, u: 2 * u + s)
+    )
     _write(tmp_path, rows)
     cells = [("gym", ENV, p, "biweight") for p in ("clip", "kl", "cim")]
     summary, comparisons = analysis.summarize(str(tmp_path), cells)
@@ -98,8 +119,11 @@ def test_summary_compares_penalties_at_their_common_budget(tmp_path):
 def test_merge_split_runs_into_one_comparison(tmp_path, capsys):
     args = {"env": [ENV], "preset": "tuned", "seeds": 3, "total_steps": None}
     for pen, slope in (("clip", 1), ("kl", 3), ("cim", 2)):
-        _write(tmp_path / f"bipedal-{pen}", _rows(pen, "biweight", 10, 5, lambda s, u, k=slope:
-               k * u + s), {**args, "penalty": [pen]})  # fmt: skip
+        _write(
+            tmp_path / f"bipedal-{pen}",
+            _rows(pen, "biweight", 10, 5, lambda s, u, k=slope: k * u + s),
+            {**args, "penalty": [pen]},
+        )
     out = gym_targets.merge_split(str(tmp_path), "bipedal")
     assert out == str(tmp_path / "bipedal-merged")
     merged = analysis.read_rows(out)
@@ -117,18 +141,29 @@ def test_merge_split_runs_into_one_comparison(tmp_path, capsys):
 
 def test_merge_refuses_split_runs_with_other_settings(tmp_path):
     args = {"env": [ENV], "preset": "tuned", "seeds": 3}
-    _write(tmp_path / "bipedal-clip", _rows("clip", "biweight", 5, 5, lambda s, u: u),
-           {**args, "penalty": ["clip"]})  # fmt: skip
-    _write(tmp_path / "bipedal-kl", _rows("kl", "biweight", 5, 5, lambda s, u: u),
-           {**args, "penalty": ["kl"], "seeds": 5})  # fmt: skip
+    _write(
+        tmp_path / "bipedal-clip",
+        _rows("clip", "biweight", 5, 5, lambda s, u: u),
+        {**args, "penalty": ["clip"]},
+    )
+    _write(
+        tmp_path / "bipedal-kl",
+        _rows("kl", "biweight", 5, 5, lambda s, u: u),
+        {**args, "penalty": ["kl"], "seeds": 5},
+    )
     with pytest.raises(ValueError, match=r"differ in \['seeds'\]"):
         gym_targets.merge_split(str(tmp_path), "bipedal")
 
 
 def test_gym_targets_split_penalty_has_its_own_out_dir(tmp_path):
     args = gym_targets.argparse.Namespace(
-        penalty="kl", root=str(tmp_path), seeds=5, total_steps=None, gym_vector="sync",
-        no_progress=True)  # fmt: skip
+        penalty="kl",
+        root=str(tmp_path),
+        seeds=5,
+        total_steps=None,
+        gym_vector="sync",
+        no_progress=True,
+    )
     argv, out = gym_targets.sweep_argv("bipedal", args)
     assert out == os.path.join(str(tmp_path), "bipedal-kl")
     assert argv[argv.index("--penalty") + 1] == "kl" and "--resume" not in argv
@@ -148,9 +183,11 @@ def test_curves_on_a_common_grid_and_an_empty_figure(tmp_path):
 
 
 def test_a_penalty_not_evaluated_yet_is_left_out_of_the_comparison(tmp_path):
-    rows = (_rows("clip", "biweight", 10, 5, lambda s, u: u + s)
-            + _rows("kl", "biweight", 10, 5, lambda s, u: 2 * u + s)
-            + _rows("cim", "biweight", 3, 5, lambda s, u: 100.0))  # fmt: skip
+    rows = (
+        _rows("clip", "biweight", 10, 5, lambda s, u: u + s)
+        + _rows("kl", "biweight", 10, 5, lambda s, u: 2 * u + s)
+        + _rows("cim", "biweight", 3, 5, lambda s, u: 100.0)
+    )
     _write(tmp_path, rows)
     cells = [("gym", ENV, p, "biweight") for p in ("clip", "kl", "cim")]
     summary, comparisons = analysis.summarize(str(tmp_path), cells)
@@ -168,8 +205,9 @@ def _strict(text):
 
 
 def test_summary_json_is_strict_and_targets_read_its_nulls(tmp_path):
-    rows = (_rows("clip", "biweight", 10, 5, lambda s, u: u + s, seeds=1)
-            + _rows("cim", "biweight", 3, 5, lambda s, u: 100.0, seeds=1))  # fmt: skip
+    rows = _rows("clip", "biweight", 10, 5, lambda s, u: u + s, seeds=1) + _rows(
+        "cim", "biweight", 3, 5, lambda s, u: 100.0, seeds=1
+    )
     _write(tmp_path / "bipedal", rows)
     cells = [("gym", ENV, p, "biweight") for p in ("clip", "cim")]
     summary, _ = analysis.summarize(str(tmp_path / "bipedal"), cells)
@@ -192,10 +230,17 @@ def test_episode_curves_only_for_gymnasium_cells(tmp_path):
 
 
 def test_analysis_imports_neither_the_gymnasium_registry_nor_the_scripts():
-    code = ("import sys, cimppo_jax.analysis; "
-            "bad = [m for m in sys.modules if m.startswith(('cimppo_jax.gym', 'experiments'))]; "
-            "print(bad); sys.exit(1 if bad else 0)")  # fmt: skip
+    code = (
+        "import sys, cimppo_jax.analysis; "
+        "bad = [m for m in sys.modules if m.startswith(('cimppo_jax.gym', 'experiments'))]; "
+        "print(bad); sys.exit(1 if bad else 0)"
+    )
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    done = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True,
-                          env=dict(os.environ, PYTHONPATH=root))  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, PYTHONPATH=root),
+    )
     assert done.returncode == 0, done.stdout + done.stderr

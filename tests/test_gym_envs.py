@@ -60,8 +60,9 @@ KL = Hyperparams(penalty=PenaltyConfig(penalty="kl"))
 
 
 def count_config(**kw):
-    base = dict(env="CountTest-v0", num_envs=2, unroll_length=16, total_steps=64, ppo=SMALL_PPO,
-                hparams=KL)  # fmt: skip
+    base = dict(
+        env="CountTest-v0", num_envs=2, unroll_length=16, total_steps=64, ppo=SMALL_PPO, hparams=KL
+    )
     return GymTrainConfig(**{**base, **kw})
 
 
@@ -82,8 +83,10 @@ def count_rollouts():
 
 
 def jax_free_copy(batch):
-    return {k: np.array(getattr(batch, k)) for k in
-            ("obs", "action", "reward", "terminated", "truncated", "next_obs")}  # fmt: skip
+    return {
+        k: np.array(getattr(batch, k))
+        for k in ("obs", "action", "reward", "terminated", "truncated", "next_obs")
+    }
 
 
 def test_transitions_are_real_steps(count_rollouts):
@@ -143,8 +146,7 @@ def test_host_update_is_the_shared_update(count_rollouts):
         batch = Transition(**{k: v[:, 2 * s : 2 * s + 2] for k, v in batches[1].items()})
         one = jax.tree.map(lambda x, s=s: x[s], state.learner)
         want, want_metrics = update(one, batch, config.hparams)
-        for got, exp in zip(jax.tree.leaves(new_state.learner), jax.tree.leaves(want),
-                            strict=True):  # fmt: skip
+        for got, exp in zip(jax.tree.leaves(new_state.learner), jax.tree.leaves(want), strict=True):
             np.testing.assert_allclose(np.asarray(got)[s], np.asarray(exp), rtol=2e-5, atol=1e-6)
         np.testing.assert_allclose(metrics["beta"][s], want_metrics["beta"], rtol=1e-6)
         assert float(want_metrics["beta"]) != config.hparams.penalty.init_beta  # KL adapted
@@ -220,8 +222,9 @@ def test_async_matches_sync():
 
 def test_action_rescaling():
     low, high = np.array([-2.0]), np.array([2.0])
-    np.testing.assert_allclose(genvs.to_env_action(np.array([-5, -1, 0, 0.5, 3.0]), low, high),
-                               [-2, -2, 0, 1, 2])  # fmt: skip
+    np.testing.assert_allclose(
+        genvs.to_env_action(np.array([-5, -1, 0, 0.5, 3.0]), low, high), [-2, -2, 0, 1, 2]
+    )
 
 
 @pytest.mark.parametrize(
@@ -243,8 +246,13 @@ def test_config_validation(kw, match):
 
 
 def test_config_resolves_paper_id():
-    config = GymTrainConfig(env="Pendulum-v0", num_envs=1, unroll_length=8, total_steps=8,
-                            ppo=PPOConfig(num_minibatches=1))  # fmt: skip
+    config = GymTrainConfig(
+        env="Pendulum-v0",
+        num_envs=1,
+        unroll_length=8,
+        total_steps=8,
+        ppo=PPOConfig(num_minibatches=1),
+    )
     assert config.env == "Pendulum-v1"
     assert config.num_updates == 1
     with pytest.raises(ValueError, match="invalid penalty"):

@@ -18,13 +18,25 @@ from cimppo_jax.runs.loop import RunOptions, run_loop
 
 # The same static settings as test_gym_trainer's fixture, so the compiled programs are shared.
 CONFIG = GymTrainConfig(
-    env="Pendulum-v1", num_envs=2, unroll_length=32, total_steps=5 * 64, max_episode_steps=50,
+    env="Pendulum-v1",
+    num_envs=2,
+    unroll_length=32,
+    total_steps=5 * 64,
+    max_episode_steps=50,
     num_eval_episodes=1,
-    ppo=PPOConfig(num_epochs=2, num_minibatches=4, normalize_reward=True,
-                  network=NetworkConfig(actor_widths=(16,), critic_widths=(16,))),
-    hparams=Hyperparams(actor_lr=1e-3, critic_lr=1e-3, gamma=0.9,
-                        penalty=PenaltyConfig(penalty="cim", kernel="triangular")),
-)  # fmt: skip
+    ppo=PPOConfig(
+        num_epochs=2,
+        num_minibatches=4,
+        normalize_reward=True,
+        network=NetworkConfig(actor_widths=(16,), critic_widths=(16,)),
+    ),
+    hparams=Hyperparams(
+        actor_lr=1e-3,
+        critic_lr=1e-3,
+        gamma=0.9,
+        penalty=PenaltyConfig(penalty="cim", kernel="triangular"),
+    ),
+)
 SEEDS = [0, 1]
 OPTIONS = RunOptions(chunk_updates=1, checkpoint_every=2, eval_every=0, progress=False)
 
@@ -113,8 +125,13 @@ def test_sigterm_checkpoints_like_ctrl_c(tmp_path, monkeypatch):
 def test_gym_backend_records_the_video_after_the_last_update(tmp_path):
     pytest.importorskip("pygame")
     video = tmp_path / "episode.gif"
-    part = run_gym(CONFIG, SEEDS, out_dir=tmp_path, video_path=video,
-                   options=RunOptions(chunk_updates=1, stop_after=2, progress=False))  # fmt: skip
+    part = run_gym(
+        CONFIG,
+        SEEDS,
+        out_dir=tmp_path,
+        video_path=video,
+        options=RunOptions(chunk_updates=1, stop_after=2, progress=False),
+    )
     assert not part.complete and not video.exists()
     backend = GymBackend(CONFIG, SEEDS, ids={"task": "swing"}, video_path=video)
     assert backend.ids == {"task": "swing"} and backend.seeds == SEEDS

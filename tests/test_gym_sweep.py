@@ -14,9 +14,24 @@ from cimppo_jax.configio import config_from_dict
 from cimppo_jax.gym.trainer import GymTrainConfig
 from experiments import evaluate, evaluate_gym, sweep
 
-ARGV = ["--env", "Pendulum-v0", "--penalty", "clip", "--seeds", "2", "--preset", "paper",
-        "--total-steps", "448", "--chunk-updates", "7", "--no-progress",
-        "--eval-episodes", "1", "--video"]  # fmt: skip
+ARGV = [
+    "--env",
+    "Pendulum-v0",
+    "--penalty",
+    "clip",
+    "--seeds",
+    "2",
+    "--preset",
+    "paper",
+    "--total-steps",
+    "448",
+    "--chunk-updates",
+    "7",
+    "--no-progress",
+    "--eval-episodes",
+    "1",
+    "--video",
+]
 
 
 def run(argv, capsys):
@@ -40,8 +55,14 @@ def test_gym_sweep_files_and_resume(swept, capsys):
     argv = [*ARGV, "--out", str(out)]
     assert "'Pendulum-v0' is 'Pendulum-v1'" in text  # the one-line notice
     assert f"results in {out}" in text
-    for name in ("config.json", "metrics.csv", "summary.json", "curves.png",
-                 "curves_episodes.png", "videos/Pendulum-v1_clip_triangular.gif"):  # fmt: skip
+    for name in (
+        "config.json",
+        "metrics.csv",
+        "summary.json",
+        "curves.png",
+        "curves_episodes.png",
+        "videos/Pendulum-v1_clip_triangular.gif",
+    ):
         assert (out / name).exists(), name
     with open(out / "metrics.csv", newline="") as f:
         rows = list(csv.DictReader(f))

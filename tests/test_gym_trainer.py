@@ -19,10 +19,22 @@ PPO = PPOConfig(num_epochs=2, num_minibatches=4, network=NET)
 
 
 def pendulum_config(penalty="cim", **kw):
-    hp = Hyperparams(actor_lr=1e-3, critic_lr=1e-3, gamma=0.9,
-                     penalty=PenaltyConfig(penalty=penalty, kernel="triangular"))  # fmt: skip
-    base = dict(env="Pendulum-v1", num_envs=2, unroll_length=32, total_steps=256, ppo=PPO,
-                hparams=hp, num_eval_episodes=2, max_episode_steps=50)  # fmt: skip
+    hp = Hyperparams(
+        actor_lr=1e-3,
+        critic_lr=1e-3,
+        gamma=0.9,
+        penalty=PenaltyConfig(penalty=penalty, kernel="triangular"),
+    )
+    base = dict(
+        env="Pendulum-v1",
+        num_envs=2,
+        unroll_length=32,
+        total_steps=256,
+        ppo=PPO,
+        hparams=hp,
+        num_eval_episodes=2,
+        max_episode_steps=50,
+    )
     return GymTrainConfig(**{**base, **kw})
 
 
@@ -82,8 +94,7 @@ def test_evaluate_and_gif(three_seeds, tmp_path):
     np.testing.assert_array_equal(returns[0], returns[2])  # same seed, same policy and envs
     again, _ = trainer.evaluate(state.learner.params)
     np.testing.assert_array_equal(returns, again)  # deterministic
-    path, ret, length = trainer.record_episode(state.learner.params, tmp_path / "ep.gif",
-                                               every=5)  # fmt: skip
+    path, ret, length = trainer.record_episode(state.learner.params, tmp_path / "ep.gif", every=5)
     assert length == 50 and np.isfinite(ret)
     from PIL import Image
 

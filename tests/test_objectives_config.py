@@ -185,9 +185,16 @@ def _surrogate(params, config, batch, key):
     # Both std's computed the same way, so new == old holds bit for bit at log_std_old.
     std, std_old = jnp.exp(log_std), jnp.exp(log_std_old)
     return policy_loss(
-        config, _log_prob(a, mean, std), _log_prob(a, mean_old, std_old), adv,
-        mean_old, std_old, mean, std, key=key,
-    )  # fmt: skip
+        config,
+        _log_prob(a, mean, std),
+        _log_prob(a, mean_old, std_old),
+        adv,
+        mean_old,
+        std_old,
+        mean,
+        std,
+        key=key,
+    )
 
 
 def _batch(seed, b=8, d=2, log_std=False):
@@ -370,10 +377,14 @@ def test_policy_loss_vmap_over_config(penalty, estimator, sigma_rule):
     lp_new, lp_old = _log_prob(a, mn, sn), _log_prob(a, mo, so)
     key = jax.random.PRNGKey(0)
     configs = PenaltyConfig(
-        penalty=penalty, kernel="gaussian", estimator=estimator, sigma_rule=sigma_rule,
-        alpha=jnp.asarray([0.0, 1.0, 4.0]), sigma=jnp.asarray([0.5, 1.0, 2.0]),
+        penalty=penalty,
+        kernel="gaussian",
+        estimator=estimator,
+        sigma_rule=sigma_rule,
+        alpha=jnp.asarray([0.0, 1.0, 4.0]),
+        sigma=jnp.asarray([0.5, 1.0, 2.0]),
         epsilon=jnp.asarray([0.05, 0.2, 0.5]),
-    )  # fmt: skip
+    )
     axes = configs.vmap_axes(alpha=0, sigma=0, epsilon=0)
 
     def f(cfg):

@@ -18,8 +18,11 @@ def report(tmp_path_factory):
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
     out = subprocess.run(
         [sys.executable, SCRIPT, str(tmp_path_factory.mktemp("multi"))],
-        capture_output=True, text=True, env=env, timeout=900,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+    )
     assert out.returncode == 0, out.stderr[-4000:]
     line = next(x for x in out.stdout.splitlines() if x.startswith("REPORT "))
     return json.loads(line[len("REPORT ") :])

@@ -65,8 +65,10 @@ def test_jsonl_is_strict_json(tmp_path):
     path = tmp_path / "metrics.jsonl"
     JSONLLogger(path).write(chunk(IDS_A, 0, ret=float("inf"), low=float("-inf")))
     text = path.read_text()
-    rows = [json.loads(line, parse_constant=lambda c: pytest.fail(f"bare {c}"))
-            for line in text.splitlines()]  # fmt: skip
+    rows = [
+        json.loads(line, parse_constant=lambda c: pytest.fail(f"bare {c}"))
+        for line in text.splitlines()
+    ]
     assert len(rows) == 4 and all(r["ret"] is None and r["low"] is None for r in rows)
     assert read_jsonl(path) == rows
 
@@ -125,8 +127,9 @@ def test_csv_with_a_torn_header_starts_again(tmp_path):
     path.write_text("task,vari")
     with pytest.warns(UserWarning, match="torn"):
         CSVLogger(path).write(chunk(IDS_A, 0))
-    assert read_rows(path) == as_strings(chunk(IDS_A, 0), ["task", "variant", "seed", "update",
-                                                           "loss"])  # fmt: skip
+    assert read_rows(path) == as_strings(
+        chunk(IDS_A, 0), ["task", "variant", "seed", "update", "loss"]
+    )
 
 
 def test_readers_tolerate_missing_files(tmp_path):
@@ -158,8 +161,12 @@ def test_tensorboard_logger_writes_and_purges(tmp_path):
     log.write(chunk(IDS_A, 0) + chunk(IDS_A, 2))
     log.close()
     seed1 = tmp_path / "walk_a" / "seed1"
-    assert _events(seed1) == [(1, "loss", 1.1), (2, "loss", 2.1), (3, "loss", 3.1),
-                              (4, "loss", 4.1)]  # fmt: skip
+    assert _events(seed1) == [
+        (1, "loss", 1.1),
+        (2, "loss", 2.1),
+        (3, "loss", 3.1),
+        (4, "loss", 4.1),
+    ]
     log = TensorBoardLogger(tmp_path)  # a resume from update 2
     assert log.truncate(IDS_A, 2) == 0
     log.write(chunk(IDS_A, 2, k=1))

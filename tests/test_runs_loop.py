@@ -38,8 +38,16 @@ class CounterBackend:
     guarded_metrics = ("loss",)
     progress_metric = "score"
 
-    def __init__(self, num_updates=6, seeds=(0, 1), ids=None, meta=None, nan_at=None,
-                 interrupt_at=None, extra=False):  # fmt: skip
+    def __init__(
+        self,
+        num_updates=6,
+        seeds=(0, 1),
+        ids=None,
+        meta=None,
+        nan_at=None,
+        interrupt_at=None,
+        extra=False,
+    ):
         self.num_updates, self.steps_per_update = num_updates, 10
         self.seeds = list(seeds)
         self.ids = {"task": "count", "variant": "a"} if ids is None else ids
@@ -98,16 +106,34 @@ def test_rows_columns_and_eval_schedule(tmp_path):
         header = f.readline().strip().split(",")
     # ids, seed, update, then the metrics in the order first seen (evaluation columns from
     # the first evaluated chunk on)
-    assert header == ["task", "variant", "seed", "update", "loss", "score", "sps", "wall_time",
-                      "eval_score"]  # fmt: skip
+    assert header == [
+        "task",
+        "variant",
+        "seed",
+        "update",
+        "loss",
+        "score",
+        "sps",
+        "wall_time",
+        "eval_score",
+    ]
     rows = read_rows(tmp_path / "metrics.csv")
-    assert [(r["seed"], r["update"]) for r in rows[:4]] == [("0", "1"), ("1", "1"), ("0", "2"),
-                                                            ("1", "2")]  # fmt: skip
+    assert [(r["seed"], r["update"]) for r in rows[:4]] == [
+        ("0", "1"),
+        ("1", "1"),
+        ("0", "2"),
+        ("1", "2"),
+    ]
     assert [r["eval_score"] != "" for r in rows] == [r["update"] in ("4", "6") for r in rows]
     assert rows[0]["score"] == ""  # NaN is an empty cell
     assert plain(read_jsonl(tmp_path / "metrics.jsonl"))[0] == {
-        "task": "count", "variant": "a", "seed": 0, "update": 1, "loss": 1.0, "score": None
-    }  # fmt: skip
+        "task": "count",
+        "variant": "a",
+        "seed": 0,
+        "update": 1,
+        "loss": 1.0,
+        "score": None,
+    }
     assert np.allclose(result.final_eval["eval_score"], [r["eval_score"] for r in result.rows[-2:]])
     assert result.checkpoint_dir == os.path.join(str(tmp_path), "checkpoints", "count_a")
 
@@ -115,8 +141,11 @@ def test_rows_columns_and_eval_schedule(tmp_path):
 def test_resume_is_exact_and_refuses_overwrite(tmp_path):
     opts = RunOptions(eval_every=4, **OPTS)
     run_loop(CounterBackend(), out_dir=tmp_path / "a", options=opts)
-    part = run_loop(CounterBackend(), out_dir=tmp_path / "b",
-                    options=RunOptions(stop_after=3, eval_every=4, **OPTS))  # fmt: skip
+    part = run_loop(
+        CounterBackend(),
+        out_dir=tmp_path / "b",
+        options=RunOptions(stop_after=3, eval_every=4, **OPTS),
+    )
     assert not part.complete and part.updates_done == 4  # whole chunks
     with pytest.raises(FileExistsError, match="resume"):
         run_loop(CounterBackend(), out_dir=tmp_path / "b", options=opts)
@@ -141,14 +170,23 @@ def test_resume_drops_rows_past_the_checkpoint(tmp_path):
 def test_resume_checks_the_settings(tmp_path):
     run_loop(CounterBackend(), out_dir=tmp_path, options=RunOptions(stop_after=2, **OPTS))
     with pytest.raises(ValueError, match=r"lr was 0.5, now 0.1"):
-        run_loop(CounterBackend(meta={"lr": 0.1}), out_dir=tmp_path, resume=True,
-                 options=RunOptions(**OPTS))  # fmt: skip
+        run_loop(
+            CounterBackend(meta={"lr": 0.1}),
+            out_dir=tmp_path,
+            resume=True,
+            options=RunOptions(**OPTS),
+        )
     with pytest.raises(ValueError, match=r"chunk_updates was 2, now 3"):
-        run_loop(CounterBackend(), out_dir=tmp_path, resume=True,
-                 options=RunOptions(chunk_updates=3, progress=False))  # fmt: skip
+        run_loop(
+            CounterBackend(),
+            out_dir=tmp_path,
+            resume=True,
+            options=RunOptions(chunk_updates=3, progress=False),
+        )
     with pytest.raises(ValueError, match=r"seeds was \[0, 1\], now \[0, 2\]"):
-        run_loop(CounterBackend(seeds=(0, 2)), out_dir=tmp_path, resume=True,
-                 options=RunOptions(**OPTS))  # fmt: skip
+        run_loop(
+            CounterBackend(seeds=(0, 2)), out_dir=tmp_path, resume=True, options=RunOptions(**OPTS)
+        )
 
 
 def test_non_finite_guarded_metric_names_the_update(tmp_path):
@@ -189,8 +227,9 @@ def test_meta_is_strict_json(tmp_path):
     saved = json.loads(text, parse_constant=lambda c: pytest.fail(f"bare {c} in {text}"))
     assert saved["lr"] is None and saved["clip"] is None and saved["widths"] == [32, 32]
     # the same settings (NaN and all) resume
-    result = run_loop(CounterBackend(meta=meta), out_dir=tmp_path, resume=True,
-                      options=RunOptions(**OPTS))  # fmt: skip
+    result = run_loop(
+        CounterBackend(meta=meta), out_dir=tmp_path, resume=True, options=RunOptions(**OPTS)
+    )
     assert result.complete
 
 
@@ -204,11 +243,16 @@ def test_interrupt_after_a_saved_chunk_saves_nothing_twice(tmp_path, capsys):
     assert not tmp_dirs(tmp_path)
     # and again right after a resume, before any new chunk ends (update 4 is on disk)
     with pytest.raises(KeyboardInterrupt):
-        run_loop(CounterBackend(interrupt_at=4), out_dir=tmp_path, resume=True,
-                 options=RunOptions(**OPTS))  # fmt: skip
+        run_loop(
+            CounterBackend(interrupt_at=4),
+            out_dir=tmp_path,
+            resume=True,
+            options=RunOptions(**OPTS),
+        )
     assert capsys.readouterr().out.count("rerun with --resume") == 1
-    assert run_loop(CounterBackend(), out_dir=tmp_path, resume=True,
-                    options=RunOptions(**OPTS)).complete  # fmt: skip
+    assert run_loop(
+        CounterBackend(), out_dir=tmp_path, resume=True, options=RunOptions(**OPTS)
+    ).complete
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
@@ -240,8 +284,11 @@ def test_signal_during_a_save_waits_for_it(tmp_path, monkeypatch, capsys, signum
 
 def test_a_later_run_with_a_new_column_widens_the_file(tmp_path):
     run_loop(CounterBackend(), out_dir=tmp_path, options=RunOptions(**OPTS))
-    run_loop(CounterBackend(ids={"task": "count", "variant": "b"}, extra=True),
-             out_dir=tmp_path, options=RunOptions(**OPTS))  # fmt: skip
+    run_loop(
+        CounterBackend(ids={"task": "count", "variant": "b"}, extra=True),
+        out_dir=tmp_path,
+        options=RunOptions(**OPTS),
+    )
     rows = read_rows(tmp_path / "metrics.csv")
     assert len(rows) == 24 and list(rows[0])[-1] == "extra"
     assert {r["extra"] for r in rows if r["variant"] == "a"} == {""}
@@ -261,8 +308,14 @@ def test_explicit_loggers_and_the_tensorboard_option(tmp_path):
     run_loop(CounterBackend(), out_dir=tmp_path / "x", options=opts, loggers=[tb])
     assert not (tmp_path / "x" / "tensorboard").exists()
     # no loggers at all, and a logger that is not one
-    assert len(run_loop(CounterBackend(), out_dir=tmp_path / "y", loggers=[],
-                        options=RunOptions(**OPTS)).rows) == 12  # fmt: skip
+    assert (
+        len(
+            run_loop(
+                CounterBackend(), out_dir=tmp_path / "y", loggers=[], options=RunOptions(**OPTS)
+            ).rows
+        )
+        == 12
+    )
     assert not (tmp_path / "y" / "metrics.csv").exists()
     with pytest.raises(ValueError, match="loggers need write, truncate and close"):
         run_loop(CounterBackend(), out_dir=tmp_path / "z", loggers=[print])

@@ -11,10 +11,29 @@ from experiments import evaluate, sweep
 
 def test_brax_sweep_records_its_config_and_evaluates_from_it(tmp_path, capsys):
     out = tmp_path / "brax"
-    argv = ["--env", "inverted_pendulum", "--penalty", "clip", "--seeds", "1",
-            "--num-envs", "8", "--unroll-length", "8", "--num-minibatches", "2",
-            "--total-steps", "64", "--num-eval-envs", "2", "--actor-lr", "1e-3",
-            "--no-progress", "--out", str(out)]  # fmt: skip
+    argv = [
+        "--env",
+        "inverted_pendulum",
+        "--penalty",
+        "clip",
+        "--seeds",
+        "1",
+        "--num-envs",
+        "8",
+        "--unroll-length",
+        "8",
+        "--num-minibatches",
+        "2",
+        "--total-steps",
+        "64",
+        "--num-eval-envs",
+        "2",
+        "--actor-lr",
+        "1e-3",
+        "--no-progress",
+        "--out",
+        str(out),
+    ]
     assert sweep.main(argv) == 0
     (cell,) = json.loads((out / "config.json").read_text())["cells"]
     config = config_from_dict(TrainConfig, cell["config"])

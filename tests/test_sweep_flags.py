@@ -94,8 +94,20 @@ def test_one_size_rule_for_both_backends():
     assert (c.num_envs, c.unroll_length, c.ppo.num_minibatches) == (64, 16, 8)
     c = _config(["--env", "Pendulum-v1", "--preset", "paper", "--num-envs", "2"])
     assert (c.num_envs, c.unroll_length, c.ppo.num_minibatches) == (2, 32, 1)
-    c = _config(["--env", "Pendulum-v1", "--preset", "paper", "--unroll-length", "8",
-                 "--num-minibatches", "4", "--total-steps", "1"])  # fmt: skip
+    c = _config(
+        [
+            "--env",
+            "Pendulum-v1",
+            "--preset",
+            "paper",
+            "--unroll-length",
+            "8",
+            "--num-minibatches",
+            "4",
+            "--total-steps",
+            "1",
+        ]
+    )
     assert (c.unroll_length, c.ppo.num_minibatches, c.total_steps) == (8, 4, 8)
     for env in ("inverted_pendulum", "Pendulum-v1"):
         with pytest.raises(ValueError, match=r"= 15 transitions do not split into \d+ minib"):
@@ -130,14 +142,28 @@ def _records(argv):
 
 
 def test_records_hold_the_resolved_config_of_every_cell():
-    argv = ["--env", "inverted_pendulum", "Pendulum-v1", "--penalty", "clip", "cim",
-            "--kernel", "gaussian", "biweight", "--ent-coef", "0.01"]  # fmt: skip
+    argv = [
+        "--env",
+        "inverted_pendulum",
+        "Pendulum-v1",
+        "--penalty",
+        "clip",
+        "cim",
+        "--kernel",
+        "gaussian",
+        "biweight",
+        "--ent-coef",
+        "0.01",
+    ]
     _, configs, records = _records(argv)
     assert [r["name"] for r in records] == [
-        "inverted_pendulum_clip_gaussian", "inverted_pendulum_cim_gaussian",
-        "inverted_pendulum_cim_biweight", "Pendulum-v1_clip_gaussian",
-        "Pendulum-v1_cim_gaussian", "Pendulum-v1_cim_biweight",
-    ]  # fmt: skip
+        "inverted_pendulum_clip_gaussian",
+        "inverted_pendulum_cim_gaussian",
+        "inverted_pendulum_cim_biweight",
+        "Pendulum-v1_clip_gaussian",
+        "Pendulum-v1_cim_gaussian",
+        "Pendulum-v1_cim_biweight",
+    ]
     classes = {"brax": TrainConfig, "gym": GymTrainConfig}
     for record, config in zip(records, configs, strict=True):
         assert config_from_dict(classes[record["kind"]], record["config"]) == config
@@ -162,8 +188,10 @@ def test_resume_compares_resolved_configs_and_upgrades_an_older_record(tmp_path)
         sweep.prepare_out_dir(args, records, configs)
 
     # A record written before configs were (flags then defaulted to Table III's numbers).
-    legacy = {"args": {**sweep.comparable_args(args), "gamma": None, "alpha": 1.0,
-                       "epsilon": 0.2}, "command": "python -m experiments.sweep ..."}  # fmt: skip
+    legacy = {
+        "args": {**sweep.comparable_args(args), "gamma": None, "alpha": 1.0, "epsilon": 0.2},
+        "command": "python -m experiments.sweep ...",
+    }
     for k in ("actor_lr", "sigma_floor"):  # flags that did not exist then
         legacy["args"].pop(k)
     (out / "config.json").write_text(json.dumps(legacy))
@@ -182,7 +210,8 @@ def test_a_non_empty_out_needs_resume(tmp_path):
     args, configs, records = _records(["--env", "Pendulum-v1", "--out", str(tmp_path)])
     with pytest.raises(FileExistsError, match="pass --resume"):
         sweep.prepare_out_dir(args, records, configs)
-    args, configs, records = _records(["--env", "Pendulum-v1", "--resume",
-                                       "--out", str(tmp_path / "none")])  # fmt: skip
+    args, configs, records = _records(
+        ["--env", "Pendulum-v1", "--resume", "--out", str(tmp_path / "none")]
+    )
     with pytest.raises(FileNotFoundError, match="nothing to resume"):
         sweep.prepare_out_dir(args, records, configs)

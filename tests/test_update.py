@@ -41,9 +41,14 @@ def batch(key, num_envs=N):
 def learner_for(ppo, hparams, num_envs=N, num_updates=1):
     network = make_network(ppo, ACT)
     learner = init_learner(
-        network, ppo, hparams, OBS, jax.random.PRNGKey(1), num_envs=num_envs,
+        network,
+        ppo,
+        hparams,
+        OBS,
+        jax.random.PRNGKey(1),
+        num_envs=num_envs,
         num_updates=num_updates,
-    )  # fmt: skip
+    )
     return network, learner
 
 

@@ -26,12 +26,19 @@ def test_variant_table():
     assert list(CIM_VARIANTS) == ["paper", "authors", "authors2", "samples"]
     paper = cim_variant("paper", kernel="biweight")
     assert (paper.penalty, paper.kernel, paper.squared, paper.alpha, paper.sigma) == (
-        "cim", "biweight", False, 1.0, 1.0,
-    )  # fmt: skip
+        "cim",
+        "biweight",
+        False,
+        1.0,
+        1.0,
+    )
     authors = cim_variant("authors", kernel="biweight")  # the authors' kernel is fixed
     assert (authors.kernel, authors.squared, authors.alpha, authors.estimator) == (
-        "gaussian", True, 5.0, "params",
-    )  # fmt: skip
+        "gaussian",
+        True,
+        5.0,
+        "params",
+    )
     assert cim_variant("samples").estimator == "samples"
     assert cim_variant("authors", alpha=0.3).alpha == 0.3  # explicit flags override
     for name in CIM_VARIANTS:

@@ -103,8 +103,10 @@ def describe_comparison(env: str, comparison: dict) -> str:
         return f"{env}: ranking by mean final return {ranking} (not all three penalties ran)."
     sig = comparison["ordering_significant"]
     verdict = (
-        "holds, with the bootstrap CIs supporting it" if holds and sig
-        else "holds for the means, but the CIs do not separate the penalties" if holds
+        "holds, with the bootstrap CIs supporting it"
+        if holds and sig
+        else "holds for the means, but the CIs do not separate the penalties"
+        if holds
         else "does NOT hold"
-    )  # fmt: skip
+    )
     return f"{env}: ranking by mean final return {ranking}; the paper's CIM >= Clip > KL {verdict}."

@@ -56,18 +56,28 @@ TASKS = {
     for t in (
         Task("Pendulum-v1", "Pendulum-v1", (), "Pendulum-v0", "triangular", 3, 1),
         Task(
-            "LunarLanderContinuous-v3", "LunarLander-v3", (("continuous", True),),
-            "LunarLanderContinuous-v2", "triangular", 8, 2,
+            "LunarLanderContinuous-v3",
+            "LunarLander-v3",
+            (("continuous", True),),
+            "LunarLanderContinuous-v2",
+            "triangular",
+            8,
+            2,
         ),
         Task("BipedalWalker-v3", "BipedalWalker-v3", (), "BipedalWalker-v3", "biweight", 24, 4),
         # Its own id, not BipedalWalker-v3 + hardcore=True: that keeps the 1600-step time
         # limit instead of Hardcore's registered 2000.
         Task(
-            "BipedalWalkerHardcore-v3", "BipedalWalkerHardcore-v3", (),
-            "BipedalWalkerHardcore-v3", "biweight", 24, 4,
+            "BipedalWalkerHardcore-v3",
+            "BipedalWalkerHardcore-v3",
+            (),
+            "BipedalWalkerHardcore-v3",
+            "biweight",
+            24,
+            4,
         ),
     )
-}  # fmt: skip
+}
 PAPER_TASKS = tuple(TASKS)
 PAPER_ALIAS = "paper"
 PAPER_IDS = {t.paper_id: t.name for t in TASKS.values()}

@@ -67,9 +67,16 @@ PAPER_PPO = PPOConfig(
 def penalty_config(penalty: str, kernel: str) -> PenaltyConfig:
     """Table III's penalty constants."""
     return PenaltyConfig(
-        penalty=penalty, kernel=kernel, alpha=1.0, sigma=1.0, epsilon=0.2, d_targ=0.1,
-        init_beta=0.5, beta_min=1e-4, beta_max=10.0,
-    )  # fmt: skip
+        penalty=penalty,
+        kernel=kernel,
+        alpha=1.0,
+        sigma=1.0,
+        epsilon=0.2,
+        d_targ=0.1,
+        init_beta=0.5,
+        beta_min=1e-4,
+        beta_max=10.0,
+    )
 
 
 def _zoo(num_envs, unroll_length, ppo, hparams):
@@ -85,15 +92,21 @@ TUNED = {
     # The zoo's gSDE is replaced by a smaller initial std (0.5 in torque units, as SB3);
     # reward normalisation and the annealed rate steady the late phase.
     "Pendulum-v1": _zoo(
-        4, 1024,
-        dict(num_epochs=10, num_minibatches=64, normalize_obs=False,
-             network=NetworkConfig(init_log_std=-0.7)),
+        4,
+        1024,
+        dict(
+            num_epochs=10,
+            num_minibatches=64,
+            normalize_obs=False,
+            network=NetworkConfig(init_log_std=-0.7),
+        ),
         dict(actor_lr=1e-3, critic_lr=1e-3, gamma=0.9, gae_lambda=0.95),
     ),
     # Zoo: 16 envs x 1024 steps, minibatch 64, 4 epochs, gamma 0.999, lambda 0.98,
     # entropy 0.01, observations and rewards normalised.
     "LunarLanderContinuous-v3": _zoo(
-        16, 1024,
+        16,
+        1024,
         dict(num_epochs=4, num_minibatches=256, normalize_obs=True),
         dict(actor_lr=3e-4, critic_lr=3e-4, gamma=0.999, gae_lambda=0.98, ent_coef=0.01),
     ),
@@ -101,18 +114,20 @@ TUNED = {
     # lambda 0.95, entropy 0.001, normalised. (The zoo's clip range 0.18 is not used:
     # Table III's epsilon is kept so that the penalties compare as in the paper.)
     "BipedalWalker-v3": _zoo(
-        32, 2048,
+        32,
+        2048,
         dict(num_epochs=10, num_minibatches=1024, normalize_obs=True),
         dict(actor_lr=2.5e-4, critic_lr=2.5e-4, gamma=0.999, gae_lambda=0.95, ent_coef=0.001),
     ),
     # Zoo: 16 envs x 2048 steps, minibatch 64, 10 epochs, lr 2.5e-4 annealed,
     # gamma 0.99, lambda 0.95, entropy 0.001, normalised.
     "BipedalWalkerHardcore-v3": _zoo(
-        16, 2048,
+        16,
+        2048,
         dict(num_epochs=10, num_minibatches=512, normalize_obs=True),
         dict(actor_lr=2.5e-4, critic_lr=2.5e-4, gamma=0.99, gae_lambda=0.95, ent_coef=0.001),
     ),
-}  # fmt: skip
+}
 # Any other Box-action env: SB3's PPO defaults with 8 envs.
 TUNED_DEFAULT = (
     dict(num_envs=8, unroll_length=256),
@@ -144,8 +159,15 @@ def make_config(
         steps = PAPER_STEPS.get(env, GENERIC_STEPS)
         kwargs = dict(num_envs=1, unroll_length=32)
         ppo = PAPER_PPO
-        hp = Hyperparams(actor_lr=1e-4, critic_lr=2e-4, gamma=0.9, gae_lambda=1.0, vf_coef=1.0,
-                         ent_coef=0.0, penalty=pen)  # fmt: skip
+        hp = Hyperparams(
+            actor_lr=1e-4,
+            critic_lr=2e-4,
+            gamma=0.9,
+            gae_lambda=1.0,
+            vf_coef=1.0,
+            ent_coef=0.0,
+            penalty=pen,
+        )
     else:
         steps = TUNED_STEPS.get(env, GENERIC_STEPS)
         kwargs, ppo_kw, hp_kw = TUNED.get(env, TUNED_DEFAULT)

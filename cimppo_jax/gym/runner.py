@@ -74,9 +74,13 @@ class GymBackend:
         self.ids = dict(ids) if ids else default_ids(config)
         self.num_updates = config.num_updates
         self.steps_per_update = config.steps_per_update
-        self.meta = {"env": config.env, "backend": "gymnasium", "num_envs": config.num_envs,
-                     "unroll_length": config.unroll_length,
-                     "total_steps": config.total_steps}  # fmt: skip
+        self.meta = {
+            "env": config.env,
+            "backend": "gymnasium",
+            "num_envs": config.num_envs,
+            "unroll_length": config.unroll_length,
+            "total_steps": config.total_steps,
+        }
         self.video_path = video_path
         self.advance = make_advance(self.trainer)
         self._evaluate = make_evaluate(self.trainer)

@@ -138,9 +138,14 @@ def _compiled(ppo: PPOConfig, action_dim: int, low: tuple, high: tuple):
         def one(key):
             learner_key, act_key = jax.random.split(key)
             learner = init_learner(
-                network, ppo, hparams, obs_size, learner_key,
-                num_envs=num_envs, num_updates=num_updates,
-            )  # fmt: skip
+                network,
+                ppo,
+                hparams,
+                obs_size,
+                learner_key,
+                num_envs=num_envs,
+                num_updates=num_updates,
+            )
             return GymTrainState(learner, act_key, jnp.zeros((), jnp.int32))
 
         return jax.vmap(one)(keys)
@@ -186,9 +191,11 @@ class GymTrainer:
         self.seeds = seeds
         self.spec = env_spec(config.env, config.max_episode_steps)
         self._make_envs = make_envs or functools.partial(
-            make_vector_env, config.env, vector=config.vector,
+            make_vector_env,
+            config.env,
+            vector=config.vector,
             max_episode_steps=config.max_episode_steps,
-        )  # fmt: skip
+        )
         fns = _compiled(
             config.ppo, self.spec.action_dim, self.spec.action_low, self.spec.action_high
         )
@@ -339,9 +346,14 @@ class GymTrainer:
         return ret.reshape(self.num_seeds, n), length.reshape(self.num_seeds, n)
 
     def record_episode(
-        self, params, path, seed_index: int = 0, fps: int = 30, every: int | None = None,
+        self,
+        params,
+        path,
+        seed_index: int = 0,
+        fps: int = 30,
+        every: int | None = None,
         max_frames: int = 300,
-    ):  # fmt: skip
+    ):
         """Saves one deterministic episode of seed ``seed_index`` as a GIF (or ``.mp4``).
 
         Renders with ``render_mode="rgb_array"``. GIFs are written with Pillow; other

@@ -16,9 +16,15 @@ CIM = register_penalty(
         name="cim",
         objective=cim_surrogate,
         fields=(
-            "alpha", "kernel", "sigma", "sigma_rule", "sigma_floor", "estimator",
-            "num_samples", "squared",
-        ),  # fmt: skip
+            "alpha",
+            "kernel",
+            "sigma",
+            "sigma_rule",
+            "sigma_floor",
+            "estimator",
+            "num_samples",
+            "squared",
+        ),
         summary="CIM-PPO: E[r A - alpha CIM(old, new)] (Section IV.B, Algorithm 2)",
     )
 )

@@ -106,6 +106,4 @@ def get_penalty(name: str) -> Penalty:
     try:
         return _REGISTRY[name]
     except (KeyError, TypeError):
-        raise ValueError(
-            f"invalid penalty {name!r}; valid choices are {list(_REGISTRY)}"
-        ) from None
+        raise ValueError(f"invalid penalty {name!r}; valid choices are {list(_REGISTRY)}") from None

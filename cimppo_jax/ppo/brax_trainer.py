@@ -157,9 +157,14 @@ def init_train_state(config: TrainConfig, key) -> TrainState:
     key, env_key, learner_key = jax.random.split(key, 3)
     env_state = env.reset(jax.random.split(env_key, config.num_envs))
     learner = init_learner(
-        network, config.ppo, config.hparams, env.observation_size, learner_key,
-        num_envs=config.num_envs, num_updates=config.num_updates,
-    )  # fmt: skip
+        network,
+        config.ppo,
+        config.hparams,
+        env.observation_size,
+        learner_key,
+        num_envs=config.num_envs,
+        num_updates=config.num_updates,
+    )
     zeros = jnp.zeros(config.num_envs)
     count = jnp.zeros((), jnp.int32)
     return TrainState(learner, env_state, zeros, zeros, count, count)
@@ -199,8 +204,13 @@ def make_rollout(config: TrainConfig):
     def rollout(state: TrainState):
         learner = state.learner
         key, rollout_key = jax.random.split(learner.key)
-        carry = (state.env_state, state.episode_return, state.episode_length, rollout_key,
-                 learner.params)  # fmt: skip
+        carry = (
+            state.env_state,
+            state.episode_return,
+            state.episode_length,
+            rollout_key,
+            learner.params,
+        )
         (env_state, ep_ret, ep_len, _, _), (batch, stats) = jax.lax.scan(
             env_step, carry, None, length=config.unroll_length
         )

@@ -66,8 +66,13 @@ class PPOConfig:
         check_positive_int("num_minibatches", self.num_minibatches)
         if not isinstance(self.network, NetworkConfig):
             raise ValueError(f"network must be a NetworkConfig, got {self.network!r}")
-        for name in ("normalize_obs", "normalize_advantages", "normalize_reward", "anneal_lr",
-                     "clip_value_loss"):  # fmt: skip
+        for name in (
+            "normalize_obs",
+            "normalize_advantages",
+            "normalize_reward",
+            "anneal_lr",
+            "clip_value_loss",
+        ):
             check_bool(name, getattr(self, name))
         if self.max_grad_norm is not None:
             check_number("max_grad_norm", self.max_grad_norm, positive=True)

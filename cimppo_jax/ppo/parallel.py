@@ -106,8 +106,7 @@ def initialize_distributed(coordinator_address=None, num_processes=None, process
     (the seeds' keys are the same everywhere, so no per-process key is needed), and only
     process 0 writes logs (orbax writes checkpoints from all of them together).
     """
-    env = dict(zip(DISTRIBUTED_ENV, (coordinator_address, num_processes, process_id),
-                   strict=True))  # fmt: skip
+    env = dict(zip(DISTRIBUTED_ENV, (coordinator_address, num_processes, process_id), strict=True))
     for name in DISTRIBUTED_ENV:
         if env[name] is None and os.environ.get(name):
             env[name] = os.environ[name]

@@ -113,9 +113,12 @@ class BraxBackend:
         self.ids = dict(ids) if ids else default_ids(config)
         self.num_updates = config.num_updates
         self.steps_per_update = config.steps_per_update
-        self.meta = {"env": config.env, "num_envs": config.num_envs,
-                     "unroll_length": config.unroll_length,
-                     "total_steps": config.total_steps}  # fmt: skip
+        self.meta = {
+            "env": config.env,
+            "num_envs": config.num_envs,
+            "unroll_length": config.unroll_length,
+            "total_steps": config.total_steps,
+        }
         self.mesh = parallel.make_mesh(devices)
         parallel.check_divides(placement, len(self.seeds), config.num_envs, self.mesh.size)
         # Host (NumPy) keys: the same in every process of a multi-process job.

@@ -194,9 +194,17 @@ def make_update(network, config: PPOConfig, axis_name=None):
             adv_std = jnp.sqrt(pmean(jnp.mean((adv - adv_mean) ** 2)))
             adv = (adv - adv_mean) / (adv_std + 1e-8)
         p_loss, diag = policy_loss(
-            hparams.penalty, log_prob, mb["log_prob"], adv,
-            mb["mean"], mb["std"], mean, std, beta=beta, key=key,
-        )  # fmt: skip
+            hparams.penalty,
+            log_prob,
+            mb["log_prob"],
+            adv,
+            mb["mean"],
+            mb["std"],
+            mean,
+            std,
+            beta=beta,
+            key=key,
+        )
         v_clip = hparams.value_clip if config.clip_value_loss else None
         v_loss = value_loss(values, mb["returns"], mb["values"], v_clip)
         entropy = gaussian_entropy(std).mean()
@@ -226,14 +234,24 @@ def make_update(network, config: PPOConfig, axis_name=None):
             values = batch.value
         _, _, next_values = apply_agent(network, params, batch.next_obs, norm)
         advantages, returns = gae(
-            reward * hparams.reward_scale, values, next_values,
-            batch.terminated, batch.truncated, hparams.gamma, hparams.gae_lambda,
-        )  # fmt: skip
+            reward * hparams.reward_scale,
+            values,
+            next_values,
+            batch.terminated,
+            batch.truncated,
+            hparams.gamma,
+            hparams.gae_lambda,
+        )
         data = {
-            "obs": batch.obs, "action": batch.action, "log_prob": log_prob_old,
-            "mean": mean_old, "std": std_old, "values": values,
-            "advantages": advantages, "returns": returns,
-        }  # fmt: skip
+            "obs": batch.obs,
+            "action": batch.action,
+            "log_prob": log_prob_old,
+            "mean": mean_old,
+            "std": std_old,
+            "values": values,
+            "advantages": advantages,
+            "returns": returns,
+        }
         data = jax.tree.map(lambda x: x.reshape((batch_size,) + x.shape[2:]), data)
         labels = param_labels(params.network)
         frac = lr_fraction(learner, config)
@@ -277,9 +295,7 @@ def make_update(network, config: PPOConfig, axis_name=None):
                 obs_stats=update_running_stats(params.obs_stats, batch.obs, axis_name=axis_name)
             )
         metrics["beta"] = beta
-        metrics["explained_variance"] = pmean(
-            explained_variance(data["values"], data["returns"])
-        )
+        metrics["explained_variance"] = pmean(explained_variance(data["values"], data["returns"]))
         learner = learner.replace(
             params=new_params,
             opt_state=opt_state,

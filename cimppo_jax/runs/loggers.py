@@ -144,8 +144,10 @@ def read_rows(path) -> list:
     header, rows = records[0], []
     for i, rec in enumerate(records[1:], start=2):
         if len(rec) != len(header):
-            warnings.warn(f"{path}: skipped record {i}: {len(rec)} cells, header has "
-                          f"{len(header)}", stacklevel=2)  # fmt: skip
+            warnings.warn(
+                f"{path}: skipped record {i}: {len(rec)} cells, header has {len(header)}",
+                stacklevel=2,
+            )
             continue
         rows.append(dict(zip(header, rec, strict=True)))
     return rows
@@ -260,8 +262,9 @@ class JSONLLogger:
 
 
 def _numeric(metrics: dict) -> dict:
-    return {k: v for k, v in metrics.items()
-            if isinstance(v, (int, float)) and not isinstance(v, bool)}  # fmt: skip
+    return {
+        k: v for k, v in metrics.items() if isinstance(v, (int, float)) and not isinstance(v, bool)
+    }
 
 
 class TensorBoardLogger:
@@ -291,8 +294,9 @@ class TensorBoardLogger:
             path = os.path.join(self.log_dir, name, f"seed{seed}")
             # The name carries only the second: a nanosecond suffix keeps a writer opened
             # in the same second (a quick resume) from overwriting, and sorts after it.
-            self._writers[key] = self._writer_cls(path, purge_step=self._purge.pop(key, None),
-                                                  filename_suffix=f".{time.time_ns()}")  # fmt: skip
+            self._writers[key] = self._writer_cls(
+                path, purge_step=self._purge.pop(key, None), filename_suffix=f".{time.time_ns()}"
+            )
         return self._writers[key]
 
     def write(self, rows) -> None:
@@ -310,8 +314,11 @@ class TensorBoardLogger:
         name = run_name(ids)
         for key in [k for k in self._writers if k[0] == name]:
             self._writers.pop(key).close()
-        seeds = ([d[len("seed"):] for d in os.listdir(os.path.join(self.log_dir, name))]
-                 if os.path.isdir(os.path.join(self.log_dir, name)) else [])  # fmt: skip
+        seeds = (
+            [d[len("seed") :] for d in os.listdir(os.path.join(self.log_dir, name))]
+            if os.path.isdir(os.path.join(self.log_dir, name))
+            else []
+        )
         for seed in seeds:
             self._purge[(name, seed)] = after_update + 1
         return 0
@@ -355,10 +362,14 @@ class WandbLogger:
     def _start(self, ids: dict):
         if self.dir is not None:
             os.makedirs(self.dir, exist_ok=True)
-        self.run = self._wandb.init(project=self.project, name=self.name or run_name(ids),
-                                    mode=self.mode, dir=self.dir,
-                                    config=to_json({**ids, **self.config}),
-                                    **self.init_kwargs)  # fmt: skip
+        self.run = self._wandb.init(
+            project=self.project,
+            name=self.name or run_name(ids),
+            mode=self.mode,
+            dir=self.dir,
+            config=to_json({**ids, **self.config}),
+            **self.init_kwargs,
+        )
         self._ids = ids
 
     def write(self, rows) -> None:

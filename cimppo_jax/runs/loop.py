@@ -128,10 +128,24 @@ class _Signals:
 
 def _check_backend(backend) -> None:
     if not isinstance(backend, Backend):
-        missing = [n for n in ("init_state", "advance", "evaluate", "params_of", "close",
-                               "num_updates", "steps_per_update", "seeds", "ids", "meta",
-                               "guarded_metrics", "progress_metric")
-                   if not hasattr(backend, n)]  # fmt: skip
+        missing = [
+            n
+            for n in (
+                "init_state",
+                "advance",
+                "evaluate",
+                "params_of",
+                "close",
+                "num_updates",
+                "steps_per_update",
+                "seeds",
+                "ids",
+                "meta",
+                "guarded_metrics",
+                "progress_metric",
+            )
+            if not hasattr(backend, n)
+        ]
         raise ValueError(
             f"backend {type(backend).__name__} lacks {missing} of the Backend protocol"
         )
@@ -200,14 +214,16 @@ def _run(backend, out_dir, resume, options, loggers, signals) -> RunResult:
     name = run_name(ids)
     ckpt = Checkpointer(os.path.join(out_dir, "checkpoints", name))
     try:
-        return _drive(backend, ckpt, ids, seeds, num_updates, guarded, name, resume, options,
-                      loggers, signals)  # fmt: skip
+        return _drive(
+            backend, ckpt, ids, seeds, num_updates, guarded, name, resume, options, loggers, signals
+        )
     finally:
         ckpt.close()
 
 
-def _drive(backend, ckpt, ids, seeds, num_updates, guarded, name, resume, options, loggers,
-           signals) -> RunResult:  # fmt: skip
+def _drive(
+    backend, ckpt, ids, seeds, num_updates, guarded, name, resume, options, loggers, signals
+) -> RunResult:
     meta = to_json(dict(backend.meta, chunk_updates=options.chunk_updates, seeds=seeds))
     init_state = backend.init_state()
     state, done, wall_offset, saved_step = init_state, 0, 0.0, None
@@ -231,8 +247,14 @@ def _drive(backend, ckpt, ids, seeds, num_updates, guarded, name, resume, option
     stop = num_updates if options.stop_after is None else min(num_updates, options.stop_after)
     rows: list = []
     final_eval = None
-    bar = tqdm(total=num_updates, initial=done, disable=not options.progress,
-               desc=name, unit="upd", dynamic_ncols=True)  # fmt: skip
+    bar = tqdm(
+        total=num_updates,
+        initial=done,
+        disable=not options.progress,
+        desc=name,
+        unit="upd",
+        dynamic_ncols=True,
+    )
     start = time.perf_counter() - wall_offset
     chunk_index = 0
 
@@ -241,8 +263,9 @@ def _drive(backend, ckpt, ids, seeds, num_updates, guarded, name, resume, option
         if update == saved_step:
             return  # never twice: orbax refuses an existing step
         with signals.held():  # a signal now is raised once the checkpoint is complete
-            ckpt.save(update, state, dict(meta, update=update,
-                                          wall_time=time.perf_counter() - start))  # fmt: skip
+            ckpt.save(
+                update, state, dict(meta, update=update, wall_time=time.perf_counter() - start)
+            )
             saved_step = update
 
     signals.install()
@@ -260,8 +283,9 @@ def _drive(backend, ckpt, ids, seeds, num_updates, guarded, name, resume, option
                     f"guarded metrics {missing} are not among the metrics the backend "
                     f"returned: {sorted(metrics)}"
                 )
-            check_finite(metrics, backend.params_of(new_state), done,
-                         f"{ckpt.directory} @ {done}", guarded)  # fmt: skip
+            check_finite(
+                metrics, backend.params_of(new_state), done, f"{ckpt.directory} @ {done}", guarded
+            )
             shape = (len(seeds), k)
             evaluated = None
             end = done + k
@@ -294,8 +318,11 @@ def _drive(backend, ckpt, ids, seeds, num_updates, guarded, name, resume, option
         signals.quiet()  # stopping already: a second Ctrl-C must not cut the last save
         bar.close()
         save(done)
-        print(f"\ninterrupted: checkpoint at update {done} in {ckpt.directory}; "
-              "rerun with --resume to continue", flush=True)  # fmt: skip
+        print(
+            f"\ninterrupted: checkpoint at update {done} in {ckpt.directory}; "
+            "rerun with --resume to continue",
+            flush=True,
+        )
         raise
     finally:
         bar.close()

@@ -51,16 +51,20 @@ def parse_args(argv):
     size.add_argument("--full", action="store_true", help="published sizes, for a GPU")
     p.add_argument("--out", type=Path, default=Path("runs/bench"), help="folder for bench.json")
     p.add_argument(
-        "--sections", default=",".join(SECTIONS),
+        "--sections",
+        default=",".join(SECTIONS),
         help=f"comma-separated subset of {','.join(SECTIONS)}",
-    )  # fmt: skip
+    )
     p.add_argument("--repeats", type=int, default=None, help="timed repeats per figure")
     p.add_argument("--doc", type=Path, default=DEFAULT_DOC, help="Markdown file to update")
     p.add_argument("--no-doc", action="store_true", help="do not touch the Markdown file")
     p.add_argument(
-        "--from-json", type=Path, default=None, metavar="BENCH_JSON",
+        "--from-json",
+        type=Path,
+        default=None,
+        metavar="BENCH_JSON",
         help="measure nothing: rewrite the Markdown tables from an earlier bench.json",
-    )  # fmt: skip
+    )
     args = p.parse_args(argv)
     sections = [x.strip() for x in args.sections.split(",") if x.strip()]
     bad = sorted(set(sections) - set(SECTIONS))
@@ -72,8 +76,13 @@ def parse_args(argv):
     return args
 
 
-def run(sizes: Sizes, sections: Sequence[str], out_dir: Path, argv: Sequence[str],
-        doc: Path | None = None) -> dict:  # fmt: skip
+def run(
+    sizes: Sizes,
+    sections: Sequence[str],
+    out_dir: Path,
+    argv: Sequence[str],
+    doc: Path | None = None,
+) -> dict:
     """Runs ``sections`` at ``sizes``; writes ``out_dir/bench.json`` (and ``doc``).
 
     ``bench.json`` is rewritten after every section, so a partial run keeps what it measured.

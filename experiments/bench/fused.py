@@ -79,9 +79,10 @@ def targets(data: dict) -> list[dict]:
     for label, r in data.items():
         c = r["comparisons"]
         rows.append(
-            target_row(f"fused >= {TARGET_VS_BRAX:g}x Brax ({label})", c["ours_vs_brax"],
-                       "ratio_vs_brax")
-        )  # fmt: skip
+            target_row(
+                f"fused >= {TARGET_VS_BRAX:g}x Brax ({label})", c["ours_vs_brax"], "ratio_vs_brax"
+            )
+        )
         for key in c:
             if key.endswith("_vs_clip"):
                 pen = key.removesuffix("_vs_clip")
@@ -93,8 +94,9 @@ def targets(data: dict) -> list[dict]:
 
 def _penalty_table(data: dict) -> list:
     """Each penalty's cost over clip, for the settings that ran any penalty but clip."""
-    pens = [p for p in PENALTIES[1:] if any(f"{p}_vs_clip" in r["comparisons"]
-                                           for r in data.values())]  # fmt: skip
+    pens = [
+        p for p in PENALTIES[1:] if any(f"{p}_vs_clip" in r["comparisons"] for r in data.values())
+    ]
     if not pens:
         return []
 

@@ -59,11 +59,14 @@ def measure(sizes: Sizes, ctx: Context) -> dict:
         )
         target = TARGET_VS_ROLLOUT if s.label in sizes.limit_targets else None
         ratio = compare(
-            sps["train"], sps["rollout_only"], b_name="rollout_only",
-            ratio_key="ratio_vs_limit", target=target,
+            sps["train"],
+            sps["rollout_only"],
+            b_name="rollout_only",
+            ratio_key="ratio_vs_limit",
+            target=target,
             target_text=f"ratio_vs_limit >= {TARGET_VS_ROLLOUT:g}" if target else None,
             cpu=(progs["train"].cpu_rates(r), progs["rollout_only"].cpu_rates(r)),
-        )  # fmt: skip
+        )
 
         def share(times):
             ro, up = times["rollout_only"], times["update_only"]
@@ -111,11 +114,12 @@ def measure(sizes: Sizes, ctx: Context) -> dict:
 
 def targets(data: dict) -> list[dict]:
     return [
-        target_row(f"training >= {TARGET_VS_ROLLOUT:g}x rollout-only ({label})", c,
-                   "ratio_vs_limit")
+        target_row(
+            f"training >= {TARGET_VS_ROLLOUT:g}x rollout-only ({label})", c, "ratio_vs_limit"
+        )
         for label, r in data.items()
         if "target" in (c := r["train_vs_rollout_limit"])
-    ]  # fmt: skip
+    ]
 
 
 def report(data: dict, results: dict) -> list:

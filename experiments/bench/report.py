@@ -58,9 +58,10 @@ def _targets_table(rows: list[dict]) -> list:
         t.Column("value (wall clock)", "value", t.num(".3g")),
         t.Column("met", "met", t.choice({True: "yes", False: "**no**", None: "skipped"})),
         t.Column("value (CPU time)", "value_cpu_time", t.num(".3g")),
-        t.Column("met (CPU time)", "met_cpu_time", t.choice({True: "yes", False: "**no**",
-                                                              None: "-"})),
-    ]  # fmt: skip
+        t.Column(
+            "met (CPU time)", "met_cpu_time", t.choice({True: "yes", False: "**no**", None: "-"})
+        ),
+    ]
     return [
         t.Heading("Targets"),
         "`met` is judged on the wall-clock value, as specified; the CPU-time value is the "

@@ -43,9 +43,13 @@ class SeedRuns:
 
 def _setting(sizes: Sizes, num_envs: int, train_steps: int) -> Setting:
     return Setting(
-        sizes.scaling_env, num_envs, sizes.scaling_unroll, train_steps,
-        num_minibatches=sizes.scaling_minibatches, num_epochs=sizes.scaling_epochs,
-    )  # fmt: skip
+        sizes.scaling_env,
+        num_envs,
+        sizes.scaling_unroll,
+        train_steps,
+        num_minibatches=sizes.scaling_minibatches,
+        num_epochs=sizes.scaling_epochs,
+    )
 
 
 def _timing(seconds: list[float], steps: int, compile_s: float, memory) -> dict:

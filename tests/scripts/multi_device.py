@@ -19,13 +19,22 @@ from cimppo_jax.runs import RunOptions, read_rows
 
 out_dir = sys.argv[1]
 config = TrainConfig(
-    env="inverted_pendulum", num_envs=16, unroll_length=8, total_steps=16 * 8 * 4,
-    max_episode_steps=50, num_eval_episodes=4,
-    ppo=PPOConfig(num_minibatches=2, num_epochs=2, normalize_reward=True,
-                  network=NetworkConfig(actor_widths=(16,), critic_widths=(16,))),
-    hparams=Hyperparams(gamma=0.97, actor_lr=1e-3, critic_lr=1e-3,
-                        penalty=PenaltyConfig(penalty="kl")),
-)  # fmt: skip
+    env="inverted_pendulum",
+    num_envs=16,
+    unroll_length=8,
+    total_steps=16 * 8 * 4,
+    max_episode_steps=50,
+    num_eval_episodes=4,
+    ppo=PPOConfig(
+        num_minibatches=2,
+        num_epochs=2,
+        normalize_reward=True,
+        network=NetworkConfig(actor_widths=(16,), critic_widths=(16,)),
+    ),
+    hparams=Hyperparams(
+        gamma=0.97, actor_lr=1e-3, critic_lr=1e-3, penalty=PenaltyConfig(penalty="kl")
+    ),
+)
 report = {"num_devices": len(jax.devices())}
 
 
@@ -47,12 +56,18 @@ for devices, placement in [(2, "envs"), (4, "envs"), (2, "seeds")]:
     _, state, metrics = train(devices, placement)
     params = state.learner.params
     leaves = jax.tree.leaves(params)
-    same_everywhere = all(
-        leaf.sharding.is_fully_replicated
-        and all(np.array_equal(s.data, leaf.addressable_shards[0].data)
-                for s in leaf.addressable_shards)
-        for leaf in leaves
-    ) if placement == "envs" else None  # fmt: skip
+    same_everywhere = (
+        all(
+            leaf.sharding.is_fully_replicated
+            and all(
+                np.array_equal(s.data, leaf.addressable_shards[0].data)
+                for s in leaf.addressable_shards
+            )
+            for leaf in leaves
+        )
+        if placement == "envs"
+        else None
+    )
     env_leaf = jax.tree.leaves(state.env_state)[0]
     report[f"{devices}-{placement}"] = {
         "params_max_rel": max(max_rel(a, b) for a, b in zip(leaves, ref_params, strict=True)),
@@ -81,10 +96,12 @@ def rows(path):
 
 opts = dict(chunk_updates=1, eval_every=2, progress=False)
 run_brax(config, [0, 1], out_dir=f"{out_dir}/whole", devices=1, options=RunOptions(**opts))
-run_brax(config, [0, 1], out_dir=f"{out_dir}/split", devices=4,
-         options=RunOptions(stop_after=2, **opts))  # fmt: skip
-run_brax(config, [0, 1], out_dir=f"{out_dir}/split", devices=1, resume=True,
-         options=RunOptions(**opts))  # fmt: skip
+run_brax(
+    config, [0, 1], out_dir=f"{out_dir}/split", devices=4, options=RunOptions(stop_after=2, **opts)
+)
+run_brax(
+    config, [0, 1], out_dir=f"{out_dir}/split", devices=1, resume=True, options=RunOptions(**opts)
+)
 whole, split = rows(f"{out_dir}/whole/metrics.csv"), rows(f"{out_dir}/split/metrics.csv")
 numeric = [k for k in whole[0] if k not in ("env", "penalty", "kernel")]
 report["resume_4_to_1"] = {
@@ -93,7 +110,9 @@ report["resume_4_to_1"] = {
     == [(r["seed"], r["update"]) for r in split],
     "max_rel": max(
         max_rel(float(a[k]), float(b[k]))
-        for a, b in zip(whole, split, strict=True) for k in numeric if a[k] not in ("", None)
+        for a, b in zip(whole, split, strict=True)
+        for k in numeric
+        if a[k] not in ("", None)
     ),
-}  # fmt: skip
+}
 print("REPORT " + json.dumps(report))
