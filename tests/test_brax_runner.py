@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from cimppo_jax import PenaltyConfig
+from cimppo_jax.configio import config_from_dict
 from cimppo_jax.networks import NetworkConfig
 from cimppo_jax.ppo.brax_trainer import TrainConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
@@ -74,12 +75,8 @@ def test_brax_backend_settings():
     assert backend.num_updates == 6 and backend.steps_per_update == 128
     assert backend.guarded_metrics == ("policy_loss", "value_loss", "entropy", "approx_kl")
     assert backend.progress_metric == "episode_return"
-    assert backend.meta == {
-        "env": "inverted_pendulum",
-        "num_envs": 16,
-        "unroll_length": 8,
-        "total_steps": 768,
-    }
+    assert backend.meta["backend"] == "brax"
+    assert config_from_dict(TrainConfig, backend.meta["config"]) == config  # every setting
     assert BraxBackend(config).ids == {
         "env": "inverted_pendulum",
         "penalty": "cim",
@@ -139,3 +136,13 @@ def test_signal_stops_a_real_run_with_one_checkpoint_and_one_hint(tmp_path, sign
     updates = [int(r["update"]) for r in read_rows(out / "metrics.csv")]
     assert updates == list(range(1, step + 3))
     assert np.all(np.isfinite([float(r["policy_loss"]) for r in read_rows(out / "metrics.csv")]))
+
+
+def test_resume_with_other_settings_is_refused_even_without_config_json(tmp_path):
+    """The checkpoint carries the resolved config: alpha 1 cannot be resumed as alpha 5."""
+    config = tiny_config(num_updates=2)
+    opts = RunOptions(chunk_updates=1, progress=False, stop_after=1)
+    run_brax(config, [0], out_dir=tmp_path, options=opts)
+    other = config.replace(hparams=config.hparams.replace(penalty=PenaltyConfig(alpha=5.0)))
+    with pytest.raises(ValueError, match=r"config\.hparams\.penalty\.alpha was 1\.0, now 5\.0"):
+        run_brax(other, [0], out_dir=tmp_path, resume=True, options=opts)

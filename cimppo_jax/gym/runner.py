@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from cimppo_jax.configio import config_to_dict
 from cimppo_jax.gym.trainer import GymTrainConfig, GymTrainer
 from cimppo_jax.runs.loop import RunOptions, RunResult, run_loop
 
@@ -74,13 +75,8 @@ class GymBackend:
         self.ids = dict(ids) if ids else default_ids(config)
         self.num_updates = config.num_updates
         self.steps_per_update = config.steps_per_update
-        self.meta = {
-            "env": config.env,
-            "backend": "gymnasium",
-            "num_envs": config.num_envs,
-            "unroll_length": config.unroll_length,
-            "total_steps": config.total_steps,
-        }
+        # The resolved settings, stored with every checkpoint and checked on resume.
+        self.meta = {"backend": "gymnasium", "config": config_to_dict(config)}
         self.video_path = video_path
         self.advance = make_advance(self.trainer)
         self._evaluate = make_evaluate(self.trainer)

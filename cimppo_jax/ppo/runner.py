@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cimppo_jax.configio import config_to_dict
 from cimppo_jax.ppo import parallel
 from cimppo_jax.ppo.brax_trainer import (
     TrainConfig,
@@ -113,12 +114,8 @@ class BraxBackend:
         self.ids = dict(ids) if ids else default_ids(config)
         self.num_updates = config.num_updates
         self.steps_per_update = config.steps_per_update
-        self.meta = {
-            "env": config.env,
-            "num_envs": config.num_envs,
-            "unroll_length": config.unroll_length,
-            "total_steps": config.total_steps,
-        }
+        # The resolved settings, stored with every checkpoint and checked on resume.
+        self.meta = {"backend": "brax", "config": config_to_dict(config)}
         self.mesh = parallel.make_mesh(devices)
         parallel.check_divides(placement, len(self.seeds), config.num_envs, self.mesh.size)
         # Host (NumPy) keys: the same in every process of a multi-process job.

@@ -18,6 +18,7 @@ import time
 import numpy as np
 from tqdm.auto import tqdm
 
+from cimppo_jax.configio import dict_diff
 from cimppo_jax.runs.backend import Backend
 from cimppo_jax.runs.checkpoint import Checkpointer
 from cimppo_jax.runs.guard import check_finite
@@ -234,12 +235,14 @@ def _drive(
                 "(--resume) to continue it, or choose another output directory"
             )
         saved_step, state, saved = ckpt.restore(init_state)
-        for key in ("chunk_updates", "seeds", *(meta.keys() - {"chunk_updates", "seeds"})):
-            if saved.get(key) != meta.get(key):
-                raise ValueError(
-                    f"cannot resume {ckpt.directory}: {key} was {saved.get(key)!r}, "
-                    f"now {meta.get(key)!r}"
-                )
+        keys = ("chunk_updates", "seeds", *sorted(meta.keys() - {"chunk_updates", "seeds"}))
+        diffs = dict_diff({k: saved.get(k) for k in keys}, {k: meta.get(k) for k in keys})
+        if diffs:
+            path, was, now = diffs[0]
+            more = f" (and {len(diffs) - 1} more)" if len(diffs) > 1 else ""
+            raise ValueError(
+                f"cannot resume {ckpt.directory}: {path} was {was!r}, now {now!r}{more}"
+            )
         done, wall_offset = int(saved["update"]), float(saved.get("wall_time") or 0.0)
         for g in loggers:
             g.truncate(ids, done)
