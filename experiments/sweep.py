@@ -40,12 +40,14 @@ from cimppo_jax.kernels import KERNELS, SIGMA_RULES
 from cimppo_jax.penalties import PAPER_PENALTIES
 from cimppo_jax.ppo.brax_trainer import BACKENDS, brax_env_names
 from cimppo_jax.ppo.config import Hyperparams
+from cimppo_jax.runs import default_loggers
 from cimppo_jax.runs.loop import RunOptions
+from cimppo_jax.variants import CIM_VARIANTS, cim_variant
 from experiments.brax_presets import brax_config
 
 DEFAULT_BRAX_KERNEL = "gaussian"
 #: Flags that do not change results: a resumed run may differ in them.
-RUN_ONLY_FLAGS = ("resume", "no_progress", "tensorboard", "argv")
+RUN_ONLY_FLAGS = ("resume", "no_progress", "tensorboard", "track", "devices", "placement", "argv")
 #: The config classes whose traced numbers get a flag each, and where a run's config holds
 #: them (``config.hparams``, ``config.hparams.penalty``).
 TRACED = ((Hyperparams, ("hparams",)), (PenaltyConfig, ("hparams", "penalty")))
@@ -94,8 +96,10 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"CIM kernel(s) from {list(KERNELS)}; default: the paper's kernel "
         f"for Box2D tasks, {DEFAULT_BRAX_KERNEL} for Brax",
     )
-    p.add_argument("--seeds", type=int, default=2, help="number of seeds (0..N-1)")
-    p.add_argument("--seed-offset", type=int, default=0, help="first seed")
+    p.add_argument("--seeds", type=int, default=2, help="number of seeds (S, S+1, ..., S+N-1)")
+    p.add_argument(
+        "--seed", "--seed-offset", dest="seed_offset", type=int, default=0, help="first seed S"
+    )
     p.add_argument(
         "--total-steps",
         type=int,
@@ -133,9 +137,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--brax-backend", default="generalized", choices=list(BACKENDS), help="Brax physics backend"
     )
+    p.add_argument(
+        "--cim-variant",
+        default="paper",
+        choices=list(CIM_VARIANTS),
+        help="named CIM form (cimppo_jax.variants): 'paper' (sqrt CIM, the task's kernel, "
+        "alpha 1), 'authors' (their CIM-1: squared gaussian, alpha 5), 'authors2' (their "
+        "CIM-2), 'samples'; --kernel, --alpha, --sigma, --squared, --estimator override it",
+    )
     p.add_argument("--sigma-rule", default="fixed", choices=list(SIGMA_RULES))
-    p.add_argument("--estimator", default="params", choices=["params", "samples"])
-    p.add_argument("--squared", action="store_true", help="penalise CIM^2")
+    p.add_argument(
+        "--estimator", default=None, choices=["params", "samples"], help="(default: the variant's)"
+    )
+    p.add_argument(
+        "--squared",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="penalise CIM^2 (default: the variant's)",
+    )
     p.add_argument(
         "--chunk-updates",
         type=int,
@@ -155,6 +174,25 @@ def build_parser() -> argparse.ArgumentParser:
         help="episodes per deterministic evaluation (Brax tasks)",
     )
     p.add_argument("--tensorboard", action="store_true", help="also log to TensorBoard")
+    p.add_argument(
+        "--track",
+        default=None,
+        metavar="PROJECT",
+        help="also log to this Weights & Biases project (pip install 'cimppo-jax[track]'; "
+        "WANDB_MODE=offline works without an account)",
+    )
+    p.add_argument(
+        "--devices",
+        type=int,
+        default=None,
+        help="Brax: devices of the mesh to train on (default: all local devices)",
+    )
+    p.add_argument(
+        "--placement",
+        default="envs",
+        choices=["envs", "seeds"],
+        help="Brax, several devices: split each run's envs, or the seeds, over them",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     g = p.add_argument_group("hyper-parameters (each defaults to the preset's value)")
     for name, cls, _ in hyperparam_flags():
@@ -237,9 +275,33 @@ def make_cells(args):
         for pen in penalties:
             # The kernel only matters for CIM; the other penalties run once, labelled with
             # the first kernel so that every row of metrics.csv has one.
-            for kern in kernels if pen == "cim" else kernels[:1]:
-                cells.append((kind, env, pen, kern))
+            if pen != "cim":
+                cells.append((kind, env, pen, kernels[0]))
+                continue
+            fixed = CIM_VARIANTS[args.cim_variant].get("kernel")  # e.g. the authors' gaussian
+            for kern in args.kernel or ([fixed] if fixed else kernels):
+                cells.append((kind, env, cim_label(args.cim_variant), kern))
     return cells
+
+
+def cim_label(variant: str) -> str:
+    """The penalty column of a CIM variant's runs: ``cim`` (the paper's) or ``cim_<variant>``."""
+    return "cim" if variant == "paper" else f"cim_{variant}"
+
+
+def penalty_of(args, penalty: str, kernel: str) -> PenaltyConfig:
+    """The cell's penalty: a CIM variant, or a penalty's Table III constants; the explicit
+    static flags (``--sigma-rule``, ``--estimator``, ``--squared``) applied on top."""
+    if penalty == cim_label(args.cim_variant):
+        config = cim_variant(args.cim_variant, kernel=kernel)
+    else:
+        config = PenaltyConfig(penalty=penalty, kernel=kernel)
+    changes = {"sigma_rule": args.sigma_rule}
+    if args.estimator is not None:
+        changes["estimator"] = args.estimator
+    if args.squared is not None:
+        changes["squared"] = args.squared
+    return config.replace(**changes)
 
 
 def _replace_at(obj, path, changes):
@@ -296,10 +358,11 @@ def cell_config(args, cell):
     :func:`resize`, the penalty's choices, and every hyper-parameter flag that was given.
     """
     kind, env, penalty, kernel = cell
+    pen = penalty_of(args, penalty, kernel)
     if kind == "brax":
         config = brax_config(
             env,
-            PenaltyConfig(penalty=penalty, kernel=kernel),
+            pen,
             total_steps=args.total_steps,
             backend=args.brax_backend,
             num_eval_episodes=args.num_eval_envs,
@@ -308,7 +371,7 @@ def cell_config(args, cell):
         config = make_config(
             args.preset,
             env,
-            penalty,
+            pen.penalty,
             kernel,
             total_steps=args.total_steps,
             vector=args.gym_vector,
@@ -318,14 +381,7 @@ def cell_config(args, cell):
     if args.total_steps is not None:  # of the resized updates, at least one
         steps = max(args.total_steps, config.steps_per_update)
         config = dataclasses.replace(config, total_steps=steps)
-    choices = dict(
-        penalty=penalty,
-        kernel=kernel,
-        sigma_rule=args.sigma_rule,
-        estimator=args.estimator,
-        squared=args.squared,
-    )
-    config = _replace_at(config, ("hparams", "penalty"), choices)
+    config = _replace_at(config, ("hparams",), {"penalty": pen})
     for cls, path in TRACED:
         given = {n: getattr(args, n) for n in traced_fields(cls) if getattr(args, n) is not None}
         if given:
@@ -376,6 +432,13 @@ def plan(args):
     """``(cells, configs, records)`` of the sweep, every config built (validated)."""
     cells = make_cells(args)
     configs = [cell_config(args, c) for c in cells]
+    if any(c[0] == "brax" for c in cells):
+        from cimppo_jax.ppo import parallel
+
+        num_devices = parallel.make_mesh(args.devices).size
+        for cell, config in zip(cells, configs, strict=True):
+            if cell[0] == "brax":
+                parallel.check_divides(args.placement, args.seeds, config.num_envs, num_devices)
     records = [cell_record(args, c, cfg) for c, cfg in zip(cells, configs, strict=True)]
     return cells, configs, json.loads(json.dumps(records))
 
@@ -455,6 +518,11 @@ def prepare_out_dir(args, records, configs) -> str:
     return out
 
 
+def track_of(args, cell) -> dict:
+    """The W&B run of a cell: project ``--track``, named after the cell."""
+    return {"project": args.track, "name": cell_name(cell)}
+
+
 def run_cell(args, cell, config, out_dir):
     """Trains one cell's seeds (Brax: fused; Gymnasium: host adapter) into ``out_dir``."""
     kind, env, penalty, kernel = cell
@@ -463,11 +531,15 @@ def run_cell(args, cell, config, out_dir):
         resume=args.resume,
         ids={"env": env, "penalty": penalty, "kernel": kernel},
         options=run_options(args, config.num_updates),
+        # Built per run: the loop closes its loggers when the run ends.
+        loggers=default_loggers(out_dir, track=track_of(args, cell)) if args.track else None,
     )
     if kind == "brax":
         from cimppo_jax.ppo.runner import run_brax
 
-        return run_brax(config, seeds_of(args), **common)
+        return run_brax(
+            config, seeds_of(args), devices=args.devices, placement=args.placement, **common
+        )
     from cimppo_jax.gym.runner import run_gym
 
     video = None
@@ -475,6 +547,21 @@ def run_cell(args, cell, config, out_dir):
         os.makedirs(os.path.join(out_dir, "videos"), exist_ok=True)
         video = os.path.join(out_dir, "videos", f"{cell_name(cell)}.gif")
     return run_gym(config, seeds_of(args), video_path=video, **common)
+
+
+def resume_command(argv, out_dir) -> str:
+    """The command that continues this sweep: its flags, ``--resume`` and ``--out`` once."""
+    kept, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == "--resume" or a.startswith("--out="):
+            pass
+        elif a == "--out":
+            skip = True
+        else:
+            kept.append(a)
+    return " ".join(["python -m experiments.sweep", *kept, "--resume", "--out", str(out_dir)])
 
 
 def main(argv=None):
@@ -494,10 +581,7 @@ def main(argv=None):
         for cell, config in zip(cells, configs, strict=True):
             run_cell(args, cell, config, out_dir)
     except KeyboardInterrupt:
-        print(
-            f"stopped; continue with: python -m experiments.sweep {' '.join(argv)}"
-            f"{'' if args.resume else ' --resume'} --out {out_dir}"
-        )
+        print(f"stopped; continue with: {resume_command(argv, out_dir)}")
         analysis.summarize(out_dir, cells)
         return 130
     summary, comparisons = analysis.summarize(out_dir, cells)

@@ -215,3 +215,64 @@ def test_a_non_empty_out_needs_resume(tmp_path):
     )
     with pytest.raises(FileNotFoundError, match="nothing to resume"):
         sweep.prepare_out_dir(args, records, configs)
+
+
+def _plan(*argv):
+    args = sweep.build_parser().parse_args(list(argv))
+    return args, sweep.plan(args)
+
+
+def test_seed_is_the_first_seed():
+    args = sweep.build_parser().parse_args(["--seed", "3", "--seeds", "2"])
+    assert sweep.seeds_of(args) == [3, 4]
+
+
+def test_cim_variants_label_their_runs_and_explicit_flags_override():
+    _, (cells, configs, _) = _plan(
+        "--env",
+        "Pendulum-v1",
+        "--penalty",
+        "cim",
+        "--cim-variant",
+        "authors",
+        "--total-steps",
+        "4096",
+    )
+    assert cells == [("gym", "Pendulum-v1", "cim_authors", "gaussian")]
+    pen = configs[0].hparams.penalty
+    assert (pen.penalty, pen.kernel, pen.squared, pen.alpha) == ("cim", "gaussian", True, 5.0)
+    _, (cells, configs, _) = _plan(
+        "--env",
+        "Pendulum-v1",
+        "--penalty",
+        "cim",
+        "--cim-variant",
+        "authors2",
+        "--alpha",
+        "0.5",
+        "--total-steps",
+        "4096",
+    )
+    pen = configs[0].hparams.penalty
+    assert cells[0][2] == "cim_authors2" and (pen.penalty, pen.alpha) == ("cim_taylor", 0.5)
+    _, (cells, configs, _) = _plan(
+        "--env", "Pendulum-v1", "--penalty", "all", "--total-steps", "4096", "--no-squared"
+    )
+    assert [c[2] for c in cells] == ["clip", "kl", "cim"]  # the paper's variant by default
+    assert configs[2].hparams.penalty.kernel == "triangular"  # the task's kernel
+    assert configs[2].hparams.penalty.squared is False
+
+
+def test_devices_are_checked_before_anything_is_written(tmp_path):
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit) as stop:
+        sweep.main(["--env", "inverted_pendulum", "--devices", "7", "--out", str(out)])
+    assert stop.value.code == 2 and not out.exists()
+
+
+def test_the_resume_command_names_out_once():
+    argv = ["--env", "Pendulum-v1", "--out", "D", "--resume"]
+    assert sweep.resume_command(argv, "D") == (
+        "python -m experiments.sweep --env Pendulum-v1 --resume --out D"
+    )
+    assert sweep.resume_command(["--out=E"], "E") == "python -m experiments.sweep --resume --out E"
