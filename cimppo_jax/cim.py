@@ -134,8 +134,9 @@ def policy_cim(
       ``x_k = mean_old + std_old e_k``, ``y_k = mean_new + std_new e_k``,
       ``e_k ~ N(0, I)``, CIM over the K*d differences. Needs ``key``.
 
-    ``squared=True`` returns CIM^2 (the authors' code penalises ``kappa(0) - kappa`` without
-    the root), which is smooth at 0.
+    ``squared=True`` returns CIM^2, which is smooth at 0 for the smooth kernels. (The
+    authors' code has no root either, but only the gaussian kernel: its ``CIM-1`` is the
+    gaussian CIM^2 to first order, :func:`cimppo_jax.cim_variant` ``("authors")``.)
 
     Args:
       mean_old, std_old, mean_new, std_new: ``[..., d]`` parameters of the two policies, all
