@@ -23,6 +23,7 @@ from cimppo_jax.ppo.brax_trainer import (
     make_evaluate,
     make_train_step,
 )
+from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs.loop import RunOptions, RunResult, run_loop
 
 EVAL_KEY_SALT = 0x0E7A1
@@ -58,28 +59,51 @@ def make_chunk(config: TrainConfig):
     return chunk
 
 
-@functools.cache
-def _programs(config: TrainConfig, num_seeds: int, mesh, placement: str):
-    # Jitted, seed-vmapped programs with their inputs and outputs placed on ``mesh``,
-    # shared by every run of the same config, seed count and mesh in a process (a resumed
-    # run reuses what the first one compiled).
+_PROGRAMS: dict = {}
+
+
+def _programs(config: TrainConfig, num_seeds: int, mesh, placement: str, stacked: bool = False):
+    # Jitted, seed-vmapped programs with their inputs and outputs placed on ``mesh``, shared
+    # by every run of the same static settings, seed count and mesh in a process: the
+    # traced hyper-parameters are arguments of the programs, so runs that differ only in
+    # them (a resume, another alpha) reuse what the first one compiled. The pytree
+    # structure of a config holds exactly its static fields.
+    key = (jax.tree.structure(config), num_seeds, mesh, placement, stacked)
+    if key not in _PROGRAMS:
+        _PROGRAMS[key] = _build_programs(config, num_seeds, mesh, placement, stacked)
+    return _PROGRAMS[key]
+
+
+def _build_programs(config, num_seeds, mesh, placement, stacked):
     # Build (and cache) the envs outside any trace, so their arrays are plain host-local
     # constants, never arrays placed on a multi-process mesh.
     make_env(config.env, config.backend, config.episode_length, config.action_repeat)
     make_eval_env(config.env, config.backend, config.episode_length, config.action_repeat)
-    init = jax.vmap(functools.partial(init_train_state, config))
+    # ``stacked``: the hyper-parameters have a row axis too (a grid, see ppo/grid.py).
+    hp_axis = 0 if stacked else None
+
+    def init_one(key, hparams):
+        return init_train_state(config.replace(hparams=hparams), key)
+
+    init = jax.vmap(init_one, in_axes=(0, hp_axis))
     keys = jax.ShapeDtypeStruct((num_seeds, 2), jnp.uint32)
-    state_sharding = parallel.train_state_sharding(jax.eval_shape(init, keys), mesh, placement)
+    hp_shapes = jax.tree.map(
+        lambda x: jax.ShapeDtypeStruct((num_seeds,) if stacked else (), jnp.float32),
+        config.hparams,
+    )
+    state_sharding = parallel.train_state_sharding(
+        jax.eval_shape(init, keys, hp_shapes), mesh, placement
+    )
     per_seed = parallel.seed_sharding(mesh, placement)
     init = jax.jit(init, out_shardings=state_sharding)
     chunk = make_chunk(config)
-    rep = parallel.replicated(mesh)
+    hp_sharding = per_seed if stacked else parallel.replicated(mesh)
 
     @functools.cache
     def chunk_of(length):
         return jax.jit(
-            jax.vmap(functools.partial(chunk, length=length), in_axes=(0, None)),
-            in_shardings=(state_sharding, rep),
+            jax.vmap(functools.partial(chunk, length=length), in_axes=(0, hp_axis)),
+            in_shardings=(state_sharding, hp_sharding),
             out_shardings=(state_sharding, per_seed),
         )
 
@@ -94,6 +118,12 @@ class BraxBackend:
     :func:`default_ids`. Evaluation after update ``u`` uses keys folded from the seeds'
     keys and ``u``, so it is the same in a resumed run.
 
+    ``grid`` (optional, ``{name: values}`` over traced hyper-parameters, e.g.
+    ``{"alpha": [0.1, 1, 10]}``) trains every grid point x seed as one more row of the same
+    program (:mod:`cimppo_jax.ppo.grid`): rows are point-major, a row's seed key is its
+    seed's (common random numbers across points), and every row's metrics carry the
+    point's values as columns.
+
     ``devices`` (default: every device of the process, or of the job when several
     processes run) and ``placement`` spread the program over a mesh
     (:mod:`cimppo_jax.ppo.parallel`): ``"envs"`` splits each seed's environments,
@@ -104,32 +134,47 @@ class BraxBackend:
     guarded_metrics = GUARDED_METRICS
     progress_metric = PROGRESS_METRIC
 
-    def __init__(self, config: TrainConfig, seeds=(0,), ids=None, devices=None, placement="envs"):
+    def __init__(
+        self, config: TrainConfig, seeds=(0,), ids=None, devices=None, placement="envs", grid=None
+    ):
         if not isinstance(config, TrainConfig):
             raise ValueError(f"config must be a TrainConfig, got {type(config).__name__}")
         self.config = config
-        self.seeds = [int(s) for s in seeds]
-        if not self.seeds:
+        seeds = [int(s) for s in seeds]
+        if not seeds:
             raise ValueError("need at least one seed")
+        points = grid_points(grid) if grid else [{}]
+        self.grid_columns = {
+            n: np.asarray([p[n] for p in points for _ in seeds]) for n in points[0]
+        }
+        self.seeds = seeds * len(points)
+        self._hparams = (
+            stack_hparams(config.hparams, [p for p in points for _ in seeds])
+            if grid
+            else config.hparams
+        )
         self.ids = dict(ids) if ids else default_ids(config)
         self.num_updates = config.num_updates
         self.steps_per_update = config.steps_per_update
         # The resolved settings, stored with every checkpoint and checked on resume.
-        self.meta = {"backend": "brax", "config": config_to_dict(config)}
+        self.meta = {"backend": "brax", "config": config_to_dict(config), "grid": points}
         self.mesh = parallel.make_mesh(devices)
         parallel.check_divides(placement, len(self.seeds), config.num_envs, self.mesh.size)
         # Host (NumPy) keys: the same in every process of a multi-process job.
         self._keys = np.asarray(seed_keys(self.seeds))
         self.writes_logs = jax.process_index() == 0
-        programs = _programs(config, len(self.seeds), self.mesh, placement)
+        programs = _programs(config, len(self.seeds), self.mesh, placement, bool(grid))
         self._init, self._chunk_of, self._evaluate = programs
 
     def init_state(self):
-        return self._init(self._keys)
+        return self._init(self._keys, self._hparams)
 
     def advance(self, state, k):
-        state, metrics = self._chunk_of(k)(state, self.config.hparams)
-        return state, parallel.to_host(metrics)
+        state, metrics = self._chunk_of(k)(state, self._hparams)
+        metrics = parallel.to_host(metrics)
+        for name, values in self.grid_columns.items():  # a column per swept field
+            metrics[name] = np.repeat(values[:, None], k, axis=1)
+        return state, metrics
 
     def evaluate(self, state, update):
         keys = np.asarray(_fold(self._keys, EVAL_KEY_SALT + update))
@@ -154,6 +199,7 @@ def run_brax(
     loggers=None,
     devices: int | None = None,
     placement: str = "envs",
+    grid=None,
 ) -> RunResult:
     """Trains ``len(seeds)`` seeds of ``config`` in one program, logging to ``out_dir``.
 
@@ -163,5 +209,5 @@ def run_brax(
     defaults to the config's env, penalty and kernel). ``devices`` and ``placement``: see
     :class:`BraxBackend`.
     """
-    backend = BraxBackend(config, seeds, ids=ids, devices=devices, placement=placement)
+    backend = BraxBackend(config, seeds, ids=ids, devices=devices, placement=placement, grid=grid)
     return run_loop(backend, out_dir=out_dir, resume=resume, options=options, loggers=loggers)
