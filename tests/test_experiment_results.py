@@ -76,11 +76,16 @@ def test_compare_penalties_orders_and_flags_significance():
     c = stats.compare_penalties({"clip": [10, 11, 12], "kl": [0, 1, 2], "cim": [20, 21, 22]})
     assert c["ranking"] == ["cim", "clip", "kl"]
     assert c["ordering_holds_means"] and c["ordering_significant"]
-    lo, hi = c["differences"]["clip-kl"]
-    assert 8 <= lo < 10 < hi <= 12  # bounded by the extreme resamples
+    # Bare sequences (seeds unknown): Welch t, se = sqrt(1/3 + 1/3), df = 4.
+    half = 2.7764451051977987 * math.sqrt(2 / 3)  # t(0.975, 4)
+    assert c["differences"]["clip-kl"] == pytest.approx([10 - half, 10 + half])
+    assert c["tests"]["clip-kl"]["method"] == "Welch t" and c["verdict"] == "holds"
     c = stats.compare_penalties({"clip": [10, 11, 12], "kl": [0, 1, 2], "cim": [0, 1, 2]})
-    assert not c["ordering_holds_means"]
-    assert "does NOT hold" in stats.describe_comparison(ENV, c)
+    assert not c["ordering_holds_means"] and c["verdict"] == "does not hold"
+    sentence = stats.describe_comparison(ENV, c)
+    assert "decided (95% interval of the difference excludes 0): clip > kl" in sentence
+    assert "not decided: kl vs cim (interval contains 0)" in sentence
+    assert sentence.endswith("the paper's CIM >= Clip > KL does not hold.")
 
 
 def test_common_eval_step_is_the_budget_every_seed_reached():
@@ -194,7 +199,14 @@ def test_a_penalty_not_evaluated_yet_is_left_out_of_the_comparison(tmp_path):
     assert math.isnan(summary[2]["final_return_mean"])  # cim: no evaluation yet
     comp = comparisons[ENV]
     assert set(comp["penalties"]) == {"clip", "kl"} and comp["ordering_holds_means"] is None
-    assert comp["sentence"].endswith("kl > clip (not all three penalties ran).")
+    # The same seeds, kl - clip = 10 on each: paired, a zero-width interval at 10.
+    assert comp["tests"]["clip-kl"]["method"] == "paired t"
+    assert comp["tests"]["clip-kl"]["ci95"] == [-10.0, -10.0]
+    assert comp["sentence"] == (
+        f"{ENV}: ranking by mean final return kl > clip; decided (95% interval of the "
+        "difference excludes 0): kl > clip (paired t); the paper's claim is not tested "
+        "(not all three penalties ran)."
+    )
 
 
 def _strict(text):

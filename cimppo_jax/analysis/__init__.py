@@ -12,17 +12,32 @@ environment registry, so it also works on results copied from another machine::
     )
     print(analysis.describe_comparison("Pendulum-v1", comp))
 
-- :mod:`~cimppo_jax.analysis.stats`: t and bootstrap confidence intervals, the comparison
-  of the penalties against the paper's claim CIM >= Clip > KL (Section V, Fig. 5).
+- :mod:`~cimppo_jax.analysis.stats`: Student-t, paired-t and Welch-t intervals (why not
+  the bootstrap: its docstring), the comparison of the penalties of one task against the
+  paper's claim CIM >= Clip > KL (Section V, Fig. 5): decided, not decided, or a tie.
+- :mod:`~cimppo_jax.analysis.aggregate`: the claim across tasks (rliable's IQM of
+  normalised scores and probability of improvement, stratified-bootstrap intervals).
 - :mod:`~cimppo_jax.analysis.results`: rows, final returns, the common evaluated budget,
   ``summary.json``, merging split runs.
-- :mod:`~cimppo_jax.analysis.plots`: mean and 95% band over seeds, one panel per task.
+- :mod:`~cimppo_jax.analysis.plots`: mean and 95% band over seeds (clipped to the seeds'
+  range; each seed below 5), the evaluation return beside the training return.
 """
 
+from cimppo_jax.analysis.aggregate import (
+    TASK_BOUNDS,
+    aggregate_claim,
+    describe_claim,
+    normalise,
+    probability_of_improvement,
+    task_bounds,
+)
 from cimppo_jax.analysis.plots import (
     COLORS,
+    MIN_BAND_SEEDS,
+    band,
     draw_curves,
     episode_plots,
+    eval_curves,
     grid_curves,
     plot_curves,
     plot_grid_curves,
@@ -44,25 +59,38 @@ from cimppo_jax.analysis.results import (
 )
 from cimppo_jax.analysis.stats import (
     PAPER_ORDER,
+    TIE_TOLERANCE,
     bootstrap_ci,
     bootstrap_diff_ci,
     compare_penalties,
     describe_comparison,
+    difference,
     mean_ci95,
+    paired_interval,
+    t_interval,
+    welch_interval,
 )
 
 __all__ = [
     "COLORS",
+    "MIN_BAND_SEEDS",
     "PAPER_ORDER",
     "PENALTY_ORDER",
+    "TASK_BOUNDS",
+    "TIE_TOLERANCE",
+    "aggregate_claim",
+    "band",
     "bootstrap_ci",
     "bootstrap_diff_ci",
     "common_eval_step",
     "compare_penalties",
     "compare_tasks",
+    "describe_claim",
     "describe_comparison",
+    "difference",
     "draw_curves",
     "episode_plots",
+    "eval_curves",
     "final_returns",
     "format_table",
     "grid_curves",
@@ -70,11 +98,17 @@ __all__ = [
     "load_record",
     "mean_ci95",
     "merge_runs",
+    "normalise",
+    "paired_interval",
     "plot_curves",
     "plot_grid_curves",
+    "probability_of_improvement",
     "read_rows",
     "seed_curves",
     "strict_json",
     "summarize",
+    "t_interval",
+    "task_bounds",
+    "welch_interval",
     "write_json",
 ]

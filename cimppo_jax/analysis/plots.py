@@ -2,9 +2,18 @@
 
 Two ways to put the seeds of a run on one x-axis: :func:`seed_curves` for an x logged at
 the same values by every seed (``step``, ``update``), :func:`grid_curves` for one that
-differs per seed (``episodes``), interpolated onto a common grid. :func:`draw_curves`
-draws either. Figures are bare :class:`matplotlib.figure.Figure` objects (no pyplot), so
-drawing works headless and leaves a notebook's backend alone.
+differs per seed (``episodes``), interpolated onto a common grid. :func:`eval_curves` gives
+the deterministic evaluation returns (the number the tables report) where they were taken,
+neither carried forward nor smoothed. :func:`draw_curves` draws any of them, the evaluation
+panels beside the training ones when given both (:func:`plot_curves` does by default).
+
+What a band shows: the Student-t 95% band of the mean, clipped at each x to the min and
+max of the seeds' values there (a mean's interval reaching past every seed, e.g. above a
+task's maximum return, is a return no seed had). Below :data:`MIN_BAND_SEEDS` seeds the
+band says little, so each seed is drawn as a thin line beside the mean instead.
+
+Figures are bare :class:`matplotlib.figure.Figure` objects (no pyplot), so drawing works
+headless and leaves a notebook's backend alone.
 """
 
 from __future__ import annotations
@@ -18,6 +27,9 @@ from matplotlib.figure import Figure
 from cimppo_jax.analysis.stats import mean_ci95
 
 COLORS = {"cim": "tab:red", "clip": "tab:blue", "kl": "tab:green"}
+
+#: Fewer seeds than this: per-seed lines instead of a band.
+MIN_BAND_SEEDS = 5
 
 
 def _ffill(y):
@@ -72,48 +84,137 @@ def seed_curves(rows, x="step", y="episode_return", smooth=5):
     return curves
 
 
-def plot_curves(rows, path, x="step", y="episode_return", title=None, smooth=5):
-    """Saves a figure with one panel per env (Fig. 5 layout for the paper's four tasks)."""
-    return draw_curves(seed_curves(rows, x, y, smooth), path, x=x, y=y, title=title)
+def eval_curves(rows, y="eval_return"):
+    """``{(env, penalty, kernel): (steps, [S, len(steps)])}`` of the deterministic evaluations.
+
+    The steps are those at which some seed of the cell was evaluated; a seed not evaluated
+    at a step has NaN there. Nothing is carried forward or smoothed: each point is a
+    number a table could report. Cells with no evaluation are left out.
+    """
+    groups = {}
+    for r in rows:
+        if r.get(y) in (None, ""):
+            continue
+        key = (r["env"], r["penalty"], r["kernel"])
+        groups.setdefault(key, {}).setdefault(int(r["seed"]), []).append(
+            (float(r["step"]), float(r[y]))
+        )
+    curves = {}
+    for key, by_seed in groups.items():
+        xs = sorted({p[0] for pts in by_seed.values() for p in pts})
+        index = {v: i for i, v in enumerate(xs)}
+        mat = np.full((len(by_seed), len(xs)), np.nan)
+        for s, seed in enumerate(sorted(by_seed)):
+            for px, py in by_seed[seed]:
+                mat[s, index[px]] = py
+        curves[key] = (np.asarray(xs), mat)
+    return curves
 
 
-def draw_curves(curves, path, x="step", y="episode_return", title=None):
+def band(mat):
+    """``(mean, low, high)`` per column of ``[S, X]``: the t 95% band of the mean, clipped to
+    the min and max of the column's finite values (NaN where a column has none)."""
+    mat = np.asarray(mat, float)
+    stats = [mean_ci95(mat[:, i]) for i in range(mat.shape[1])]
+    mean = np.array([m for m, _ in stats])
+    half = np.nan_to_num(np.array([h for _, h in stats]))
+    fin = np.isfinite(mat)
+    with np.errstate(invalid="ignore"):
+        lo = np.where(fin.any(0), np.nanmin(np.where(fin, mat, np.inf), axis=0), np.nan)
+        hi = np.where(fin.any(0), np.nanmax(np.where(fin, mat, -np.inf), axis=0), np.nan)
+    return mean, np.clip(mean - half, lo, hi), np.clip(mean + half, lo, hi)
+
+
+def plot_curves(rows, path, x="step", y="episode_return", title=None, smooth=5, with_eval=True):
+    """Saves a figure with one panel per env (Fig. 5 layout for the paper's four tasks).
+
+    With ``with_eval`` (and ``x == "step"``), each env's deterministic evaluation return
+    (:func:`eval_curves`) is drawn beside its training return ``y``.
+    """
+    evals = eval_curves(rows) if with_eval and x == "step" else None
+    return draw_curves(
+        seed_curves(rows, x, y, smooth), path, x=x, y=y, title=title, eval_curves=evals
+    )
+
+
+def _label(pen, kern):
+    return f"{pen.upper()}-PPO" + (f" ({kern})" if pen == "cim" else "")
+
+
+def _draw_panel(ax, curves, env, markers):
+    # One panel: per cell the mean, and a clipped band or (few seeds) each seed's line.
+    for (e, pen, kern), (xs, mat) in curves.items():
+        if e != env:
+            continue
+        color = COLORS.get(pen)
+        marker = "o" if markers or len(xs) == 1 else None
+        every = np.isfinite(mat).all(axis=0)  # the mean where every seed has a value
+        mean, lo, hi = band(mat)
+        n = mat.shape[0]
+        ax.plot(
+            xs[every],
+            mean[every],
+            label=f"{_label(pen, kern)}, {n} seeds",
+            color=color,
+            marker=marker,
+            ms=3,
+        )
+        if n < MIN_BAND_SEEDS:
+            for row in mat:
+                ok = np.isfinite(row)
+                ax.plot(xs[ok], row[ok], color=color, alpha=0.35, lw=0.8, marker=marker, ms=2)
+        else:
+            ax.fill_between(xs[every], lo[every], hi[every], alpha=0.2, color=color)
+
+
+def draw_curves(curves, path, x="step", y="episode_return", title=None, eval_curves=None):
     """Draws ``{(env, penalty, kernel): (xs, [S, len(xs)])}`` curves: mean and 95% band.
 
     One panel per env (2 x 2 for the paper's four tasks, Fig. 5), one curve per penalty.
-    ``curves`` comes from :func:`seed_curves` or :func:`grid_curves`.
+    ``curves`` comes from :func:`seed_curves` or :func:`grid_curves`. With ``eval_curves``
+    (:func:`eval_curves`, non-empty), each env gets two panels side by side: the
+    deterministic evaluation return, then ``curves``. Bands are clipped to the seeds'
+    range; below :data:`MIN_BAND_SEEDS` seeds each seed is drawn instead of a band.
     """
-    envs = list(dict.fromkeys(k[0] for k in curves))
-    cols = max(1, min(len(envs), 2 if len(envs) == 4 else 3))
-    nrows = max(1, math.ceil(len(envs) / cols))
+    evals = eval_curves or {}
+    envs = list(dict.fromkeys([k[0] for k in evals] + [k[0] for k in curves]))
+    if evals:
+        cols, nrows = 2, max(1, len(envs))
+        panels = [(env, which) for env in envs for which in ("eval", "train")]
+    else:
+        cols = max(1, min(len(envs), 2 if len(envs) == 4 else 3))
+        nrows = max(1, math.ceil(len(envs) / cols))
+        panels = [(env, "train") for env in envs]
     # A bare Figure (no pyplot): works headless and leaves a notebook's backend alone.
     fig = Figure(figsize=(5.5 * cols, 4 * nrows))
     axes = fig.subplots(nrows, cols, squeeze=False)
     if not envs:
         axes[0, 0].text(0.5, 0.5, "no episode has ended yet", ha="center", va="center")
         axes[0, 0].set_axis_off()
-    for ax, env in zip(axes.flat, envs, strict=False):
-        for (e, pen, kern), (xs, mat) in curves.items():
-            if e != env:
-                continue
-            stats = [mean_ci95(mat[:, i]) for i in range(mat.shape[1])]
-            mean = np.array([m for m, _ in stats])
-            half = np.nan_to_num(np.array([h for _, h in stats]))
-            label = f"{pen.upper()}-PPO" + (f" ({kern})" if pen == "cim" else "")
-            color = COLORS.get(pen)
-            ax.plot(xs, mean, label=label, color=color, marker="o" if len(xs) == 1 else None)
-            ax.fill_between(xs, mean - half, mean + half, alpha=0.2, color=color)
-        ax.set_title(env)
+    for ax, (env, which) in zip(axes.flat, panels, strict=False):
+        if which == "eval":
+            _draw_panel(ax, evals, env, markers=True)
+            ax.set_title(f"{env}: deterministic evaluation")
+            ax.set_ylabel("eval return (mean action)")
+            ax.set_xlabel("environment steps")
+        else:
+            _draw_panel(ax, curves, env, markers=False)
+            ax.set_title(f"{env}: training" if evals else env)
+            ax.set_xlabel({"step": "environment steps", "episodes": "episodes"}.get(x, x))
+            ax.set_ylabel(y.replace("_", " "))
         if x == "step":
             ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
-        ax.set_xlabel({"step": "environment steps", "episodes": "episodes"}.get(x, x))
-        ax.set_ylabel(y.replace("_", " "))
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    for ax in list(axes.flat)[max(1, len(envs)) :]:
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+    for ax in list(axes.flat)[max(1, len(panels)) :]:
         ax.set_visible(False)
-    n_seeds = max((m.shape[0] for _, m in curves.values()), default=0)
-    fig.suptitle(title or f"mean and 95% CI over {n_seeds} seeds")
+    n_seeds = max((m.shape[0] for _, m in [*curves.values(), *evals.values()]), default=0)
+    fig.suptitle(
+        title
+        or f"mean over {n_seeds} seeds; band: 95% CI clipped to the seeds' range "
+        f"(each seed drawn below {MIN_BAND_SEEDS} seeds)"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     return path
@@ -168,10 +269,12 @@ def grid_curves(rows, x="step", y="episode_return", points=200, window=0.02):
     return out
 
 
-def plot_grid_curves(rows, path, x="step", y="episode_return", title=None):
+def plot_grid_curves(rows, path, x="step", y="episode_return", title=None, with_eval=False):
     """Like :func:`plot_curves`, but each seed's curve is interpolated onto a common grid
-    first (:func:`grid_curves`), so ``x`` may be ``episodes``, which differ per seed."""
-    return draw_curves(grid_curves(rows, x, y), path, x=x, y=y, title=title)
+    first (:func:`grid_curves`), so ``x`` may be ``episodes``, which differ per seed. With
+    ``with_eval`` (and ``x == "step"``) the deterministic evaluations are drawn beside."""
+    evals = eval_curves(rows) if with_eval and x == "step" else None
+    return draw_curves(grid_curves(rows, x, y), path, x=x, y=y, title=title, eval_curves=evals)
 
 
 def episode_plots(rows, out_dir, envs):
@@ -179,7 +282,8 @@ def episode_plots(rows, out_dir, envs):
 
     ``envs`` are the host-stepped (Gymnasium) tasks of the rows. When every row is one of
     them, ``curves.png`` (against steps) is redrawn with the interpolated curves, which
-    have no gaps where updates saw no episode end. Returns the paths written.
+    have no gaps where updates saw no episode end, beside the deterministic evaluations.
+    Returns the paths written.
     """
     envs = set(envs)
     mine = [r for r in rows if r["env"] in envs]
@@ -187,5 +291,6 @@ def episode_plots(rows, out_dir, envs):
         return []
     paths = [plot_grid_curves(mine, os.path.join(out_dir, "curves_episodes.png"), x="episodes")]
     if len(mine) == len(rows):
-        paths.append(plot_grid_curves(mine, os.path.join(out_dir, "curves.png"), x="step"))
+        curves = os.path.join(out_dir, "curves.png")
+        paths.append(plot_grid_curves(mine, curves, x="step", with_eval=True))
     return paths

@@ -7,8 +7,9 @@ update, identified by ``env``, ``penalty``, ``kernel`` and ``seed``. Here it bec
 - per cell ``(env, penalty, kernel)``, the per-seed final returns (:func:`final_returns`);
 - per task, the comparison of its penalties at the budget all of them were evaluated at
   (:func:`common_eval_step`, :func:`cimppo_jax.analysis.stats.compare_penalties`);
-- ``summary.json`` (strict JSON: ``null`` where a number is missing) and the curves
-  (:func:`summarize`);
+- ``summary.json`` (strict JSON: ``null`` where a number is missing), ``claim.json`` (the
+  penalties across tasks, :func:`cimppo_jax.analysis.aggregate.aggregate_claim`) and the
+  curves (:func:`summarize`);
 - one directory merged from several that differ in one setting only (:func:`merge_runs`).
 
 A *cell* is ``(kind, env, penalty, kernel)`` with kind ``"brax"`` or ``"gym"``; the kind
@@ -25,6 +26,7 @@ import os
 import numpy as np
 
 from cimppo_jax.analysis import stats
+from cimppo_jax.analysis.aggregate import TASK_BOUNDS, aggregate_claim
 from cimppo_jax.analysis.plots import episode_plots, plot_curves
 
 #: The penalties in the paper's order of its claim (CIM >= Clip > KL), for sorting.
@@ -124,14 +126,17 @@ def write_json(path, obj) -> None:
     os.replace(tmp, path)
 
 
-def compare_tasks(rows, cells) -> dict:
+def compare_tasks(rows, cells, bounds=None) -> dict:
     """``{env: comparison}`` of the penalties of every task with two or more evaluated.
 
     The comparison (:func:`cimppo_jax.analysis.stats.compare_penalties`, plus ``step`` and
     ``sentence``) is taken at the largest step every compared cell was evaluated at
     (:func:`common_eval_step`), and its sentence says so when that is short of a cell's
-    own. A cell not evaluated yet has nothing to compare and is left out.
+    own. A cell not evaluated yet has nothing to compare and is left out. Penalties that
+    ran the same seeds are compared seed by seed (paired); a tie at the task's maximum
+    (``bounds`` or :data:`cimppo_jax.analysis.aggregate.TASK_BOUNDS`) decides nothing.
     """
+    table = TASK_BOUNDS if bounds is None else bounds
     finals = final_returns(rows)
     by_env = {}
     for _, env, pen, kern in cells:
@@ -148,8 +153,11 @@ def compare_tasks(rows, cells) -> dict:
             env_rows = [r for r in env_rows if int(_f(r["step"])) <= step]
         capped = final_returns(env_rows)
         # One CIM kernel per comparison: the last one listed.
-        pens = {pen: capped[(env, pen, kern)]["eval"] for pen, kern in d}
-        comp = stats.compare_penalties(pens)
+        pens = {}
+        for pen, kern in d:
+            f = capped[(env, pen, kern)]
+            pens[pen] = dict(zip(f["seeds"], f["eval"], strict=True))
+        comp = stats.compare_penalties(pens, bounds=table.get(env))
         comp["step"] = step
         sentence = stats.describe_comparison(env, comp)
         if step is not None and any(steps > step for steps in d.values()):
@@ -159,15 +167,19 @@ def compare_tasks(rows, cells) -> dict:
     return comparisons
 
 
-def summarize(out_dir, cells, plots: bool = True):
+def summarize(out_dir, cells, plots: bool = True, bounds=None):
     """Writes ``summary.json`` and the curves of ``out_dir``; returns (summary, comparisons).
 
     ``summary`` has one entry per cell of ``cells`` with rows: its per-seed final returns
     (each at its own last evaluation), their mean and t 95% CI, the training return, and
     the task's comparison (:func:`compare_tasks`). The returned values keep NaN where a
-    number is missing; ``summary.json`` holds ``null`` there. ``curves.png`` has every
-    cell against steps; ``curves_episodes.png`` the Gymnasium (``kind == "gym"``) cells
-    against episodes (:func:`cimppo_jax.analysis.plots.episode_plots`).
+    number is missing; ``summary.json`` holds ``null`` there. ``claim.json`` holds the
+    penalties compared across tasks (:func:`cimppo_jax.analysis.aggregate.aggregate_claim`,
+    ``null`` when no task compares two penalties). ``curves.png`` has every cell's
+    deterministic evaluation return beside its training return against steps;
+    ``curves_episodes.png`` the Gymnasium (``kind == "gym"``) cells' training return
+    against episodes (:func:`cimppo_jax.analysis.plots.episode_plots`). ``bounds``:
+    ``{env: (random, max)}`` instead of :data:`cimppo_jax.analysis.aggregate.TASK_BOUNDS`.
     """
     out_dir = os.fspath(out_dir)
     rows = read_rows(out_dir)
@@ -194,19 +206,22 @@ def summarize(out_dir, cells, plots: bool = True):
                 "final_train_return_ci95": thalf,
             }
         )
-    comparisons = compare_tasks(rows, cells)
+    comparisons = compare_tasks(rows, cells, bounds)
     for s in summary:
         if s["env"] in comparisons:
             s["task_comparison"] = comparisons[s["env"]]
     write_json(os.path.join(out_dir, "summary.json"), summary)
+    write_json(os.path.join(out_dir, "claim.json"), aggregate_claim(summary, bounds))
     if rows and plots:
         plot_curves(rows, os.path.join(out_dir, "curves.png"))
         episode_plots(rows, out_dir, {c[1] for c in cells if c[0] == "gym"})
     return summary, comparisons
 
 
-def format_table(summary, comparisons) -> str:
-    """The results table of a summary, then one sentence per task's comparison."""
+def format_table(summary, comparisons, bounds=None) -> str:
+    """The results table of a summary, one sentence per task's comparison, then the claim
+    across tasks (:func:`cimppo_jax.analysis.aggregate.aggregate_claim`, as in
+    ``claim.json``) where a task compares two penalties."""
     head = f"{'env':<28} {'penalty':<8} {'kernel':<13} {'seeds':>5} {'steps':>10}  final return"
     lines = [head, "-" * len(head)]
     for s in summary:
@@ -219,6 +234,9 @@ def format_table(summary, comparisons) -> str:
             f"{s['steps']:>10}  {mean}{ci}"
         )
     lines += [c["sentence"] for c in comparisons.values()]
+    claim = aggregate_claim(summary, bounds) if comparisons else None
+    if claim is not None:
+        lines.append(claim["sentence"])
     return "\n".join(lines)
 
 

@@ -1,8 +1,26 @@
-"""Statistics over seeds: t confidence intervals, bootstrap CIs, the penalty comparison."""
+"""Statistics over seeds: t intervals, paired or Welch differences, the penalty comparison.
+
+Why t intervals and not the bootstrap. An RL comparison has few seeds (5 in the paper's
+protocol). At n = 5 the percentile bootstrap of a mean covers the true mean about 85% of the
+time instead of 95%: its resampled means have the spread of ``s * sqrt((n-1)/n) / sqrt(n)``
+(the plug-in standard deviation) and normal quantiles (1.96) where the exact interval has
+``s / sqrt(n)`` and t quantiles (2.78 at 4 degrees of freedom). Its width is about 0.6 of the
+t interval. The Student-t interval (a mean), the paired t interval (a difference over the
+same seeds) and the Welch-t interval (a difference over different seeds, unequal variances)
+are exact for normal returns and keep close to 95% for moderately skewed ones.
+``tests/test_analysis_stats.py`` simulates the coverage of all of them at n = 5; BCa, the
+other candidate, is a bootstrap too and undercovers at n = 5 for the same reason.
+
+A difference is *decided* when its interval excludes 0. Two penalties whose seeds all reach
+the task's maximum (within a small tolerance) tie there; the tie decides nothing about
+which is better, so it is *not decided* either, whatever the interval (zero-width when every
+return is the maximum).
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 from scipy import stats as st
@@ -10,14 +28,25 @@ from scipy import stats as st
 #: The paper's claim (Section V, Fig. 5): CIM-PPO >= Clip-PPO > KL-PPO.
 PAPER_ORDER = ("cim", "clip", "kl")
 
+#: A tie at the task's maximum: every seed within this fraction of the task's score range
+#: (max - random) of the maximum (5 on inverted_pendulum's 0..1000).
+TIE_TOLERANCE = 0.005
+
+PAIRED = "paired t"
+WELCH = "Welch t"
+
+
+def _finite(values):
+    v = np.asarray(values, float).ravel()
+    return v[np.isfinite(v)]
+
 
 def mean_ci95(values):
     """``(mean, half_width)`` of a Student-t 95% confidence interval of the mean.
 
     NaNs are ignored; with fewer than two values the half-width is NaN.
     """
-    v = np.asarray(values, float)
-    v = v[np.isfinite(v)]
+    v = _finite(values)
     if v.size == 0:
         return float("nan"), float("nan")
     if v.size < 2:
@@ -26,10 +55,56 @@ def mean_ci95(values):
     return float(v.mean()), float(half)
 
 
+def t_interval(values, level=0.95):
+    """Student-t interval of the mean: ``(low, high)``, NaN with fewer than 2 values.
+
+    ``mean +- t(1 - (1 - level) / 2, n - 1) * s / sqrt(n)``.
+    """
+    v = _finite(values)
+    if v.size < 2:
+        return float("nan"), float("nan")
+    half = st.t.ppf(1 - (1 - level) / 2, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size)
+    return float(v.mean() - half), float(v.mean() + half)
+
+
+def welch_interval(a, b, level=0.95):
+    """Welch-t interval of ``mean(a) - mean(b)`` for independent samples: ``(low, high)``.
+
+    ``se = sqrt(s_a^2 / n_a + s_b^2 / n_b)`` with the Welch-Satterthwaite degrees of freedom
+    ``se^4 / ((s_a^2/n_a)^2 / (n_a - 1) + (s_b^2/n_b)^2 / (n_b - 1))``. Zero spread in both
+    gives the zero-width interval at the difference. NaN with fewer than 2 values in either.
+    """
+    a, b = _finite(a), _finite(b)
+    if a.size < 2 or b.size < 2:
+        return float("nan"), float("nan")
+    d = a.mean() - b.mean()
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    se = math.sqrt(va + vb)
+    if se == 0:
+        return float(d), float(d)
+    df = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
+    half = st.t.ppf(1 - (1 - level) / 2, df) * se
+    return float(d - half), float(d + half)
+
+
+def paired_interval(a, b, level=0.95):
+    """Paired-t interval of ``mean(a - b)``, ``a[i]`` and ``b[i]`` from the same seed.
+
+    The Student-t interval of the per-seed differences (pairs with a NaN are dropped).
+    """
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.shape != b.shape:
+        raise ValueError(f"paired samples need equal lengths, got {a.size} and {b.size}")
+    return t_interval(a - b, level)
+
+
 def bootstrap_ci(values, num_resamples=10_000, seed=0, level=0.95):
-    """Percentile bootstrap CI of the mean: ``(low, high)`` (NaN with < 2 values)."""
-    v = np.asarray(values, float)
-    v = v[np.isfinite(v)]
+    """Percentile bootstrap CI of the mean: ``(low, high)`` (NaN with < 2 values).
+
+    Kept for comparison only: at 5 seeds it covers about 85% instead of ``level`` (see the
+    module's docstring); the comparisons use :func:`t_interval`.
+    """
+    v = _finite(values)
     if v.size < 2:
         return float("nan"), float("nan")
     rng = np.random.default_rng(seed)
@@ -39,9 +114,12 @@ def bootstrap_ci(values, num_resamples=10_000, seed=0, level=0.95):
 
 
 def bootstrap_diff_ci(a, b, num_resamples=10_000, seed=0, level=0.95):
-    """Percentile bootstrap CI of ``mean(a) - mean(b)`` (independent samples)."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    """Percentile bootstrap CI of ``mean(a) - mean(b)`` (independent samples).
+
+    Kept for comparison only: it undercovers at few seeds (about 88% at 5 and 5); the
+    comparisons use :func:`welch_interval` or :func:`paired_interval`.
+    """
+    a, b = _finite(a), _finite(b)
     if a.size < 2 or b.size < 2:
         return float("nan"), float("nan")
     rng = np.random.default_rng(seed)
@@ -51,62 +129,168 @@ def bootstrap_diff_ci(a, b, num_resamples=10_000, seed=0, level=0.95):
     return float(lo), float(hi)
 
 
-def compare_penalties(final_returns: dict) -> dict:
+def _by_seed(values):
+    # {seed: value} with finite values only, or None for a bare sequence (seeds unknown).
+    if isinstance(values, Mapping):
+        return {int(s): float(v) for s, v in values.items() if np.isfinite(float(v))}
+    return None
+
+
+def _values(values):
+    if isinstance(values, Mapping):
+        return np.asarray([float(v) for v in values.values()], float)
+    return np.asarray(values, float)
+
+
+def difference(a, b, level=0.95, task_max=None, tie_tol=0.0) -> dict:
+    """The difference ``mean(a) - mean(b)`` with its interval and whether it is decided.
+
+    Args:
+      a, b: per-seed returns, each a sequence or a ``{seed: return}`` mapping. When both are
+        mappings with the same seeds (finite values), the seeds are paired (paired t);
+        otherwise the samples are taken as independent (Welch t).
+      task_max: the task's maximum return, if known; with ``tie_tol``, the tie at it.
+
+    Returns ``{"estimate", "ci95": [low, high], "method", "seeds", "decided", "direction",
+    "reason"}``; ``direction`` is ``"a > b"`` or ``"b > a"`` (names filled in by the
+    caller) when decided, else ``None``.
+    """
+    sa, sb = _by_seed(a), _by_seed(b)
+    paired = sa is not None and sb is not None and len(sa) >= 2 and sa.keys() == sb.keys()
+    if paired:
+        seeds = sorted(sa)
+        va, vb = np.array([sa[s] for s in seeds]), np.array([sb[s] for s in seeds])
+        lo, hi = paired_interval(va, vb, level)
+        n = len(seeds)
+    else:
+        va, vb = _finite(_values(a)), _finite(_values(b))
+        lo, hi = welch_interval(va, vb, level)
+        n = [int(va.size), int(vb.size)]
+    est = float(va.mean() - vb.mean()) if va.size and vb.size else float("nan")
+    tie = (
+        task_max is not None
+        and va.size > 0
+        and vb.size > 0
+        and bool(np.all(np.abs(np.concatenate([va, vb]) - task_max) <= tie_tol))
+    )
+    if tie:
+        decided, reason = False, "tie at the task's maximum"
+    elif not np.isfinite(lo):
+        decided, reason = False, "fewer than 2 seeds"
+    elif lo > 0 or hi < 0:
+        decided, reason = True, "interval excludes 0"
+    else:
+        decided, reason = False, "interval contains 0"
+    direction = None if not decided else ("a > b" if lo > 0 else "b > a")
+    return {
+        "estimate": est,
+        "ci95": [lo, hi],
+        "method": PAIRED if paired else WELCH,
+        "seeds": n,
+        "decided": decided,
+        "direction": direction,
+        "reason": reason,
+    }
+
+
+def _tie_bounds(bounds):
+    if bounds is None:
+        return None, 0.0
+    random, top = bounds
+    return float(top), TIE_TOLERANCE * abs(float(top) - float(random))
+
+
+def compare_penalties(final_returns: dict, bounds=None) -> dict:
     """Compares the penalties of one task by their per-seed final returns.
 
     Args:
-      final_returns: ``{penalty: [return per seed]}``.
+      final_returns: ``{penalty: per-seed returns}``, each a sequence or a
+        ``{seed: return}`` mapping (mappings of the same seeds are compared paired).
+      bounds: the task's ``(random, max)`` scores, if known: returns of both penalties all
+        within :data:`TIE_TOLERANCE` of the range of the max tie there (not decided).
 
-    Returns a dict with, per penalty, the mean and 95% bootstrap CI; for each pair the
-    bootstrap CI of the difference of means; and whether the paper's ordering
-    ``CIM >= Clip > KL`` holds for the means (``ordering_holds_means``) and is supported
-    with confidence (``ordering_significant``: ``Clip > KL`` with the difference's CI above
-    0, and ``CIM >= Clip`` not contradicted, i.e. the CI of ``CIM - Clip`` not below 0).
-    ``None`` where a penalty of the ordering was not run.
+    Returns a dict with:
+
+    - ``penalties``: per penalty its ``mean``, Student-t ``ci95`` ``[low, high]``,
+      ``seeds`` (the count), ``seed_ids`` (``None`` for a bare sequence), ``values``;
+    - ``tests``: per pair ``"p-q"`` (in the given order) :func:`difference`'s dict with
+      ``direction`` named (``"p > q"``) and ``differences``: its ``ci95`` alone;
+    - ``verdict`` on the paper's ``CIM >= Clip > KL``: ``"holds"`` (``Clip > KL`` decided,
+      and ``CIM >= Clip`` not contradicted: ``Clip > CIM`` not decided), ``"does not
+      hold"`` (``KL > Clip`` or ``Clip > CIM`` decided), else ``"not decided"``; ``None``
+      where a penalty of the claim was not run. ``ordering_significant`` is
+      ``verdict == "holds"``; ``ordering_holds_means`` the claim for the means alone.
+    - ``ranking``: the penalties by mean, best first.
     """
-    out = {"penalties": {}, "differences": {}}
+    task_max, tol = _tie_bounds(bounds)
+    out = {"penalties": {}, "tests": {}, "differences": {}}
     for pen, vals in final_returns.items():
-        lo, hi = bootstrap_ci(vals)
+        seeds = _by_seed(vals)
+        v = _values(vals)
+        fin = _finite(v)
+        lo, hi = t_interval(fin)
         out["penalties"][pen] = {
-            "mean": float(np.nanmean(vals)) if len(vals) else float("nan"),
-            "bootstrap_ci95": [lo, hi],
-            "seeds": int(np.isfinite(np.asarray(vals, float)).sum()),
+            "mean": float(fin.mean()) if fin.size else float("nan"),
+            "ci95": [lo, hi],
+            "ci_method": "Student t",
+            "seeds": int(fin.size),
+            "seed_ids": None if seeds is None else [int(s) for s in vals],
+            "values": [float(x) for x in v],
         }
     pens = list(final_returns)
     for i, p in enumerate(pens):
         for q in pens[i + 1 :]:
-            out["differences"][f"{p}-{q}"] = list(
-                bootstrap_diff_ci(final_returns[p], final_returns[q])
-            )
+            d = difference(final_returns[p], final_returns[q], task_max=task_max, tie_tol=tol)
+            d["direction"] = {"a > b": f"{p} > {q}", "b > a": f"{q} > {p}", None: None}[
+                d["direction"]
+            ]
+            out["tests"][f"{p}-{q}"] = d
+            out["differences"][f"{p}-{q}"] = d["ci95"]
+    means = {p: v["mean"] for p, v in out["penalties"].items()}
+    out["ranking"] = sorted(means, key=lambda p: -means[p] if np.isfinite(means[p]) else math.inf)
     if all(p in final_returns for p in PAPER_ORDER):
-        m = {p: out["penalties"][p]["mean"] for p in PAPER_ORDER}
+        m = {p: means[p] for p in PAPER_ORDER}
         out["ordering_holds_means"] = bool(m["cim"] >= m["clip"] > m["kl"])
-        cim_clip = bootstrap_diff_ci(final_returns["cim"], final_returns["clip"])
-        clip_kl = bootstrap_diff_ci(final_returns["clip"], final_returns["kl"])
-        out["ordering_significant"] = bool(cim_clip[1] >= 0 and clip_kl[0] > 0)
-        out["ranking"] = sorted(m, key=lambda p: -m[p])
+        won = {t["direction"] for t in out["tests"].values() if t["decided"]}
+        if "kl > clip" in won or "clip > cim" in won:
+            out["verdict"] = "does not hold"
+        elif "clip > kl" in won:
+            out["verdict"] = "holds"
+        else:
+            out["verdict"] = "not decided"
+        out["ordering_significant"] = out["verdict"] == "holds"
     else:
         out["ordering_holds_means"] = None
         out["ordering_significant"] = None
-        out["ranking"] = sorted(out["penalties"], key=lambda p: -out["penalties"][p]["mean"])
+        out["verdict"] = None
     return out
 
 
 def describe_comparison(env: str, comparison: dict) -> str:
-    """One sentence saying what the comparison shows."""
+    """One sentence: the ranking, which pairs are decided and how, the verdict on the claim."""
     means = {p: v["mean"] for p, v in comparison["penalties"].items()}
-    ranking = comparison["ranking"][0]
-    for prev, p in zip(comparison["ranking"], comparison["ranking"][1:], strict=False):
+    order = comparison["ranking"]
+    ranking = order[0]
+    for prev, p in zip(order, order[1:], strict=False):
         ranking += (" = " if np.isclose(means[prev], means[p]) else " > ") + p
-    holds = comparison.get("ordering_holds_means")
-    if holds is None:
-        return f"{env}: ranking by mean final return {ranking} (not all three penalties ran)."
-    sig = comparison["ordering_significant"]
-    verdict = (
-        "holds, with the bootstrap CIs supporting it"
-        if holds and sig
-        else "holds for the means, but the CIs do not separate the penalties"
-        if holds
-        else "does NOT hold"
-    )
-    return f"{env}: ranking by mean final return {ranking}; the paper's CIM >= Clip > KL {verdict}."
+    decided, open_ = [], []
+    for pair, t in comparison["tests"].items():
+        if t["decided"]:
+            decided.append(f"{t['direction']} ({t['method']})")
+        else:
+            open_.append(f"{pair.replace('-', ' vs ')} ({t['reason']})")
+    parts = [f"{env}: ranking by mean final return {ranking}"]
+    parts.append("decided (95% interval of the difference excludes 0): " + ", ".join(decided))
+    if not decided:
+        parts[-1] = "no pair decided"
+    if open_:
+        parts.append("not decided: " + ", ".join(open_))
+    verdict = comparison.get("verdict")
+    if verdict is None:
+        return "; ".join(parts) + "; the paper's claim is not tested (not all three penalties ran)."
+    if verdict == "not decided":
+        verdict = "is not decided"
+    if verdict == "holds":
+        cim_clip = comparison["tests"].get("cim-clip") or comparison["tests"].get("clip-cim")
+        verdict += "" if cim_clip["decided"] else " (CIM >= Clip not contradicted)"
+    return "; ".join(parts) + f"; the paper's CIM >= Clip > KL {verdict}."

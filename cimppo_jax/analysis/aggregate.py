@@ -1,0 +1,216 @@
+"""The claim across tasks: IQM of normalised scores and the probability of improvement.
+
+Per task, a final return becomes the normalised score ``(score - random) / (max - random)``
+(0 at a random policy, 1 at the task's maximum), with per-task bounds from
+:data:`TASK_BOUNDS` or passed in; a task with no entry is normalised by the observed min and
+max of its runs (all penalties together), and the result says so. Across tasks, per
+penalty:
+
+- the interquartile mean (IQM: the mean of the middle 50% of all runs' scores, pooled over
+  tasks) with a 95% stratified-bootstrap interval (runs resampled within each task);
+- for each pair, the probability of improvement ``P(X > Y)``: per task the probability that
+  a run of X beats a run of Y (ties count half), averaged over tasks, with its
+  stratified-bootstrap interval (X and Y resampled independently within each task).
+
+These are the estimators of ``rliable`` (Agarwal et al., 2021); the point estimates call
+``rliable.metrics``. The bootstrap is done here, vectorised, because ``rliable.library``
+needs the ``arch`` package, which does not import with pandas 3; it resamples the same way
+(per task, with replacement; percentile interval). A probability of improvement is
+*decided* when its interval excludes 0.5. With few tasks and seeds the bootstrap intervals
+are themselves optimistic (see :mod:`cimppo_jax.analysis.stats`); they summarise, the per-task
+t intervals decide.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from rliable import metrics
+from scipy import stats as st
+
+from cimppo_jax.analysis.stats import PAPER_ORDER
+
+#: ``{env: (random score, max score)}`` for the known tasks. inverted_pendulum: 1000 steps
+#: of reward 1, a random policy falls at once (about 0). LunarLanderContinuous counts as
+#: solved at 200; its max is taken as 300.
+TASK_BOUNDS = {
+    "inverted_pendulum": (0.0, 1000.0),
+    "Pendulum-v1": (-1200.0, 0.0),
+    "LunarLanderContinuous-v3": (-200.0, 300.0),
+    "BipedalWalker-v3": (-100.0, 300.0),
+    "BipedalWalkerHardcore-v3": (-100.0, 300.0),
+}
+
+TABLE = "table"
+OBSERVED = "observed min/max of the runs (no entry in TASK_BOUNDS)"
+
+
+def task_bounds(env, scores=(), bounds=None):
+    """``(random, max, source)`` of ``env``: from ``bounds`` or :data:`TASK_BOUNDS`, else the
+    observed min and max of ``scores`` (all runs of the task)."""
+    table = TASK_BOUNDS if bounds is None else bounds
+    if env in table:
+        lo, hi = table[env]
+        return float(lo), float(hi), TABLE
+    v = np.asarray(list(scores), float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return float("nan"), float("nan"), OBSERVED
+    return float(v.min()), float(v.max()), OBSERVED
+
+
+def normalise(scores, random, top):
+    """``(scores - random) / (top - random)``; all 0 when ``top == random`` (one value)."""
+    s = np.asarray(scores, float)
+    return np.zeros_like(s) if top == random else (s - random) / (top - random)
+
+
+def _iqm_reps(tasks, rng, reps):
+    # tasks: list of 1-D score arrays, one per task; returns [reps] IQMs of the resampled pool.
+    pooled = np.concatenate([t[rng.integers(t.size, size=(reps, t.size))] for t in tasks], axis=1)
+    return st.trim_mean(pooled, 0.25, axis=1)
+
+
+def _poi(x, y):
+    # P(X > Y) + P(X = Y) / 2 over all pairs of runs; x [..., nx], y [..., ny].
+    gt = (x[..., :, None] > y[..., None, :]).mean(axis=(-2, -1))
+    eq = (x[..., :, None] == y[..., None, :]).mean(axis=(-2, -1))
+    return gt + 0.5 * eq
+
+
+def probability_of_improvement(xs, ys):
+    """``P(X > Y)`` averaged over tasks; ``xs``, ``ys``: per task, the runs' scores.
+
+    rliable's definition (Mann-Whitney U / (n_x n_y) per task, ties counting half), for run
+    counts that may differ between tasks.
+    """
+    return float(np.mean([_poi(np.asarray(x), np.asarray(y)) for x, y in zip(xs, ys, strict=True)]))
+
+
+def _interval(reps, level):
+    lo, hi = np.quantile(reps, [(1 - level) / 2, 1 - (1 - level) / 2])
+    return [float(lo), float(hi)]
+
+
+def _per_task_scores(summary):
+    # {env: {penalty: (kernel, {seed: score})}}, preferring the task comparison's values
+    # (taken at the budget every penalty reached) over each cell's own last evaluation.
+    out = {}
+    for s in summary:
+        env, pen = s["env"], s["penalty"]
+        comp = (s.get("task_comparison") or {}).get("penalties", {}).get(pen)
+        if comp is not None and comp.get("seed_ids") is not None:
+            by_seed = dict(zip(comp["seed_ids"], comp["values"], strict=True))
+        else:
+            by_seed = dict(zip(s["seeds"], s["final_return_per_seed"], strict=True))
+        by_seed = {k: float(v) for k, v in by_seed.items() if v is not None and math.isfinite(v)}
+        if by_seed:
+            out.setdefault(env, {})[pen] = (s["kernel"], by_seed)  # the last kernel listed
+    return out
+
+
+def aggregate_claim(summary, bounds=None, reps=2000, level=0.95, seed=0) -> dict | None:
+    """The penalties compared across the tasks of a sweep's summary (:func:`summarize`).
+
+    Args:
+      summary: the list :func:`cimppo_jax.analysis.results.summarize` returns (or
+        ``summary.json`` loaded).
+      bounds: ``{env: (random, max)}`` to use instead of :data:`TASK_BOUNDS`.
+      reps: bootstrap resamples.
+
+    Only tasks where every penalty of the summary has a finite score enter (the others
+    are listed in ``tasks_left_out``); ``None`` when no task has two penalties. Returns
+    ``{"tasks", "tasks_left_out", "normalisation": {env: {random, max, source}},
+    "kernels": {env: {penalty: kernel}}, "seeds": {env: {penalty: n}}, "iqm": {penalty:
+    {estimate, ci95}}, "probability_of_improvement": {"p>q": {estimate, ci95, decided,
+    direction}}, "method", "sentence"}``.
+    """
+    per_task = _per_task_scores(summary)
+    pens = [p for p in PAPER_ORDER if any(p in d for d in per_task.values())]
+    pens += sorted({p for d in per_task.values() for p in d} - set(pens))
+    tasks, left_out = [], {}
+    for env, d in per_task.items():
+        missing = [p for p in pens if p not in d]
+        if missing:
+            left_out[env] = f"no evaluated runs of {missing}"
+        else:
+            tasks.append(env)
+    if len(pens) < 2 or not tasks:
+        return None
+    norm, scores = {}, {p: [] for p in pens}
+    for env in tasks:
+        raw = [v for p in pens for v in per_task[env][p][1].values()]
+        lo, hi, source = task_bounds(env, raw, bounds)
+        norm[env] = {"random": lo, "max": hi, "source": source}
+        for p in pens:
+            scores[p].append(normalise(list(per_task[env][p][1].values()), lo, hi))
+    rng = np.random.default_rng(seed)
+    iqm = {}
+    for p in pens:
+        point = float(metrics.aggregate_iqm(np.concatenate(scores[p])))
+        iqm[p] = {"estimate": point, "ci95": _interval(_iqm_reps(scores[p], rng, reps), level)}
+    poi = {}
+    for i, p in enumerate(pens):
+        for q in pens[i + 1 :]:
+            point = probability_of_improvement(scores[p], scores[q])
+            boot = np.mean(
+                [
+                    _poi(
+                        x[rng.integers(x.size, size=(reps, x.size))],
+                        y[rng.integers(y.size, size=(reps, y.size))],
+                    )
+                    for x, y in zip(scores[p], scores[q], strict=True)
+                ],
+                axis=0,
+            )
+            ci = _interval(boot, level)
+            decided = ci[0] > 0.5 or ci[1] < 0.5
+            poi[f"{p}>{q}"] = {
+                "estimate": point,
+                "ci95": ci,
+                "decided": bool(decided),
+                "direction": None
+                if not decided
+                else (f"{p} > {q}" if ci[0] > 0.5 else f"{q} > {p}"),
+            }
+    out = {
+        "tasks": tasks,
+        "tasks_left_out": left_out,
+        "normalisation": norm,
+        "kernels": {env: {p: per_task[env][p][0] for p in pens} for env in tasks},
+        "seeds": {env: {p: len(per_task[env][p][1]) for p in pens} for env in tasks},
+        "iqm": iqm,
+        "probability_of_improvement": poi,
+        "method": (
+            f"normalised scores (score - random) / (max - random); IQM and probability of "
+            f"improvement (rliable) with {int(level * 100)}% stratified-bootstrap percentile "
+            f"intervals, {reps} resamples"
+        ),
+    }
+    out["sentence"] = describe_claim(out)
+    return out
+
+
+def describe_claim(claim) -> str:
+    """One sentence: the IQMs, the decided and undecided probabilities of improvement."""
+    n = len(claim["tasks"])
+    iqm = ", ".join(
+        f"{p} {v['estimate']:.2f} [{v['ci95'][0]:.2f}, {v['ci95'][1]:.2f}]"
+        for p, v in claim["iqm"].items()
+    )
+    poi = []
+    for pair, v in claim["probability_of_improvement"].items():
+        p, q = pair.split(">")
+        tag = f"decided, {v['direction']}" if v["decided"] else "not decided"
+        poi.append(
+            f"P({p} > {q}) {v['estimate']:.2f} [{v['ci95'][0]:.2f}, {v['ci95'][1]:.2f}] ({tag})"
+        )
+    observed = [e for e, b in claim["normalisation"].items() if b["source"] != TABLE]
+    note = f"; normalised by the runs' observed min/max: {', '.join(observed)}" if observed else ""
+    left = claim["tasks_left_out"]
+    note += f"; left out: {', '.join(left)}" if left else ""
+    return (
+        f"Across {n} task{'s' * (n != 1)} ({', '.join(claim['tasks'])}), IQM of normalised "
+        f"final returns (95% stratified bootstrap): {iqm}; {'; '.join(poi)}{note}."
+    )
