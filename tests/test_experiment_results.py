@@ -117,6 +117,13 @@ def test_summary_compares_penalties_at_their_common_budget(tmp_path):
     assert means == {"clip": 11.0, "kl": 11.0, "cim": 21.0}
     assert "compared at 1,000 steps" in comp["sentence"]
     assert json.load(open(tmp_path / "summary.json"))[0]["task_comparison"]["step"] == 1000
+    # Across tasks too, at the common budget: cim (20..22) beats clip (10..12) on every
+    # seed there, though clip's own last evaluations (20..22) tie with it.
+    claim = _strict((tmp_path / "claim.json").read_text())
+    assert claim["tasks"] == [ENV] and claim["normalisation"][ENV]["source"] == "table"
+    assert claim["probability_of_improvement"]["cim>clip"]["estimate"] == 1.0
+    assert claim["iqm"]["clip"]["estimate"] == pytest.approx((11 + 100) / 400)
+    assert analysis.format_table(summary, comparisons).endswith(claim["sentence"])
     assert (tmp_path / "curves.png").stat().st_size > 0
     assert (tmp_path / "curves_episodes.png").stat().st_size > 0
 

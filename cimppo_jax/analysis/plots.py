@@ -176,6 +176,13 @@ def draw_curves(curves, path, x="step", y="episode_return", title=None, eval_cur
     deterministic evaluation return, then ``curves``. Bands are clipped to the seeds'
     range; below :data:`MIN_BAND_SEEDS` seeds each seed is drawn instead of a band.
     """
+    fig = curves_figure(curves, x=x, y=y, title=title, eval_curves=eval_curves)
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def curves_figure(curves, x="step", y="episode_return", title=None, eval_curves=None):
+    """The :class:`~matplotlib.figure.Figure` :func:`draw_curves` saves."""
     evals = eval_curves or {}
     envs = list(dict.fromkeys([k[0] for k in evals] + [k[0] for k in curves]))
     if evals:
@@ -209,15 +216,13 @@ def draw_curves(curves, path, x="step", y="episode_return", title=None, eval_cur
             ax.legend(fontsize=8)
     for ax in list(axes.flat)[max(1, len(panels)) :]:
         ax.set_visible(False)
-    n_seeds = max((m.shape[0] for _, m in [*curves.values(), *evals.values()]), default=0)
     fig.suptitle(
         title
-        or f"mean over {n_seeds} seeds; band: 95% CI clipped to the seeds' range "
-        f"(each seed drawn below {MIN_BAND_SEEDS} seeds)"
+        or "mean over seeds (counts in the legend); band: 95% CI of the mean clipped to the "
+        f"seeds' range; each seed drawn below {MIN_BAND_SEEDS} seeds"
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    return path
+    return fig
 
 
 # Per-update rows of a host-stepped run often hold no finished episode (one env, 32 steps
