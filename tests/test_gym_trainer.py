@@ -100,3 +100,43 @@ def test_evaluate_and_gif(three_seeds, tmp_path):
 
     with Image.open(path) as gif:
         assert gif.n_frames == 11
+
+
+@pytest.mark.parametrize("normalize_obs", [False, True])
+def test_numpy_collection_equals_the_jax_policy_path(normalize_obs):
+    """Same noise, same actions and the same update from either acting path.
+
+    Clip, not CIM: the triangular kernel's |x| has a kink where the new policy equals the
+    old, so a 1e-7 difference in the old Gaussian flips the sign of its first gradient
+    (the JAX path's old policy is bitwise the one the update recomputes, NumPy's is not).
+    """
+    net = NetworkConfig(actor_widths=(16,), critic_widths=(16,), state_dependent_std=True)
+    ppo = dataclasses.replace(PPO, network=net, normalize_obs=normalize_obs)
+    config = pendulum_config(penalty="clip", ppo=ppo)
+    out = {}
+    for host_policy in ("numpy", "jax"):
+        trainer = GymTrainer(config, seeds=[0, 1], host_policy=host_policy)
+        try:
+            state = trainer.init_state()
+            state, _ = trainer.train_step(state)  # moves the obs statistics off their init
+            state, batch, episodes = trainer.collect(state)
+            batch = jax.tree.map(np.copy, batch)  # the host buffers are reused
+            state, metrics = trainer.update(state, batch, episodes)
+            out[host_policy] = (batch, state, metrics)
+        finally:
+            trainer.close()
+    (nb, ns, nm), (jb, js, jm) = out["numpy"], out["jax"]
+    assert nb.log_prob is not None and jb.log_prob is None  # numpy hands the Gaussian over
+    np.testing.assert_allclose(nb.action, jb.action, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(nb.obs, jb.obs, rtol=1e-4, atol=1e-4)
+    for a, b in zip(
+        jax.tree.leaves(ns.learner.params), jax.tree.leaves(js.learner.params), strict=True
+    ):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-3, atol=1e-4)
+    for k in ("policy_loss", "value_loss"):
+        np.testing.assert_allclose(nm[k], jm[k], rtol=1e-3, atol=1e-4)
+
+
+def test_host_policy_is_validated():
+    with pytest.raises(ValueError, match="host_policy"):
+        GymTrainer(pendulum_config(), host_policy="torch")

@@ -1,13 +1,18 @@
 """PPO on Gymnasium vector envs: a thin host loop around the shared jitted update.
 
 The host steps ``S x E`` Gymnasium envs on the CPU (``S`` seeds, ``E`` envs each, one
-vector env), calls one jitted, seed-vmapped policy per env step for the actions, and hands
-the collected ``[T, S x E]`` batch to one jitted call of
+vector env) and hands the collected ``[T, S x E]`` batch to one jitted call of
 ``jax.vmap(make_update(network, ppo), in_axes=(0, 0, None))``, the update the fused Brax
-trainer uses, over the seed axis. The host does stepping and bookkeeping (episode returns,
-lengths, counters); every learning computation (action sampling, advantages, the PPO
-epochs, observation and reward normalisation, learning-rate annealing) happens in jitted
-JAX, in the shared update.
+trainer uses, over the seed axis. Every learning computation (advantages, the PPO epochs,
+observation and reward normalisation, learning-rate annealing) happens there.
+
+Acting (``host_policy``): with ``"numpy"`` (the default) the rollout's Gaussian noise
+``[T, S x E, d]`` is drawn in one jitted call from the act key, the parameters are copied
+to the host once, and the actor runs in NumPy (:mod:`cimppo_jax.numpy_policy`) at every env
+step; the batch then carries the old policy's ``log_prob``, ``mean`` and ``std``, so the
+update does not recompute them. A JAX dispatch costs more than stepping a few cheap envs,
+so this keeps the loop on the host. With ``"jax"`` one jitted, seed-vmapped policy call
+per env step acts, from the same noise (the same actions up to float32 rounding).
 
 Episode boundaries are handled by ``SAME_STEP`` auto-reset (see :mod:`cimppo_jax.gym.envs`):
 no dummy reset transitions, and ``next_obs`` is the true final observation, from which a
@@ -37,11 +42,13 @@ from cimppo_jax.gym.envs import (
     sub_env_seeds,
     true_next_obs,
 )
-from cimppo_jax.ppo.agent import act, make_network
+from cimppo_jax.numpy_policy import actor_forward, gaussian_log_prob, host_actor
+from cimppo_jax.ppo.agent import act, apply_agent, make_network
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig, RolloutConfig
 from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
 
 TRAIN_STREAM, EVAL_STREAM, VIDEO_STREAM = 0, 1, 2
+HOST_POLICIES = ("numpy", "jax")
 
 
 @struct.dataclass
@@ -100,13 +107,27 @@ def _compiled(ppo: PPOConfig, action_dim: int, low: tuple, high: tuple):
     def env_action(a):
         return low_a + (jnp.clip(a, -1.0, 1.0) + 1.0) * 0.5 * (high_a - low_a)
 
+    @functools.partial(jax.jit, static_argnums=(1, 2))
+    def rollout_noise(act_key, unroll_length, num_envs):
+        """``[T, S x E, d]`` standard normals: step ``t`` of seed ``s`` from
+        ``fold_in(act_key[s], t)``, the key the per-step policy draws from."""
+
+        def one(key):
+            steps = jnp.arange(unroll_length)
+            draw = lambda t: jax.random.normal(jax.random.fold_in(key, t), (num_envs, action_dim))
+            return jax.vmap(draw)(steps)
+
+        noise = jnp.moveaxis(jax.vmap(one)(act_key), 0, 1)  # [T, S, E, d]
+        return noise.reshape((unroll_length, -1, action_dim))
+
     @jax.jit
-    def policy(params, obs, act_key, t):
-        """``[S x E, 2d]``: the sampled action and its env-space version, side by side."""
-        num_seeds = act_key.shape[0]
+    def policy(params, obs, noise):
+        """``[S x E, 2d]``: the action ``mean + std * noise`` and its env-space version."""
+        num_seeds = jax.tree.leaves(params)[0].shape[0]
         obs = obs.reshape((num_seeds, -1, obs.shape[-1]))
-        keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(act_key, t)
-        action, _ = jax.vmap(lambda p, o, k: act(network, p, o, k, norm))(params, obs, keys)
+        noise = noise.reshape(obs.shape[:2] + noise.shape[-1:])
+        mean, std, _ = jax.vmap(lambda p, o: apply_agent(network, p, o, norm))(params, obs)
+        action = mean + std * noise
         out = jnp.concatenate([action, env_action(action)], axis=-1)
         return out.reshape((-1, out.shape[-1]))
 
@@ -150,7 +171,7 @@ def _compiled(ppo: PPOConfig, action_dim: int, low: tuple, high: tuple):
 
         return jax.vmap(one)(keys)
 
-    return network, policy, mean_policy, train_update, init
+    return network, policy, mean_policy, train_update, init, rollout_noise
 
 
 def seed_keys(seeds):
@@ -177,13 +198,23 @@ class GymTrainer:
     ``num_envs = len(seeds) x config.num_envs`` sub-envs, seed-major, instead of
     ``make_vector_env(config.env, num_envs, config.vector, config.max_episode_steps)``;
     it must auto-reset in ``SAME_STEP`` mode (see :mod:`cimppo_jax.gym.envs`).
+
+    ``host_policy`` (one of :data:`HOST_POLICIES`) says how the rollout acts: ``"numpy"``
+    runs the actor on the host, ``"jax"`` makes one jitted call per env step (see the module
+    docstring). Both draw the same noise; the learning is the same up to float32 rounding.
     """
 
     def __init__(
-        self, config: GymTrainConfig, seeds: Sequence[int] = (0,), make_envs: Callable | None = None
+        self,
+        config: GymTrainConfig,
+        seeds: Sequence[int] = (0,),
+        make_envs: Callable | None = None,
+        host_policy: str = "numpy",
     ):
         if not isinstance(config, GymTrainConfig):
             raise ValueError(f"config must be a GymTrainConfig, got {type(config).__name__}")
+        check_choice("host_policy", host_policy, HOST_POLICIES)
+        self.host_policy = host_policy
         seeds = [int(s) for s in seeds]
         if not seeds:
             raise ValueError("need at least one seed")
@@ -199,7 +230,7 @@ class GymTrainer:
         fns = _compiled(
             config.ppo, self.spec.action_dim, self.spec.action_low, self.spec.action_high
         )
-        self.network, self._policy, self._mean_policy, self._update, self._init = fns
+        self.network, self._policy, self._mean_policy, self._update, self._init, self._noise = fns
         self.envs = None
         self._envs_at = None  # the update count at which the envs were (re)started
         n, d, a = len(seeds) * config.num_envs, self.spec.obs_size, self.spec.action_dim
@@ -212,6 +243,12 @@ class GymTrainer:
             truncated=np.zeros((t, n), np.float32),
             next_obs=np.zeros((t, n, d), np.float32),
         )
+        if host_policy == "numpy":  # the acting policy's Gaussian, so the update skips it
+            self._buf = self._buf.replace(
+                log_prob=np.zeros((t, n), np.float32),
+                mean=np.zeros((t, n, a), np.float32),
+                std=np.zeros((t, n, a), np.float32),
+            )
         self.completed = []  # (seed index, return, length, env step at its end), all episodes
 
     @property
@@ -259,17 +296,31 @@ class GymTrainer:
         c = self.config
         if self._envs_at != self.num_updates_done(state):
             state = self.start_envs(state)
-        buf, envs, params, act_key = self._buf, self.envs, state.learner.params, state.act_key
-        a = self.spec.action_dim
+        buf, envs, params = self._buf, self.envs, state.learner.params
+        a, s_num = self.spec.action_dim, self.num_seeds
+        noise = np.asarray(self._noise(state.act_key, c.unroll_length, c.num_envs))
+        if self.host_policy == "numpy":
+            actor = host_actor(params, c.ppo.network, c.ppo.normalize_obs)
+            low = np.asarray(self.spec.action_low, np.float32)
+            half_range = 0.5 * (np.asarray(self.spec.action_high, np.float32) - low)
         env_step0 = self.num_updates_done(state) * c.steps_per_update
         rets = [[] for _ in self.seeds]
         lens = [[] for _ in self.seeds]
         obs = self._obs
         for t in range(c.unroll_length):
-            out = np.asarray(self._policy(params, obs, act_key, t))
             buf.obs[t] = obs
-            buf.action[t] = out[:, :a]
-            next_obs, reward, terminated, truncated, infos = envs.step(out[:, a:])
+            if self.host_policy == "numpy":
+                mean, std = actor_forward(actor, obs.reshape((s_num, c.num_envs, -1)))
+                buf.mean[t], buf.std[t] = mean.reshape((-1, a)), std.reshape((-1, a))
+                action = buf.mean[t] + buf.std[t] * noise[t]
+                buf.action[t] = action
+                buf.log_prob[t] = gaussian_log_prob(action, buf.mean[t], buf.std[t])
+                env_action = low + (np.clip(action, -1.0, 1.0) + 1.0) * half_range
+            else:
+                out = np.asarray(self._policy(params, obs, noise[t]))
+                buf.action[t] = out[:, :a]
+                env_action = out[:, a:]
+            next_obs, reward, terminated, truncated, infos = envs.step(env_action)
             buf.reward[t] = reward
             buf.terminated[t] = terminated
             buf.truncated[t] = truncated
