@@ -56,7 +56,8 @@ class HostActor:
       torso: ``((kernel, bias), ...)`` of the actor torso (or the shared one), in order.
       mean_head: ``(kernel, bias)`` of the mean.
       log_std_head: ``(kernel, bias)`` of a state-dependent log-std, else ``None``.
-      log_std: the free log-std vector ``[*B, d]``, else ``None``.
+      std: ``exp(log_std) + min_std`` of a free log-std ``[*B, d]`` (the same for every
+        observation, so computed once), else ``None``.
       obs_mean, obs_std: the normaliser's shift and scale ``[*B, obs_size]`` (``None``:
         no observation normalisation).
       activation, min_std, clip: the network's activation name, its std floor and the
@@ -66,7 +67,7 @@ class HostActor:
     torso: tuple
     mean_head: tuple
     log_std_head: tuple | None
-    log_std: np.ndarray | None
+    std: np.ndarray | None
     obs_mean: np.ndarray | None
     obs_std: np.ndarray | None
     activation: str
@@ -102,13 +103,19 @@ def host_actor(
         torso=tuple(_dense(torso[name]) for name in layers),
         mean_head=_dense(net["actor_mean"]),
         log_std_head=_dense(net["actor_log_std"]) if config.state_dependent_std else None,
-        log_std=None if config.state_dependent_std else np.asarray(net["log_std"]),
+        std=None
+        if config.state_dependent_std
+        else _std(np.asarray(net["log_std"]), config.min_std),
         obs_mean=obs_mean,
         obs_std=obs_std,
         activation=config.activation,
         min_std=float(config.min_std),
         clip=float(clip),
     )
+
+
+def _std(log_std, min_std):
+    return (np.exp(log_std) + np.float32(min_std)).astype(np.float32)
 
 
 def _apply_dense(x, layer):
@@ -122,6 +129,7 @@ def actor_forward(actor: HostActor, obs: np.ndarray):
     ``clip((obs - mean) / std, -clip, clip)`` when normalising (as
     :func:`cimppo_jax.normalizer.normalize`), the torso, the mean head and
     ``std = exp(log_std) + min_std``: :class:`cimppo_jax.networks.ActorCritic`'s policy.
+    A free log-std gives a read-only broadcast ``std``.
     """
     x = np.asarray(obs, np.float32)
     if actor.obs_mean is not None:
@@ -135,10 +143,8 @@ def actor_forward(actor: HostActor, obs: np.ndarray):
         x = act(_apply_dense(x, layer))
     mean = _apply_dense(x, actor.mean_head)
     if actor.log_std_head is not None:
-        log_std = _apply_dense(x, actor.log_std_head)
-    else:
-        log_std = np.broadcast_to(actor.log_std[..., None, :], mean.shape)
-    return mean, (np.exp(log_std) + np.float32(actor.min_std)).astype(np.float32)
+        return mean, _std(_apply_dense(x, actor.log_std_head), actor.min_std)
+    return mean, np.broadcast_to(actor.std[..., None, :], mean.shape)
 
 
 def gaussian_log_prob(action, mean, std):

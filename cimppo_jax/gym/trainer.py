@@ -300,7 +300,11 @@ class GymTrainer:
         a, s_num = self.spec.action_dim, self.num_seeds
         noise = np.asarray(self._noise(state.act_key, c.unroll_length, c.num_envs))
         if self.host_policy == "numpy":
-            actor = host_actor(params, c.ppo.network, c.ppo.normalize_obs)
+            # one seed: drop its axis, so every matmul is a plain 2-D one
+            one = s_num == 1
+            host = jax.tree.map(lambda x: x[0], params) if one else params
+            actor = host_actor(host, c.ppo.network, c.ppo.normalize_obs)
+            obs_shape = (c.num_envs, -1) if one else (s_num, c.num_envs, -1)
             low = np.asarray(self.spec.action_low, np.float32)
             half_range = 0.5 * (np.asarray(self.spec.action_high, np.float32) - low)
         env_step0 = self.num_updates_done(state) * c.steps_per_update
@@ -310,11 +314,10 @@ class GymTrainer:
         for t in range(c.unroll_length):
             buf.obs[t] = obs
             if self.host_policy == "numpy":
-                mean, std = actor_forward(actor, obs.reshape((s_num, c.num_envs, -1)))
+                mean, std = actor_forward(actor, obs.reshape(obs_shape))
                 buf.mean[t], buf.std[t] = mean.reshape((-1, a)), std.reshape((-1, a))
                 action = buf.mean[t] + buf.std[t] * noise[t]
                 buf.action[t] = action
-                buf.log_prob[t] = gaussian_log_prob(action, buf.mean[t], buf.std[t])
                 env_action = low + (np.clip(action, -1.0, 1.0) + 1.0) * half_range
             else:
                 out = np.asarray(self._policy(params, obs, noise[t]))
@@ -339,6 +342,8 @@ class GymTrainer:
             obs = np.asarray(next_obs, np.float32).copy()
         self._obs = obs
         self._envs_at += 1
+        if self.host_policy == "numpy":  # all steps at once: one vectorised call
+            buf.log_prob[:] = gaussian_log_prob(buf.action, buf.mean, buf.std)
         nan = float("nan")
         episodes = {
             "episode_return": np.array([np.mean(r) if r else nan for r in rets]),
