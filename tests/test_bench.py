@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from experiments.bench import cli, fused, host, limits, report, scaling
+from experiments.bench import backends, cli, devices, fused, host, limits, report, scaling
 from experiments.bench import table as t
 from experiments.bench.brax_reference import device_put_replicated_shim
 from experiments.bench.flops import matmul_flops
@@ -48,6 +48,14 @@ def tiny_sizes(**changes):
         host_repeats=1,
         host_unroll={"Pendulum-v1": 16},
         penalties=("clip",),
+        backends=("generalized", "positional"),
+        backend_envs=("fast",),
+        backend_num_envs=4,
+        backend_steps=2,
+        backend_repeats=2,
+        device_counts=(1, 2),
+        device_setting=("fast", 8, 2, 2),
+        device_repeats=2,
     )
     return dataclasses.replace(sizes, **changes)
 
@@ -142,7 +150,7 @@ def test_generated_section_keeps_hand_written_text(tmp_path):
 def test_parse_args_validates_sections():
     args = cli.parse_args(["--quick", "--sections", "fused,host", "--out", "x"])
     assert args.sections == ["fused", "host"] and args.quick
-    assert cli.SECTIONS == ("fused", "limits", "scaling", "host")
+    assert cli.SECTIONS == ("fused", "limits", "scaling", "host", "backends", "devices")
     with pytest.raises(SystemExit):
         cli.parse_args(["--sections", "fused,nope"])
     with pytest.raises(SystemExit):
@@ -169,7 +177,7 @@ def test_device_put_replicated_shim_stacks_per_device_and_is_removed_after():
 
 @pytest.fixture(scope="module")
 def bench_run(tmp_path_factory):
-    """All four sections at tiny sizes through :func:`cli.run`, sharing compiled programs."""
+    """Every section at tiny sizes through :func:`cli.run`, sharing compiled programs."""
     out = tmp_path_factory.mktemp("bench")
     doc = out / "BENCHMARKS.md"
     doc.write_text("# Benchmarks\n\nHand-written intro.\n")
@@ -195,6 +203,8 @@ def test_run_writes_json_and_doc_and_from_json_renders_the_same(bench_run, tmp_p
         "### 2. Limits",
         "### 3. Scaling",
         "### 4. Host adapter",
+        "### 5. Brax physics backends",
+        "### 6. Forced CPU host devices",
     ):
         assert heading in text
     assert "| setting | ours steps/s | Brax steps/s |" in text
@@ -280,3 +290,50 @@ def test_host_section_measures_or_says_why_not(bench_run):
 def test_host_report_says_why_it_was_skipped():
     blocks = host.report({"skipped": "no gymnasium"}, {})
     assert t.render(blocks)[2] == "Skipped: no gymnasium"
+
+
+def test_backends_section_times_every_backend(bench_run):
+    r = bench_run["results"]["backends"]["fast"]
+    assert r["num_envs"] == 4 and r["steps_per_call"] == 2
+    assert set(r["runs"]) == {"generalized", "positional"}
+    for run in r["runs"].values():
+        assert len(run["steps_per_s_repeats"]) == 2
+        assert finite_positive(run["steps_per_s"]) and finite_positive(run["compile_s"])
+    assert r["fastest"] in r["runs"]
+    assert r["runs"][r["fastest"]]["ratio_vs_fastest"] == 1.0
+    md = "\n".join(t.render(backends.report(bench_run["results"]["backends"], {})))
+    assert "| fast | 4 x 2 | " in md
+
+
+def test_backends_report_names_a_failed_backend():
+    data = {
+        "ant": {
+            "num_envs": 8,
+            "steps_per_call": 2,
+            "fastest": None,
+            "runs": {"mjx": {"error": "ValueError: no"}},
+        }
+    }
+    md = "\n".join(t.render(backends.report(data, {})))
+    assert "| ant | 8 x 2 | failed (-, -) | - |" in md
+    assert "`ant` on `mjx` failed: ValueError: no" in md
+
+
+def test_preset_envs_are_brax_envs():
+    from experiments.brax_presets import PRESETS
+
+    envs = backends.preset_envs()
+    assert set(PRESETS) <= set(envs) and "hopper" in envs
+    assert backends.preset_num_envs("ant") == PRESETS["ant"]["num_envs"]
+
+
+def test_devices_section_runs_one_process_per_count(bench_run):
+    r = bench_run["results"]["devices"]
+    assert [row["num_devices"] for row in r["rows"]] == [1, 2]
+    for row in r["rows"]:
+        assert "error" not in row, row
+        assert row["mesh_size"] == row["num_devices"]
+        assert finite_positive(row["steps_per_s"]) and finite_positive(row["first_call_s"])
+    assert r["rows"][0]["ratio_vs_first"] == 1.0
+    md = "\n".join(t.render(devices.report(r, {})))
+    assert "not a speed-up" in md

@@ -25,6 +25,11 @@ skips it). Sections, one module each:
     against the same seeds one after another.
 ``host`` (:mod:`.host`)
     The Gymnasium host adapter (:mod:`cimppo_jax.gym`) against its raw vector env.
+``backends`` (:mod:`.backends`)
+    Brax's physics backends (``generalized``, ``positional``, ``mjx``): env stepping and
+    compile time for every env of the Brax presets.
+``devices`` (:mod:`.devices`)
+    The fused train step on 1, 2, 4 forced CPU host devices, one subprocess per count.
 
 Each section is a :class:`.section.Section`: a ``measure`` function that returns its
 results, a ``report`` function that describes its tables declaratively

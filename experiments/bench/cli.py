@@ -14,7 +14,7 @@ from pathlib import Path
 
 import jax
 
-from experiments.bench import fused, host, limits, report, scaling
+from experiments.bench import backends, devices, fused, host, limits, report, scaling
 from experiments.bench.machine import machine_info, to_jsonable
 from experiments.bench.memory import max_rss_bytes
 from experiments.bench.section import Context, Section
@@ -28,10 +28,15 @@ REGISTRY: tuple[Section, ...] = (
     limits.SECTION,
     scaling.SECTION,
     host.SECTION,
+    backends.SECTION,
+    devices.SECTION,
 )
 SECTIONS = tuple(s.name for s in REGISTRY if s.part_of is None)
 DEFAULT_DOC = Path(__file__).resolve().parents[2] / "docs" / "BENCHMARKS.md"
-DESCRIPTION = "Throughput benchmark: the fused trainer against Brax's PPO, its limits, its scaling."
+DESCRIPTION = (
+    "Throughput benchmark: the fused trainer against Brax's PPO, its limits, its scaling, "
+    "the host adapter, Brax's physics backends, forced host devices."
+)
 
 
 def targets(results: dict) -> list[dict]:

@@ -121,6 +121,7 @@ def host_measure(config, repeats: int) -> dict:
             "num_epochs": p.num_epochs,
             "num_minibatches": p.num_minibatches,
             "minibatch_size": n * steps // p.num_minibatches,
+            "host_policy": trainer.host_policy,
         },
         "runs": {
             "train": {
@@ -150,8 +151,8 @@ def host_measure(config, repeats: int) -> dict:
             "policy_and_host_share": rest_s / total,
             "update_share": update_s / total,
             "method": "medians over the timed rounds: the env's step timed inside collect; "
-            "the rest of collect is policy inference (one jitted call per step) and host "
-            "bookkeeping; the update is waited for",
+            "the rest of collect is policy inference (host_policy "
+            f"{trainer.host_policy!r}) and host bookkeeping; the update is waited for",
         },
     }
 

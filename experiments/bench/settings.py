@@ -119,6 +119,15 @@ class Sizes:
     scaling_epochs: int = 4
     penalties: tuple = PENALTIES  # ours, each against clip (clip is always run)
     penalty_envs: tuple | None = None  # envs whose fused Settings run them (None: all)
+    backends: tuple = ("generalized", "positional", "mjx")
+    backend_envs: tuple | None = None  # None: the Brax presets' envs (and hopper)
+    backend_num_envs: int | None = None  # None: each env's preset num_envs
+    backend_steps: int = 20  # env steps per timed call
+    backend_repeats: int = 3
+    device_counts: tuple = (1, 2, 4)  # forced CPU host devices of the devices section
+    # env, num_envs, unroll_length, num_minibatches of the devices section's train step
+    device_setting: tuple = ("inverted_pendulum", 256, 5, 32)
+    device_repeats: int = 3
 
 
 def quick_sizes() -> Sizes:
@@ -144,6 +153,7 @@ def quick_sizes() -> Sizes:
         host_envs=("BipedalWalker-v3", "Pendulum-v1"),
         host_repeats=3,
         host_unroll={"BipedalWalker-v3": 256},  # 32 envs x 256, minibatches of 64 as tuned
+        backend_num_envs=256,  # the presets' 512-2048 envs of ant take minutes on a CPU
     )
 
 
@@ -170,4 +180,8 @@ def full_sizes() -> Sizes:
         host_envs=("BipedalWalker-v3", "Pendulum-v1"),
         host_repeats=5,
         host_unroll={},
+        backend_steps=100,
+        backend_repeats=5,
+        device_setting=("inverted_pendulum", 2048, 5, 32),
+        device_repeats=5,
     )
