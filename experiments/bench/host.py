@@ -214,11 +214,14 @@ def report(data: dict, results: dict) -> list:
     ]
     presets = {r["config"].get("preset", HOST_PRESET) for r in data.values()}
     penalties = {r["config"].get("penalty", HOST_PENALTY) for r in data.values()}
+    # runs before the NumPy policy recorded none: they made one jitted call per env step
+    policies = {r["config"].get("host_policy", "jax") for r in data.values()}
     return [
         heading,
-        f"`{'`, `'.join(sorted(presets))}` preset, penalty {', '.join(sorted(penalties))}; "
-        "per update: medians of env stepping (timed inside collection), the rest of "
-        "collection (policy inference, host bookkeeping) and the update.",
+        f"`{'`, `'.join(sorted(presets))}` preset, penalty {', '.join(sorted(penalties))}, "
+        f"host policy {', '.join(sorted(policies))}; per update: medians of env stepping "
+        "(timed inside collection), the rest of collection (policy inference, host "
+        "bookkeeping) and the update.",
         t.Table(columns, t.labelled(data)),
     ]
 
