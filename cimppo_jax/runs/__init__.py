@@ -5,7 +5,11 @@ training and its evaluation) and hands the rows to :class:`Logger` objects.
 """
 
 from cimppo_jax.runs.backend import Backend
-from cimppo_jax.runs.checkpoint import Checkpointer
+from cimppo_jax.runs.checkpoint import (
+    Checkpointer,
+    CheckpointRestoreError,
+    DamagedCheckpointWarning,
+)
 from cimppo_jax.runs.guard import NonFiniteError, check_finite
 from cimppo_jax.runs.loggers import (
     CSVLogger,
@@ -23,7 +27,9 @@ from cimppo_jax.runs.metrics import rows_from_chunk, run_name, to_json
 __all__ = [
     "Backend",
     "CSVLogger",
+    "CheckpointRestoreError",
     "Checkpointer",
+    "DamagedCheckpointWarning",
     "JSONLLogger",
     "Logger",
     "NonFiniteError",

@@ -1,25 +1,64 @@
-"""Atomic checkpoints of a complete training state (orbax).
+"""Atomic checkpoints of a complete training state (orbax), with a fallback when damaged.
 
 Orbax writes each step into a temporary directory and renames it when complete, so a run
 killed mid-save leaves the previous checkpoint intact (and the temporary directory, which
 the next :class:`Checkpointer` on that directory removes). The metadata is strict JSON:
 NaN and infinity are stored as ``null``.
+
+A checkpoint damaged after it was written (a truncated or deleted file) cannot be read:
+:meth:`Checkpointer.restore` then warns in one line and restores the newest older step
+that can be read, which is why at least two steps are kept.
 """
 
 from __future__ import annotations
 
 import os
+import warnings
 
 import jax
 import orbax.checkpoint as ocp
 
 from cimppo_jax.runs.metrics import to_json
 
+#: Prefix of the name a damaged step is moved to (orbax ignores names that are not numbers).
+DAMAGED_PREFIX = "damaged-"
+
+
+class DamagedCheckpointWarning(UserWarning):
+    """The latest checkpoint could not be read; an older one was restored instead."""
+
+
+class CheckpointRestoreError(RuntimeError):
+    """No checkpoint of a directory could be restored."""
+
+
+def _reason(e: BaseException, limit: int = 160) -> str:
+    # Tensorstore's messages run to kilobytes: the type and the first line say enough.
+    text = str(e).strip().splitlines()[0] if str(e).strip() else ""
+    text = f"{type(e).__name__}: {text}" if text else type(e).__name__
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _sync(name: str) -> None:
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices(name)
+
 
 class Checkpointer:
-    """Saves and restores ``(state pytree, JSON metadata)`` pairs under ``directory``."""
+    """Saves and restores ``(state pytree, JSON metadata)`` pairs under ``directory``.
+
+    ``max_to_keep`` (at least 2): the newest steps kept; an older one is what a damaged
+    latest step falls back to.
+    """
 
     def __init__(self, directory, max_to_keep: int = 2):
+        if not isinstance(max_to_keep, int) or max_to_keep < 2:
+            raise ValueError(
+                f"max_to_keep must be an int >= 2 (a damaged latest checkpoint falls back "
+                f"to the one before), got {max_to_keep!r}"
+            )
         self.directory = os.path.abspath(os.fspath(directory))
         options = ocp.CheckpointManagerOptions(
             max_to_keep=max_to_keep,
@@ -31,6 +70,10 @@ class Checkpointer:
 
     def latest_step(self) -> int | None:
         return self._manager.latest_step()
+
+    def all_steps(self) -> list:
+        """The steps on disk, oldest first (damaged ones included until set aside)."""
+        return sorted(self._manager.all_steps())
 
     def save(self, step: int, state, meta: dict) -> None:
         """Writes ``state`` and ``meta`` for ``step`` and waits until it is on disk.
@@ -46,22 +89,71 @@ class Checkpointer:
         )
         self._manager.wait_until_finished()
 
-    def restore(self, like):
-        """``(step, state, meta)`` of the latest checkpoint, or ``None`` if there is none.
-
-        ``like`` is a state of the right structure, shapes and dtypes (e.g. a fresh init).
-        """
-        step = self.latest_step()
-        if step is None:
-            return None
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+    def _restore_step(self, step: int, abstract):
         restored = self._manager.restore(
             step,
             args=ocp.args.Composite(
                 state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()
             ),
         )
-        return step, restored["state"], restored["meta"]
+        return restored["state"], restored["meta"]
+
+    def restore(self, like, set_aside: bool = False):
+        """``(step, state, meta)`` of the newest checkpoint that can be read, or ``None``.
+
+        ``like`` is a state of the right structure, shapes and dtypes (e.g. a fresh init).
+        When the latest step cannot be read (a file truncated or deleted), the next older
+        one is tried, and so on; if one is restored, a :class:`DamagedCheckpointWarning`
+        (one line) names the steps skipped and why. With ``set_aside`` (what a resume
+        wants: it will save those steps again) the skipped steps are renamed
+        ``damaged-<step>-<n>`` in the same directory, kept for inspection and ignored by
+        orbax. If no step can be read, :class:`CheckpointRestoreError` names each step
+        and its reason, and nothing is moved.
+        """
+        steps = sorted(self._manager.all_steps(), reverse=True)
+        if not steps:
+            return None
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+        failures = []
+        for step in steps:
+            try:
+                state, meta = self._restore_step(step, abstract)
+            except Exception as e:  # any failure to read the step: try the one before
+                failures.append((step, e))
+                continue
+            if failures:
+                self._report(step, failures, set_aside)
+            return step, state, meta
+        listed = "; ".join(f"step {s}: {_reason(e)}" for s, e in failures)
+        raise CheckpointRestoreError(
+            f"no checkpoint in {self.directory} can be restored ({listed})"
+        ) from failures[-1][1]
+
+    def _report(self, step: int, failures: list, set_aside: bool) -> None:
+        moved = {}
+        if set_aside:
+            _sync("cimppo_jax.checkpoint.restored")  # every process has read its step
+            if jax.process_index() == 0:
+                moved = {s: self._set_aside(s) for s, _ in failures}
+            _sync("cimppo_jax.checkpoint.set_aside")
+            self._manager.reload()
+        skipped = "; ".join(
+            f"{s}: {_reason(e)}" + (f", moved to {moved[s]}" if s in moved else "")
+            for s, e in failures
+        )
+        warnings.warn(
+            f"{self.directory}: restored checkpoint {step}; newer ones cannot be read ({skipped})",
+            DamagedCheckpointWarning,
+            stacklevel=3,
+        )
+
+    def _set_aside(self, step: int) -> str:
+        n = 0
+        while os.path.exists(os.path.join(self.directory, f"{DAMAGED_PREFIX}{step}-{n}")):
+            n += 1
+        name = f"{DAMAGED_PREFIX}{step}-{n}"
+        os.rename(os.path.join(self.directory, str(step)), os.path.join(self.directory, name))
+        return name
 
     def close(self):
         self._manager.close()

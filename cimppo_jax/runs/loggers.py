@@ -5,7 +5,8 @@ columns, ``seed``, ``update``, then the metrics) and has three methods:
 
 * ``write(rows)``: stores them (on disk before it returns, for the file loggers);
 * ``truncate(ids, after_update) -> int``: forgets rows of run ``ids`` past
-  ``after_update``, before a resume replays them; returns how many it dropped;
+  ``after_update``, before a resume replays them; returns how many it dropped (the
+  file loggers warn if the run's rows end before ``after_update``: rows lost);
 * ``close()``.
 
 The file loggers are append-only and survive a kill at any byte: every row ends with a
@@ -101,6 +102,29 @@ def _update_of(row: dict) -> float:
         return float(row["update"])
     except (KeyError, TypeError, ValueError):
         return float("inf")  # unreadable: treat as past any checkpoint
+
+
+def _warn_if_short(path, kept: list, ids: dict, after_update: int) -> None:
+    """Warns if a seed of run ``ids`` has rows that end before ``after_update``.
+
+    Rows are written before the checkpoint of their update, so a resume at
+    ``after_update`` finds them all unless the file lost some (a torn or damaged row of
+    an update the checkpoint holds); those rows cannot be replayed: say so.
+    """
+    last: dict = {}
+    for row in kept:
+        if _matches(row, ids):
+            u = _update_of(row)
+            if u != float("inf"):
+                seed = str(row.get("seed"))
+                last[seed] = max(last.get(seed, 0), int(u))
+    short = {s: u for s, u in last.items() if u < after_update}
+    if short:
+        seeds = ", ".join(f"seed {s} ends at update {u}" for s, u in sorted(short.items()))
+        warnings.warn(
+            f"{path}: rows lost before this resume at update {after_update} ({seeds})",
+            stacklevel=3,
+        )
 
 
 def _csv_cell(v) -> str:
@@ -212,6 +236,7 @@ class CSVLogger:
             return 0
         rows = read_rows(self.path)
         kept = [r for r in rows if not (_matches(r, ids) and _update_of(r) > after_update)]
+        _warn_if_short(self.path, kept, ids, after_update)
         if len(kept) != len(rows):
             _replace_atomically(self.path, _csv_text(header, kept, header=True))
         return len(rows) - len(kept)
@@ -238,7 +263,7 @@ class JSONLLogger:
             return 0
         _drop_torn_tail(self.path)
         text, _ = _complete_text(self.path)
-        kept, dropped = [], 0
+        kept, kept_rows, dropped = [], [], 0
         for line in text.splitlines(keepends=True):
             try:
                 row = json.loads(line)
@@ -249,6 +274,9 @@ class JSONLLogger:
                 dropped += 1
             else:
                 kept.append(line)
+                if isinstance(row, dict):
+                    kept_rows.append(row)
+        _warn_if_short(self.path, kept_rows, ids, after_update)
         if dropped:
             _replace_atomically(self.path, "".join(kept))
         return dropped

@@ -171,12 +171,21 @@ def run_loop(
       backend: the :class:`~cimppo_jax.runs.backend.Backend`; closed when the loop ends.
       out_dir: run directory; checkpoints go to ``out_dir/checkpoints/<run>``, ``<run>``
         being the backend's ``ids`` values joined by ``_``.
-      resume: continue from the latest checkpoint; without it an existing checkpoint of
-        the same run is an error (nothing is overwritten silently).
+      resume: continue from the latest checkpoint (the newest readable one, if the
+        latest is damaged: see :meth:`~cimppo_jax.runs.checkpoint.Checkpointer.restore`),
+        dropping the logged rows past it; with no checkpoint yet, start over, dropping
+        the run's rows. Without it an existing checkpoint of the same run is an error
+        (nothing is overwritten silently).
       options: :class:`RunOptions`.
       loggers: where rows go (see :mod:`cimppo_jax.runs.loggers`); ``None`` means
         :func:`~cimppo_jax.runs.loggers.default_loggers` of ``out_dir``, ``[]`` none.
         They are closed when the loop ends (build new ones for the next run).
+
+    Raises:
+      KeyboardInterrupt: on Ctrl-C or SIGTERM (message ``"signal <n>"``), once the
+        checkpoint of the last complete chunk is on disk; a command line should exit with
+        its own status for it (``experiments.sweep`` returns 130).
+      NonFiniteError: on a non-finite guarded metric or parameter.
     """
     options = options or RunOptions()
     signals = _Signals()
@@ -234,7 +243,8 @@ def _drive(
                 f"{ckpt.directory} already holds a checkpoint of this run; pass resume=True "
                 "(--resume) to continue it, or choose another output directory"
             )
-        saved_step, state, saved = ckpt.restore(init_state)
+        # The newest readable step (a damaged latest one is set aside, with a warning).
+        saved_step, state, saved = ckpt.restore(init_state, set_aside=True)
         keys = ("chunk_updates", "seeds", *sorted(meta.keys() - {"chunk_updates", "seeds"}))
         diffs = dict_diff({k: saved.get(k) for k in keys}, {k: meta.get(k) for k in keys})
         if diffs:
@@ -244,8 +254,11 @@ def _drive(
                 f"cannot resume {ckpt.directory}: {path} was {was!r}, now {now!r}{more}"
             )
         done, wall_offset = int(saved["update"]), float(saved.get("wall_time") or 0.0)
-        for g in loggers:
+        for g in loggers:  # rows past the step restored are replayed
             g.truncate(ids, done)
+    elif resume:
+        for g in loggers:  # stopped before its first checkpoint: it starts over
+            g.truncate(ids, 0)
 
     stop = num_updates if options.stop_after is None else min(num_updates, options.stop_after)
     rows: list = []
