@@ -226,10 +226,15 @@ def child_command(runner: str, out_dir, cache_dir) -> list:
     ]
 
 
-def inject_signal(runner, kind, out_dir, cache_dir, rng, timeout=300) -> dict:
-    """Starts a real run in a subprocess and sends it ``kind``'s signal at a random moment."""
+MOMENTS = ("startup", "running", "saving")
+
+
+def inject_signal(runner, kind, out_dir, cache_dir, rng, moment=None, timeout=300) -> dict:
+    """Starts a real run in a subprocess and sends it ``kind``'s signal at a random moment
+    (of ``moment``, default drawn: before its first checkpoint, while it runs, or while
+    it writes a checkpoint)."""
     num = NUM_UPDATES[runner]
-    moment = rng.choices(["startup", "running", "saving"], weights=[1, 3, 3])[0]
+    moment = moment or rng.choices(MOMENTS, weights=[1, 3, 3])[0]
     target = rng.randint(1, num - 2)  # the checkpoint after which to strike
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([REPO, os.environ.get("PYTHONPATH", "")]))
     with open(os.path.join(out_dir, "child.log"), "w") as log:
@@ -270,11 +275,11 @@ def inject_signal(runner, kind, out_dir, cache_dir, rng, timeout=300) -> dict:
     return info
 
 
-class _Crash(Exception):
+class Crash(Exception):
     """Stands for a kill right after the log files got an update's rows."""
 
 
-class _CrashAfter:
+class CrashAfter:
     """A logger (last in the list) that stops the run once update ``update`` is logged."""
 
     def __init__(self, update):
@@ -282,7 +287,7 @@ class _CrashAfter:
 
     def write(self, rows):
         if any(r["update"] == self.update for r in rows):
-            raise _Crash(f"stopped after logging update {self.update}")
+            raise Crash(f"stopped after logging update {self.update}")
 
     def truncate(self, ids, after_update):
         return 0
@@ -295,8 +300,8 @@ def inject_tear(runner, out_dir, rng) -> dict:
     """Rows of update ``m + 1`` logged, its checkpoint not written; then a torn last line."""
     m = rng.randint(1, NUM_UPDATES[runner] - 2)
     try:
-        train(runner, out_dir, loggers=[*default_loggers(out_dir), _CrashAfter(m + 1)])
-    except _Crash:
+        train(runner, out_dir, loggers=[*default_loggers(out_dir), CrashAfter(m + 1)])
+    except Crash:
         pass
     name = rng.choice(["metrics.csv", "metrics.jsonl"])
     path = os.path.join(out_dir, name)
@@ -345,12 +350,19 @@ def resume(runner, out_dir) -> dict:
 
 
 def run_trial(runner, kind, trial_dir, cache_dir, reference, rng) -> dict:
-    """One fault of ``kind``, the resume, and the checks: a JSON-able record."""
+    """One fault of ``kind`` (a signal may name its moment: ``"sigkill@saving"``), the
+    resume, and the checks: a JSON-able record."""
     os.makedirs(trial_dir, exist_ok=True)
     t0 = time.monotonic()
+    kind, _, moment = kind.partition("@")
+    if moment and (kind not in SIGNALS or moment not in MOMENTS):
+        raise ValueError(
+            f"invalid fault {kind}@{moment}; a moment goes with a signal: {list(SIGNALS)} "
+            f"@ {list(MOMENTS)}"
+        )
     record = dict(runner=runner, kind=kind)
     if kind in SIGNALS:
-        record["fault"] = inject_signal(runner, kind, trial_dir, cache_dir, rng)
+        record["fault"] = inject_signal(runner, kind, trial_dir, cache_dir, rng, moment or None)
     elif kind == "tear":
         record["fault"] = inject_tear(runner, trial_dir, rng)
     elif kind == "damage":
@@ -424,7 +436,7 @@ def campaign(
     log(f"{runner}: reference run in {time.monotonic() - t0:.1f} s")
     records = []
     for i, kind in enumerate(kinds or schedule(trials, rng)):
-        trial_dir = os.path.join(base, f"trial{i:03d}-{kind}")
+        trial_dir = os.path.join(base, f"trial{i:03d}-{kind.replace('@', '-')}")
         shutil.rmtree(trial_dir, ignore_errors=True)
         record = run_trial(runner, kind, trial_dir, cache_dir, reference, rng)
         record["trial"] = i
