@@ -237,15 +237,24 @@ def inject_signal(runner, kind, out_dir, cache_dir, rng, moment=None, timeout=30
     moment = moment or rng.choices(MOMENTS, weights=[1, 3, 3])[0]
     target = rng.randint(1, num - 2)  # the checkpoint after which to strike
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([REPO, os.environ.get("PYTHONPATH", "")]))
+    # A child inherits an ignored SIGINT (as in a background job) and Python keeps it
+    # ignored; one with a handler here is reset to the default at exec: Ctrl-C again.
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     with open(os.path.join(out_dir, "child.log"), "w") as log:
         t0 = time.monotonic()
-        child = subprocess.Popen(
-            child_command(runner, out_dir, cache_dir),
-            cwd=REPO,
-            env=env,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-        )
+        try:
+            child = subprocess.Popen(
+                child_command(runner, out_dir, cache_dir),
+                cwd=REPO,
+                env=env,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+            )
+        finally:
+            if previous is signal.SIG_IGN:
+                signal.signal(signal.SIGINT, previous)
         info = dict(moment=moment, during_save=False, sent_at_update=None)
         try:
             if moment == "startup":
@@ -369,7 +378,12 @@ def run_trial(runner, kind, trial_dir, cache_dir, reference, rng) -> dict:
         record["fault"] = inject_damage(runner, trial_dir, rng)
     else:
         raise ValueError(f"unknown fault kind {kind!r}; valid choices are {list(KINDS)}")
-    record["injected"] = not record["fault"].get("child_finished_first", False)
+    # A signal counts once it reached a running child and stopped it (a run that ends
+    # normally, returncode 0, was not stopped: nothing was injected).
+    fault = record["fault"]
+    record["injected"] = not fault.get("child_finished_first", False) and (
+        fault.get("returncode", 1) != 0
+    )
     try:
         record["resume"] = resume(runner, trial_dir)
     except Exception as e:  # a resume that needs a hand edit: the finding to report
@@ -453,7 +467,9 @@ def campaign(
 
 
 def table(records) -> list:
-    """One row per runner and fault kind (and a total per runner)."""
+    """One row per runner and fault kind (and a total per runner). ``missed``: signals
+    that found the run already finished or did not stop it (not counted as injected);
+    the row counts cover every trial."""
     out = []
     for runner in RUNNERS:
         mine = [r for r in records if r["runner"] == runner]
@@ -466,7 +482,8 @@ def table(records) -> list:
                     runner=runner,
                     kind=kind,
                     injected=sum(r["injected"] for r in rs),
-                    recovered=sum(r["recovered"] for r in rs),
+                    recovered=sum(r["recovered"] and r["injected"] for r in rs),
+                    missed=sum(not r["injected"] for r in rs),
                     rows_lost=sum(r["rows_lost"] for r in rs),
                     rows_duplicated=sum(r["rows_duplicated"] for r in rs),
                     rows_glued=sum(r["rows_glued"] for r in rs),
@@ -484,6 +501,7 @@ def format_table(rows) -> str:
         "kind",
         "injected",
         "recovered",
+        "missed",
         "rows_lost",
         "rows_duplicated",
         "rows_glued",
@@ -519,8 +537,6 @@ def main(argv=None) -> int:
     cache_dir = args.cache_dir or os.path.join(args.out, "jax-cache")
     set_cache(cache_dir)
     if args.child:  # one run, to be stopped by the parent
-        # A child of a background job inherits SIGINT ignored; here it must be Ctrl-C.
-        signal.signal(signal.SIGINT, signal.default_int_handler)
         train(args.child, args.out)
         return 0
     seed = args.seed if args.seed is not None else random.SystemRandom().randrange(2**31)
