@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import random
+import signal
 import warnings
 
 import jax
@@ -121,6 +122,27 @@ def test_rows_the_checkpoint_holds_but_the_log_lost_are_named(tmp_path):
     os.truncate(path, data.rfind(b"\n", 0, len(data) - 1) + 5)  # seed 1's row of update 2
     with pytest.warns(UserWarning, match=r"metrics.csv: rows lost .* update 2 \(seed 1 ends at"):
         run(tmp_path, resume=True)
+
+
+class SwallowingBackend(CounterBackend):
+    """SIGTERM during update 3, whose ``KeyboardInterrupt`` something swallows (as JAX's
+    garbage-collector callback does: 'Exception ignored in _xla_gc_callback')."""
+
+    def advance(self, state, k):
+        if int(state["n"][0]) == 2:
+            try:
+                os.kill(os.getpid(), signal.SIGTERM)
+            except KeyboardInterrupt:
+                pass
+        return super().advance(state, k)
+
+
+def test_a_swallowed_signal_still_stops_the_run_after_its_chunk(tmp_path, capsys):
+    opts = RunOptions(chunk_updates=1, progress=False)
+    with pytest.raises(KeyboardInterrupt, match="signal 15"):
+        run_loop(SwallowingBackend(), out_dir=tmp_path, options=opts)
+    assert capsys.readouterr().out.count("interrupted: checkpoint at update 3") == 1
+    assert Checkpointer(tmp_path / RUN).latest_step() == 3
 
 
 # ---------------------------------------------------------------------------------------

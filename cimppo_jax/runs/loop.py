@@ -84,7 +84,10 @@ class _Signals:
 
     A signal that arrives inside :meth:`held` is raised when the block ends, so a save is
     never cut short (which would leave an orbax temporary directory and no checkpoint).
-    After :meth:`quiet`, signals are only recorded: the loop is already stopping.
+    After :meth:`quiet`, signals are only recorded: the loop is already stopping. Every
+    signal is also recorded, and :meth:`check` raises one not yet handled: an exception
+    raised inside a garbage-collector callback (JAX has one) is printed and dropped, and
+    the stop must not be dropped with it.
     """
 
     def __init__(self):
@@ -93,10 +96,16 @@ class _Signals:
         self._previous = {}
 
     def _handler(self, signum, frame):
+        self._pending = signum
         if self._depth or self._quiet:
-            self._pending = signum
             return
         raise KeyboardInterrupt(f"signal {signum}")
+
+    def check(self):
+        """Raises the ``KeyboardInterrupt`` of a signal recorded and not yet handled."""
+        if self._pending and not self._depth and not self._quiet:
+            signum, self._pending = self._pending, 0
+            raise KeyboardInterrupt(f"signal {signum}")
 
     def install(self):
         if threading.current_thread() is not threading.main_thread():
@@ -288,6 +297,7 @@ def _drive(
     recent = float("nan")
     try:
         while done < stop:
+            signals.check()  # one raised where it was swallowed stops the run here
             k = min(options.chunk_updates, num_updates - done)
             t0 = time.perf_counter()
             new_state, metrics = backend.advance(state, k)
