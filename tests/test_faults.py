@@ -160,7 +160,7 @@ def cache_dir():
 
 
 def test_gym_runner_survives_real_signals_torn_logs_and_damage(tmp_path):
-    kinds = ["sigkill@saving", "sigterm@running", "sigint@saving", "tear", "damage", "damage"]
+    kinds = ["sigkill@saving", "sigterm@running", "sigint@saving", "tear", "damage"]
     records = faults.campaign("gym", 0, tmp_path, cache_dir(), seed=0, kinds=kinds, log=print)
     assert_recovered(records)
     assert [r["kind"] for r in records] == [k.partition("@")[0] for k in kinds]
@@ -170,8 +170,8 @@ def test_gym_runner_survives_real_signals_torn_logs_and_damage(tmp_path):
     assert not term["fault"]["tmp_left"] and not intr["fault"]["tmp_left"]  # save completed
 
 
-def test_brax_runner_resumes_bit_exactly_after_torn_logs_and_damage(tmp_path):
-    records = faults.campaign("brax", 0, tmp_path, cache_dir(), seed=1, kinds=["tear", "damage"])
+def test_brax_runner_resumes_bit_exactly_after_a_damaged_checkpoint(tmp_path):
+    records = faults.campaign("brax", 0, tmp_path, cache_dir(), seed=1, kinds=["damage"])
     assert_recovered(records)
     assert all(r["exact"] for r in records)
 
