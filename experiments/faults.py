@@ -424,22 +424,22 @@ def fallback_ok(record) -> bool:
 # The campaign.
 
 
-def schedule(trials: int, rng) -> list:
+def schedule(trials: int, rng, kinds=KINDS) -> list:
     """``trials`` fault kinds: every kind in turn, each round in a random order."""
     out = []
     while len(out) < trials:
-        kinds = list(KINDS)
+        kinds = list(kinds)
         rng.shuffle(kinds)
         out.extend(kinds)
     return out[:trials]
 
 
 def campaign(
-    runner, trials, out_dir, cache_dir, seed, kinds=None, log=print, on_trial=None
+    runner, trials, out_dir, cache_dir, seed, kinds=None, log=print, on_trial=None, among=KINDS
 ) -> list:
     """The reference run and ``trials`` faults of ``runner`` under ``out_dir/runner``
     (``kinds``: the fault kinds in order, instead of a seeded schedule of ``trials``);
-    ``on_trial(records)`` after each trial."""
+    ``on_trial(records)`` after each trial; ``among``: the kinds the schedule draws."""
     rng = random.Random(f"{seed}-{runner}")
     base = os.path.join(out_dir, runner)
     ref_dir = os.path.join(base, "reference")
@@ -449,7 +449,7 @@ def campaign(
     reference = read_logs(ref_dir)
     log(f"{runner}: reference run in {time.monotonic() - t0:.1f} s")
     records = []
-    for i, kind in enumerate(kinds or schedule(trials, rng)):
+    for i, kind in enumerate(kinds or schedule(trials, rng, among)):
         trial_dir = os.path.join(base, f"trial{i:03d}-{kind.replace('@', '-')}")
         shutil.rmtree(trial_dir, ignore_errors=True)
         record = run_trial(runner, kind, trial_dir, cache_dir, reference, rng)
@@ -522,6 +522,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--trials", type=int, default=10, help="faults per runner (default 10)")
     p.add_argument("--runner", choices=[*RUNNERS, "both"], default="both")
+    p.add_argument(
+        "--kinds", nargs="+", choices=KINDS, default=list(KINDS), help="fault kinds (default: all)"
+    )
     p.add_argument("--out", default=os.path.join("runs", "faults"), help="output directory")
     p.add_argument("--seed", type=int, default=None, help="RNG seed (default: drawn, printed)")
     p.add_argument("--cache-dir", default=None, help="compilation cache (default: OUT/jax-cache)")
@@ -574,6 +577,7 @@ def main(argv=None) -> int:
             seed,
             log=lambda s: print(s, flush=True),
             on_trial=write,
+            among=tuple(args.kinds),
         )
     write([], finished=True)
     records = done
