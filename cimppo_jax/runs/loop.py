@@ -84,7 +84,10 @@ class _Signals:
 
     A signal that arrives inside :meth:`held` is raised when the block ends, so a save is
     never cut short (which would leave an orbax temporary directory and no checkpoint).
-    After :meth:`quiet`, signals are only recorded: the loop is already stopping.
+    After :meth:`quiet`, signals are only recorded: the loop is already stopping. Every
+    signal is also recorded, and :meth:`check` raises one not yet handled: an exception
+    raised inside a garbage-collector callback (JAX has one) is printed and dropped, and
+    the stop must not be dropped with it.
     """
 
     def __init__(self):
@@ -93,10 +96,16 @@ class _Signals:
         self._previous = {}
 
     def _handler(self, signum, frame):
+        self._pending = signum
         if self._depth or self._quiet:
-            self._pending = signum
             return
         raise KeyboardInterrupt(f"signal {signum}")
+
+    def check(self):
+        """Raises the ``KeyboardInterrupt`` of a signal recorded and not yet handled."""
+        if self._pending and not self._depth and not self._quiet:
+            signum, self._pending = self._pending, 0
+            raise KeyboardInterrupt(f"signal {signum}")
 
     def install(self):
         if threading.current_thread() is not threading.main_thread():
@@ -171,12 +180,21 @@ def run_loop(
       backend: the :class:`~cimppo_jax.runs.backend.Backend`; closed when the loop ends.
       out_dir: run directory; checkpoints go to ``out_dir/checkpoints/<run>``, ``<run>``
         being the backend's ``ids`` values joined by ``_``.
-      resume: continue from the latest checkpoint; without it an existing checkpoint of
-        the same run is an error (nothing is overwritten silently).
+      resume: continue from the latest checkpoint (the newest readable one, if the
+        latest is damaged: see :meth:`~cimppo_jax.runs.checkpoint.Checkpointer.restore`),
+        dropping the logged rows past it; with no checkpoint yet, start over, dropping
+        the run's rows. Without it an existing checkpoint of the same run is an error
+        (nothing is overwritten silently).
       options: :class:`RunOptions`.
       loggers: where rows go (see :mod:`cimppo_jax.runs.loggers`); ``None`` means
         :func:`~cimppo_jax.runs.loggers.default_loggers` of ``out_dir``, ``[]`` none.
         They are closed when the loop ends (build new ones for the next run).
+
+    Raises:
+      KeyboardInterrupt: on Ctrl-C or SIGTERM (message ``"signal <n>"``), once the
+        checkpoint of the last complete chunk is on disk; a command line should exit with
+        its own status for it (``experiments.sweep`` returns 130).
+      NonFiniteError: on a non-finite guarded metric or parameter.
     """
     options = options or RunOptions()
     signals = _Signals()
@@ -234,7 +252,8 @@ def _drive(
                 f"{ckpt.directory} already holds a checkpoint of this run; pass resume=True "
                 "(--resume) to continue it, or choose another output directory"
             )
-        saved_step, state, saved = ckpt.restore(init_state)
+        # The newest readable step (a damaged latest one is set aside, with a warning).
+        saved_step, state, saved = ckpt.restore(init_state, set_aside=True)
         keys = ("chunk_updates", "seeds", *sorted(meta.keys() - {"chunk_updates", "seeds"}))
         diffs = dict_diff({k: saved.get(k) for k in keys}, {k: meta.get(k) for k in keys})
         if diffs:
@@ -244,8 +263,11 @@ def _drive(
                 f"cannot resume {ckpt.directory}: {path} was {was!r}, now {now!r}{more}"
             )
         done, wall_offset = int(saved["update"]), float(saved.get("wall_time") or 0.0)
-        for g in loggers:
+        for g in loggers:  # rows past the step restored are replayed
             g.truncate(ids, done)
+    elif resume:
+        for g in loggers:  # stopped before its first checkpoint: it starts over
+            g.truncate(ids, 0)
 
     stop = num_updates if options.stop_after is None else min(num_updates, options.stop_after)
     rows: list = []
@@ -275,6 +297,7 @@ def _drive(
     recent = float("nan")
     try:
         while done < stop:
+            signals.check()  # one raised where it was swallowed stops the run here
             k = min(options.chunk_updates, num_updates - done)
             t0 = time.perf_counter()
             new_state, metrics = backend.advance(state, k)
