@@ -33,7 +33,14 @@ import sys
 from cimppo_jax import analysis
 from cimppo_jax.config import PENALTIES, PenaltyConfig
 from cimppo_jax.configio import config_to_dict, dict_diff, field_docs, traced_fields
-from cimppo_jax.gym.envs import PAPER_ALIAS, PAPER_TASKS, VECTOR_MODES, is_gym_env, paper_kernel
+from cimppo_jax.gym.envs import (
+    PAPER_ALIAS,
+    PAPER_TASKS,
+    VECTOR_MODES,
+    env_spec,
+    is_gym_env,
+    paper_kernel,
+)
 from cimppo_jax.gym.envs import expand_envs as expand_gym_envs
 from cimppo_jax.gym.presets import make_config
 from cimppo_jax.kernels import KERNELS, SIGMA_RULES
@@ -327,9 +334,10 @@ def resize(config, num_envs=None, unroll_length=None, num_minibatches=None):
     """
     if num_envs is None and unroll_length is None and num_minibatches is None:
         return config
-    n = num_envs or config.num_envs
-    t = unroll_length or config.unroll_length
-    m = num_minibatches or config.ppo.num_minibatches
+    # `is None`, not `or`: an explicit 0 is an error, never the preset's value.
+    n = config.num_envs if num_envs is None else num_envs
+    t = config.unroll_length if unroll_length is None else unroll_length
+    m = config.ppo.num_minibatches if num_minibatches is None else num_minibatches
     if n < 1 or t < 1 or m < 1:
         raise ValueError(
             f"--num-envs {n}, --unroll-length {t} and --num-minibatches {m} must be >= 1"
@@ -432,6 +440,9 @@ def plan(args):
     """``(cells, configs, records)`` of the sweep, every config built (validated)."""
     cells = make_cells(args)
     configs = [cell_config(args, c) for c in cells]
+    for cell, config in zip(cells, configs, strict=True):
+        if cell[0] == "gym":  # a Box action space, bounded: checked before --out exists
+            env_spec(config.env, config.max_episode_steps)
     if any(c[0] == "brax" for c in cells):
         from cimppo_jax.ppo import parallel
 
@@ -574,7 +585,7 @@ def main(argv=None):
     try:
         cells, configs, records = plan(args)
         out_dir = prepare_out_dir(args, records, configs)
-    except (ValueError, FileExistsError, FileNotFoundError) as e:
+    except (ValueError, OSError) as e:  # OSError: FileExistsError, an unwritable --out, ...
         parser.error(str(e))
     print(f"sweep: {len(cells)} runs x {args.seeds} seeds -> {out_dir}")
     try:

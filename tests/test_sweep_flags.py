@@ -276,3 +276,29 @@ def test_the_resume_command_names_out_once():
         "python -m experiments.sweep --env Pendulum-v1 --resume --out D"
     )
     assert sweep.resume_command(["--out=E"], "E") == "python -m experiments.sweep --resume --out E"
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--env", "CartPole-v1"], "needs a 1-D Box action space, got Discrete(2)"),
+        (["--env", "inverted_pendulum", "--num-envs", "0"], "--num-envs 0"),
+        (["--env", "Pendulum-v1", "--unroll-length", "0"], "--unroll-length 0"),
+        (["--env", "Pendulum-v1", "--eval-every", "-1"], "eval_every must be an int >= 0"),
+    ],
+)
+def test_bad_input_is_one_line_before_out_exists(tmp_path, capsys, argv, message):
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit) as stop:
+        sweep.main([*argv, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and message in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_an_out_below_a_file_is_one_line(tmp_path, capsys):
+    (tmp_path / "afile").write_text("")
+    with pytest.raises(SystemExit) as stop:
+        sweep.main(["--env", "Pendulum-v1", "--out", str(tmp_path / "afile" / "sub")])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and "Not a directory" in err and "Traceback" not in err
