@@ -186,6 +186,8 @@ def main(argv=None):
     p.add_argument("--check", action="store_true", help="only read and print the results")
     args = p.parse_args(argv)
     tasks = list(TASKS) + ["paper"] if "all" in args.task else args.task
+    if args.check and not os.path.isdir(args.root):
+        p.error(f"--check: no results in {args.root!r} (no such directory); give --root")
     if not args.check:
         from experiments import sweep
 

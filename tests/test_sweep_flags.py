@@ -302,3 +302,13 @@ def test_an_out_below_a_file_is_one_line(tmp_path, capsys):
         sweep.main(["--env", "Pendulum-v1", "--out", str(tmp_path / "afile" / "sub")])
     err = capsys.readouterr().err
     assert stop.value.code == 2 and "Not a directory" in err and "Traceback" not in err
+
+
+def test_gym_targets_check_refuses_a_missing_root(tmp_path, capsys):
+    from experiments import gym_targets
+
+    root = tmp_path / "nonexist"
+    with pytest.raises(SystemExit) as stop:
+        gym_targets.main(["--check", "--root", str(root)])
+    assert stop.value.code == 2 and "no such directory" in capsys.readouterr().err
+    assert not root.exists()
