@@ -69,12 +69,15 @@ def test_a_three_point_grid_compiles_once_and_matches_separate_runs():
 
 
 def test_a_grid_run_writes_a_column_per_swept_field(tmp_path):
+    # The same rows (3 points x seeds 0, 1) and chunk as above: the compiled program is reused.
     run_brax(
         CONFIG,
-        [0],
+        [0, 1],
         out_dir=tmp_path,
         grid={"alpha": ALPHAS},
         options=RunOptions(chunk_updates=3, progress=False),
     )
     rows = read_rows(tmp_path / "metrics.csv")
-    assert [float(r["alpha"]) for r in rows if r["update"] == "3"] == ALPHAS
+    assert [float(r["alpha"]) for r in rows if r["update"] == "3"] == [
+        a for a in ALPHAS for _ in (0, 1)
+    ]
