@@ -68,6 +68,16 @@ def test_resume_is_exact(tmp_path):
     assert list(a[0])[:4] == ["env", "penalty", "kernel", "seed"]
 
 
+def test_a_chunk_compiles_once_however_often_it_runs():
+    # Brax's step returns weakly typed done/info leaves; unless the chunk's output state has
+    # the types of its input, the second call compiles the whole program again.
+    backend = BraxBackend(tiny_config(), [0, 1])  # the programs of test_resume_is_exact
+    state = backend.init_state()
+    for _ in range(3):
+        state, _ = backend.advance(state, 2)
+    assert backend._chunk_of(2)._cache_size() == 1
+
+
 def test_brax_backend_settings():
     config = tiny_config()
     backend = BraxBackend(config, [3, 4], ids={"run": "x"})

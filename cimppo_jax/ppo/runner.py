@@ -54,9 +54,22 @@ def make_chunk(config: TrainConfig):
     train_step = make_train_step(config)
 
     def chunk(state, hparams, length):
-        return jax.lax.scan(lambda s, _: train_step(s, hparams), state, None, length=length)
+        state, metrics = jax.lax.scan(
+            lambda s, _: train_step(s, hparams), state, None, length=length
+        )
+        return strong_types(state), metrics
 
     return chunk
+
+
+def strong_types(tree):
+    """``tree`` with every weakly typed leaf made strong, dtype unchanged.
+
+    Brax's env step returns weakly typed ``done``/``info`` leaves; a chunk's output state
+    would then differ in type from the state it was given, and the second chunk call would
+    compile the whole program again.
+    """
+    return jax.tree.map(lambda x: jax.lax.convert_element_type(x, x.dtype), tree)
 
 
 _PROGRAMS: dict = {}
