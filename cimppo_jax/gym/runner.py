@@ -62,21 +62,28 @@ class GymBackend:
 
     ``ids`` defaults to the config's env, penalty and kernel. ``video_path`` (optional):
     the final evaluation (after the last update) also saves a GIF (or, with imageio, an
-    ``.mp4``) of one deterministic episode of the first seed.
+    ``.mp4``) of one deterministic episode of the first seed (of the first grid point).
+
+    ``grid`` (optional, ``{name: values}`` over traced hyper-parameters): every grid point
+    x seed is one more row, as in :class:`~cimppo_jax.ppo.runner.BraxBackend` (rows
+    point-major, a row's envs and keys are its seed's, a column per swept field); the
+    points are in ``meta["grid"]``, so a resume under another grid is refused.
     """
 
     guarded_metrics = GUARDED_METRICS
     progress_metric = PROGRESS_METRIC
 
-    def __init__(self, config: GymTrainConfig, seeds=(0,), ids=None, video_path=None):
+    def __init__(self, config: GymTrainConfig, seeds=(0,), ids=None, video_path=None, grid=None):
         self.config = config
-        self.trainer = GymTrainer(config, seeds)  # checks the config and the seeds
+        self.trainer = GymTrainer(config, seeds, grid=grid)  # checks config, seeds, grid
         self.seeds = list(self.trainer.seeds)
         self.ids = dict(ids) if ids else default_ids(config)
         self.num_updates = config.num_updates
         self.steps_per_update = config.steps_per_update
         # The resolved settings, stored with every checkpoint and checked on resume.
         self.meta = {"backend": "gymnasium", "config": config_to_dict(config)}
+        if grid:  # only then, so checkpoints written before grids existed still resume
+            self.meta["grid"] = self.trainer.points
         self.video_path = video_path
         self.advance = make_advance(self.trainer)
         self._evaluate = make_evaluate(self.trainer)
@@ -110,13 +117,14 @@ def run_gym(
     options: RunOptions | None = None,
     video_path=None,
     loggers=None,
+    grid=None,
 ) -> RunResult:
     """Trains ``len(seeds)`` seeds of ``config`` in this process, logging to ``out_dir``.
 
     Same interface and files as :func:`cimppo_jax.ppo.runner.run_brax`: rows go to
     ``loggers`` (default ``out_dir/metrics.csv`` and ``metrics.jsonl``), checkpoints to
-    ``out_dir/checkpoints/<env>_<penalty>_<kernel>``. ``video_path``: see
-    :class:`GymBackend`.
+    ``out_dir/checkpoints/<env>_<penalty>_<kernel>``. ``video_path`` and ``grid``
+    (``{name: values}``, every point x seed a row of one program): see :class:`GymBackend`.
     """
-    backend = GymBackend(config, seeds, ids=ids, video_path=video_path)
+    backend = GymBackend(config, seeds, ids=ids, video_path=video_path, grid=grid)
     return run_loop(backend, out_dir=out_dir, resume=resume, options=options, loggers=loggers)

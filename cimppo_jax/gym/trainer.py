@@ -6,6 +6,11 @@ vector env) and hands the collected ``[T, S x E]`` batch to one jitted call of
 trainer uses, over the seed axis. Every learning computation (advantages, the PPO epochs,
 observation and reward normalisation, learning-rate annealing) happens there.
 
+A hyper-parameter grid (``GymTrainer(..., grid={name: values})``, see
+:mod:`cimppo_jax.ppo.grid`) makes every grid point x seed one more row of that axis: the
+hyper-parameters are stacked over the rows and vmapped too (``in_axes=(0, 0, 0)``), so the
+points train in the same compiled program as the seeds.
+
 Acting (``host_policy``): with ``"numpy"`` (the default) the rollout's Gaussian noise
 ``[T, S x E, d]`` is drawn in one jitted call from the act key, the parameters are copied
 to the host once, and the actor runs in NumPy (:mod:`cimppo_jax.numpy_policy`) at every env
@@ -45,6 +50,7 @@ from cimppo_jax.gym.envs import (
 from cimppo_jax.numpy_policy import actor_forward, gaussian_log_prob, host_actor
 from cimppo_jax.ppo.agent import act, apply_agent, make_network
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig, RolloutConfig
+from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
 
 TRAIN_STREAM, EVAL_STREAM, VIDEO_STREAM = 0, 1, 2
@@ -96,8 +102,12 @@ class GymTrainState:
 
 
 @functools.cache
-def _compiled(ppo: PPOConfig, action_dim: int, low: tuple, high: tuple):
-    """Jitted functions shared by every trainer with the same static settings."""
+def _compiled(ppo: PPOConfig, action_dim: int, low: tuple, high: tuple, stacked: bool = False):
+    """Jitted functions shared by every trainer with the same static settings.
+
+    ``stacked``: the hyper-parameters have a row axis too (a grid, see ppo/grid.py).
+    """
+    hp_axis = 0 if stacked else None
     network = make_network(ppo, action_dim)
     update = make_update(network, ppo)
     norm = ppo.normalize_obs
@@ -150,13 +160,13 @@ def _compiled(ppo: PPOConfig, action_dim: int, low: tuple, high: tuple):
             return jnp.moveaxis(x, 1, 0)
 
         batch = jax.tree.map(per_seed, batch)
-        learner, metrics = jax.vmap(update, in_axes=(0, 0, None))(state.learner, batch, hparams)
+        learner, metrics = jax.vmap(update, in_axes=(0, 0, hp_axis))(state.learner, batch, hparams)
         act_key = jax.vmap(lambda k: jax.random.split(k)[0])(state.act_key)
         return GymTrainState(learner, act_key, state.episodes + episodes), metrics
 
     @functools.partial(jax.jit, static_argnums=(2, 3, 4))
     def init(hparams, keys, obs_size, num_envs, num_updates):
-        def one(key):
+        def one(key, hparams):
             learner_key, act_key = jax.random.split(key)
             learner = init_learner(
                 network,
@@ -169,7 +179,7 @@ def _compiled(ppo: PPOConfig, action_dim: int, low: tuple, high: tuple):
             )
             return GymTrainState(learner, act_key, jnp.zeros((), jnp.int32))
 
-        return jax.vmap(one)(keys)
+        return jax.vmap(one, in_axes=(0, hp_axis))(keys, hparams)
 
     return network, policy, mean_policy, train_update, init, rollout_noise
 
@@ -202,6 +212,13 @@ class GymTrainer:
     ``host_policy`` (one of :data:`HOST_POLICIES`) says how the rollout acts: ``"numpy"``
     runs the actor on the host, ``"jax"`` makes one jitted call per env step (see the module
     docstring). Both draw the same noise; the learning is the same up to float32 rounding.
+
+    ``grid`` (optional, ``{name: values}`` over traced hyper-parameters, e.g.
+    ``{"alpha": [0.1, 1, 10]}``) trains every grid point x seed as one more row, as
+    :class:`~cimppo_jax.ppo.runner.BraxBackend` does: ``seeds`` becomes the rows' seeds,
+    point-major (``seeds * len(points)``); a row's envs and keys are its seed's (common
+    random numbers across points), and every row's metrics carry the point's values as
+    columns (:attr:`grid_columns`). ``points`` holds the grid points (``[{}]`` without one).
     """
 
     def __init__(
@@ -210,6 +227,7 @@ class GymTrainer:
         seeds: Sequence[int] = (0,),
         make_envs: Callable | None = None,
         host_policy: str = "numpy",
+        grid=None,
     ):
         if not isinstance(config, GymTrainConfig):
             raise ValueError(f"config must be a GymTrainConfig, got {type(config).__name__}")
@@ -219,7 +237,17 @@ class GymTrainer:
         if not seeds:
             raise ValueError("need at least one seed")
         self.config = config
-        self.seeds = seeds
+        # Validated here (names, then values), before any env or program is built.
+        self.points = grid_points(grid) if grid else [{}]
+        self.seeds = seeds * len(self.points)
+        self.grid_columns = {
+            n: np.asarray([p[n] for p in self.points for _ in seeds]) for n in self.points[0]
+        }
+        self._hparams = (
+            stack_hparams(config.hparams, [p for p in self.points for _ in seeds])
+            if grid
+            else config.hparams
+        )
         self.spec = env_spec(config.env, config.max_episode_steps)
         self._make_envs = make_envs or functools.partial(
             make_vector_env,
@@ -227,13 +255,12 @@ class GymTrainer:
             vector=config.vector,
             max_episode_steps=config.max_episode_steps,
         )
-        fns = _compiled(
-            config.ppo, self.spec.action_dim, self.spec.action_low, self.spec.action_high
-        )
+        spec = self.spec
+        fns = _compiled(config.ppo, spec.action_dim, spec.action_low, spec.action_high, bool(grid))
         self.network, self._policy, self._mean_policy, self._update, self._init, self._noise = fns
         self.envs = None
         self._envs_at = None  # the update count at which the envs were (re)started
-        n, d, a = len(seeds) * config.num_envs, self.spec.obs_size, self.spec.action_dim
+        n, d, a = self.num_seeds * config.num_envs, self.spec.obs_size, self.spec.action_dim
         t = config.unroll_length
         self._buf = Transition(
             obs=np.zeros((t, n, d), np.float32),
@@ -259,7 +286,7 @@ class GymTrainer:
         """Fresh learners for every seed (from ``PRNGKey(seed)``)."""
         c = self.config
         keys = seed_keys(self.seeds)
-        return self._init(c.hparams, keys, self.spec.obs_size, c.num_envs, c.num_updates)
+        return self._init(self._hparams, keys, self.spec.obs_size, c.num_envs, c.num_updates)
 
     def num_updates_done(self, state: GymTrainState) -> int:
         return int(np.asarray(state.learner.num_updates)[0])
@@ -354,7 +381,7 @@ class GymTrainer:
 
     def update(self, state: GymTrainState, batch: Transition, episodes):
         """The shared PPO update, vmapped over seeds, on a collected batch."""
-        return self._update(state, batch, episodes["episodes"], self.config.hparams)
+        return self._update(state, batch, episodes["episodes"], self._hparams)
 
     def train_step(self, state: GymTrainState):
         """One rollout and one update: ``(state, metrics)``, metrics as numpy ``[S]``.
@@ -362,7 +389,7 @@ class GymTrainer:
         Besides the update's metrics: ``episode_return`` and ``episode_length`` (means over
         the episodes that ended in this rollout, NaN if none), ``episodes_ended`` (their
         number), ``episodes`` (episodes ended so far) and ``step`` (env steps so far), per
-        seed, as the Brax trainer names them.
+        seed, as the Brax trainer names them; with a grid, the swept fields' values.
         """
         state, batch, episodes = self.collect(state)
         state, metrics = self.update(state, batch, episodes)
@@ -373,6 +400,7 @@ class GymTrainer:
         metrics["episodes"] = np.asarray(state.episodes)
         steps = self.num_updates_done(state) * self.config.steps_per_update
         metrics["step"] = np.full(self.num_seeds, steps, np.int64)
+        metrics.update(self.grid_columns)  # a column per swept field
         return state, metrics
 
     def evaluate(self, params, num_episodes: int | None = None, round_: int = 0):
