@@ -6,12 +6,19 @@ Examples::
     python -m experiments.sweep --env inverted_pendulum --penalty cim --kernel gaussian --seeds 4
     python -m experiments.sweep --env paper --penalty all --preset tuned --seeds 5
     python -m experiments.sweep --env Pendulum-v1 --penalty cim --alpha 0.5 --actor-lr 3e-4
+    python -m experiments.sweep --env inverted_pendulum --penalty cim --alpha 0.1 1 10 --seeds 3
 
 Brax tasks run on the fused trainer (seeds vmapped in one program); Gymnasium Box2D tasks
 run on the host adapter (seeds stepped together, the update vmapped over them). Every
 traced hyper-parameter of :class:`~cimppo_jax.ppo.config.Hyperparams` and
 :class:`~cimppo_jax.PenaltyConfig` has a flag (``--actor-lr``, ``--alpha``, ...; default:
 the preset's value), generated from the fields, for both backends.
+
+A hyper-parameter flag given several values (``--alpha 0.1 1 10``, ``--epsilon 0.1 0.2``)
+sweeps them: the Cartesian product of all such flags is a grid
+(:mod:`cimppo_jax.ppo.grid`) that every run trains in one program, each grid point x seed
+a row, with a ``metrics.csv`` column per swept field; the tables, comparisons and curves
+have one entry per point. Every value is validated before ``--out`` is created.
 
 Output in ``--out``: ``config.json`` (the arguments and the resolved config of every run,
 which :mod:`experiments.evaluate` rebuilds the runs from), ``metrics.csv`` (+
@@ -47,6 +54,7 @@ from cimppo_jax.kernels import KERNELS, SIGMA_RULES
 from cimppo_jax.penalties import PAPER_PENALTIES
 from cimppo_jax.ppo.brax_trainer import BACKENDS, brax_env_names
 from cimppo_jax.ppo.config import Hyperparams
+from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs import default_loggers
 from cimppo_jax.runs.loop import RunOptions
 from cimppo_jax.variants import CIM_VARIANTS, cim_variant
@@ -207,9 +215,10 @@ def build_parser() -> argparse.ArgumentParser:
         g.add_argument(
             "--" + name.replace("_", "-"),
             type=float,
+            nargs="+",
             default=None,
             metavar="X",
-            help=f"{_plain_text(doc)} ({cls.__name__}.{name})",
+            help=f"{_plain_text(doc)} ({cls.__name__}.{name}; several values: a grid)",
         )
     g = p.add_argument_group("Gymnasium tasks")
     g.add_argument(
@@ -391,10 +400,58 @@ def cell_config(args, cell):
         config = dataclasses.replace(config, total_steps=steps)
     config = _replace_at(config, ("hparams",), {"penalty": pen})
     for cls, path in TRACED:
-        given = {n: getattr(args, n) for n in traced_fields(cls) if getattr(args, n) is not None}
+        given = {}
+        for n in traced_fields(cls):
+            values = flag_values(args, n)
+            for v in values or ():  # each value on its own, so an error names it
+                try:
+                    _replace_at(config, path, {n: v})
+                except ValueError as e:
+                    raise ValueError(f"{flag_name(n)} {v:g}: {e}") from None
+            if values is not None and len(values) == 1:
+                given[n] = values[0]
         if given:
             config = _replace_at(config, path, given)
+    grid = grid_of(args)
+    if grid:  # every point as a whole (each value is valid alone, as checked above)
+        stack_hparams(config.hparams, grid_points(grid))
     return config
+
+
+def flag_name(field: str) -> str:
+    return "--" + field.replace("_", "-")
+
+
+def flag_values(args, field: str) -> list[float] | None:
+    """The values given to a hyper-parameter flag (``None``: not given, the preset's)."""
+    v = getattr(args, field)
+    if v is None:
+        return None
+    return [float(x) for x in v] if isinstance(v, (list, tuple)) else [float(v)]
+
+
+def grid_of(args) -> dict[str, list[float]]:
+    """``{field: values}`` of the hyper-parameter flags given several values, in flag order:
+    the grid every run of the sweep trains (``{}``: none). A value given twice is an error."""
+    grid = {}
+    for name, _, _ in hyperparam_flags():
+        values = flag_values(args, name)
+        if values is None or len(values) < 2:
+            continue
+        twice = sorted({v for v in values if values.count(v) > 1})
+        if twice:
+            raise ValueError(f"{flag_name(name)} lists {twice[0]:g} more than once")
+        grid[name] = values
+    return grid
+
+
+def normalize_flags(args) -> None:
+    """One value of a hyper-parameter flag as a number (as recorded before grids existed),
+    several as a list."""
+    for name, _, _ in hyperparam_flags():
+        values = flag_values(args, name)
+        if values is not None:
+            setattr(args, name, values[0] if len(values) == 1 else values)
 
 
 def seeds_of(args) -> list[int]:
@@ -424,7 +481,7 @@ def cell_record(args, cell, config) -> dict:
     options = dataclasses.asdict(run_options(args, config.num_updates))
     for key in ("progress", "tensorboard"):  # how it is shown, not what runs
         options.pop(key)
-    return {
+    record = {
         "name": cell_name(cell),
         "kind": kind,
         "env": env,
@@ -434,12 +491,19 @@ def cell_record(args, cell, config) -> dict:
         "options": options,
         "config": config_to_dict(config),
     }
+    grid = grid_of(args)
+    if grid:  # the swept fields' values override the config's, point by point
+        record["grid"] = grid
+        record["grid_points"] = grid_points(grid)
+    return record
 
 
 def plan(args):
     """``(cells, configs, records)`` of the sweep, every config built (validated)."""
+    normalize_flags(args)
     cells = make_cells(args)
     configs = [cell_config(args, c) for c in cells]
+    rows = args.seeds * len(grid_points(grid_of(args)))  # grid points x seeds
     for cell, config in zip(cells, configs, strict=True):
         if cell[0] == "gym":  # a Box action space, bounded: checked before --out exists
             env_spec(config.env, config.max_episode_steps)
@@ -449,7 +513,7 @@ def plan(args):
         num_devices = parallel.make_mesh(args.devices).size
         for cell, config in zip(cells, configs, strict=True):
             if cell[0] == "brax":
-                parallel.check_divides(args.placement, args.seeds, config.num_envs, num_devices)
+                parallel.check_divides(args.placement, rows, config.num_envs, num_devices)
     records = [cell_record(args, c, cfg) for c, cfg in zip(cells, configs, strict=True)]
     return cells, configs, json.loads(json.dumps(records))
 
@@ -522,6 +586,9 @@ def prepare_out_dir(args, records, configs) -> str:
             "created": datetime.datetime.now().isoformat(timespec="seconds"),
             "cells": records,
         }
+        grid = grid_of(args)
+        if grid:
+            record["grid"] = {"axes": grid, "points": grid_points(grid)}
         analysis.write_json(cfg_path, record)
     elif "cells" not in saved:  # an older record: add what runs, keep everything it held
         analysis.write_json(cfg_path, {**saved, "cells": records})
@@ -538,6 +605,7 @@ def run_cell(args, cell, config, out_dir):
     """Trains one cell's seeds (Brax: fused; Gymnasium: host adapter) into ``out_dir``."""
     kind, env, penalty, kernel = cell
     common = dict(
+        grid=grid_of(args) or None,
         out_dir=out_dir,
         resume=args.resume,
         ids={"env": env, "penalty": penalty, "kernel": kernel},
@@ -587,15 +655,17 @@ def main(argv=None):
         out_dir = prepare_out_dir(args, records, configs)
     except (ValueError, OSError) as e:  # OSError: FileExistsError, an unwritable --out, ...
         parser.error(str(e))
-    print(f"sweep: {len(cells)} runs x {args.seeds} seeds -> {out_dir}")
+    points = len(grid_points(grid_of(args)))
+    grid = f" x {points} grid points" if points > 1 else ""
+    print(f"sweep: {len(cells)} runs x {args.seeds} seeds{grid} -> {out_dir}")
     try:
         for cell, config in zip(cells, configs, strict=True):
             run_cell(args, cell, config, out_dir)
     except KeyboardInterrupt:
         print(f"stopped; continue with: {resume_command(argv, out_dir)}")
-        analysis.summarize(out_dir, cells)
+        analysis.summarize(out_dir, cells, swept=list(grid_of(args)))
         return 130
-    summary, comparisons = analysis.summarize(out_dir, cells)
+    summary, comparisons = analysis.summarize(out_dir, cells, swept=list(grid_of(args)))
     print("\n" + analysis.format_table(summary, comparisons))
     print(f"\nresults in {out_dir}/ (metrics.csv, summary.json, curves.png)")
     return 0

@@ -24,6 +24,7 @@ import os
 import numpy as np
 from matplotlib.figure import Figure
 
+from cimppo_jax.analysis.grouping import cell_key, key_point, point_label
 from cimppo_jax.analysis.stats import mean_ci95
 
 COLORS = {"cim": "tab:red", "clip": "tab:blue", "kl": "tab:green"}
@@ -53,12 +54,14 @@ def _smooth(y, window):
     return out
 
 
-def seed_curves(rows, x="step", y="episode_return", smooth=5):
+def seed_curves(rows, x="step", y="episode_return", smooth=5, swept=()):
     """``{(env, penalty, kernel): (xs, [S, len(xs)] values)}`` from metric rows.
 
     ``x`` must be logged at the same values for every seed (``step`` or ``update``); for
     curves against episodes, which differ per seed, use :func:`grid_curves`, which
-    interpolates onto a common grid.
+    interpolates onto a common grid. ``swept``: the fields of a hyper-parameter grid,
+    whose every point is a curve of its own, keyed ``(env, penalty, kernel, point)``
+    (:mod:`cimppo_jax.analysis.grouping`); the same holds for the other curves here.
     """
     if x not in ("step", "update"):
         raise ValueError(
@@ -67,7 +70,7 @@ def seed_curves(rows, x="step", y="episode_return", smooth=5):
         )
     groups = {}
     for r in rows:
-        key = (r["env"], r["penalty"], r["kernel"])
+        key = cell_key(r, swept)
         groups.setdefault(key, {}).setdefault(int(r["seed"]), []).append(
             (float(r[x]), float(r[y]) if r.get(y) not in (None, "") else np.nan)
         )
@@ -84,7 +87,7 @@ def seed_curves(rows, x="step", y="episode_return", smooth=5):
     return curves
 
 
-def eval_curves(rows, y="eval_return"):
+def eval_curves(rows, y="eval_return", swept=()):
     """``{(env, penalty, kernel): (steps, [S, len(steps)])}`` of the deterministic evaluations.
 
     The steps are those at which some seed of the cell was evaluated; a seed not evaluated
@@ -95,7 +98,7 @@ def eval_curves(rows, y="eval_return"):
     for r in rows:
         if r.get(y) in (None, ""):
             continue
-        key = (r["env"], r["penalty"], r["kernel"])
+        key = cell_key(r, swept)
         groups.setdefault(key, {}).setdefault(int(r["seed"]), []).append(
             (float(r["step"]), float(r[y]))
         )
@@ -125,16 +128,18 @@ def band(mat):
     return mean, np.clip(mean - half, lo, hi), np.clip(mean + half, lo, hi)
 
 
-def plot_curves(rows, path, x="step", y="episode_return", title=None, smooth=5, with_eval=True):
+def plot_curves(
+    rows, path, x="step", y="episode_return", title=None, smooth=5, with_eval=True, swept=()
+):
     """Saves a figure with one panel per env (Fig. 5 layout for the paper's four tasks).
 
     With ``with_eval`` (and ``x == "step"``), each env's deterministic evaluation return
-    (:func:`eval_curves`) is drawn beside its training return ``y``.
+    (:func:`eval_curves`) is drawn beside its training return ``y``. ``swept``: the grid's
+    fields (a curve per point).
     """
-    evals = eval_curves(rows) if with_eval and x == "step" else None
-    return draw_curves(
-        seed_curves(rows, x, y, smooth), path, x=x, y=y, title=title, eval_curves=evals
-    )
+    evals = eval_curves(rows, swept=swept) if with_eval and x == "step" else None
+    curves = seed_curves(rows, x, y, smooth, swept=swept)
+    return draw_curves(curves, path, x=x, y=y, title=title, eval_curves=evals)
 
 
 def _label(pen, kern):
@@ -143,10 +148,14 @@ def _label(pen, kern):
 
 def _draw_panel(ax, curves, env, markers):
     # One panel: per cell the mean, and a clipped band or (few seeds) each seed's line.
-    for (e, pen, kern), (xs, mat) in curves.items():
+    # The points of a grid get colours of their own, in the order they come.
+    points = list(dict.fromkeys(key_point(k) for k in curves if k[0] == env and key_point(k)))
+    for key, (xs, mat) in curves.items():
+        (e, pen, kern), point = key[:3], key_point(key)
         if e != env:
             continue
-        color = COLORS.get(pen)
+        color = f"C{points.index(point) % 10}" if point else COLORS.get(pen)
+        label = _label(pen, kern) + (f" [{point_label(point)}]" if point else "")
         marker = "o" if markers or len(xs) == 1 else None
         every = np.isfinite(mat).all(axis=0)  # the mean where every seed has a value
         mean, lo, hi = band(mat)
@@ -154,7 +163,7 @@ def _draw_panel(ax, curves, env, markers):
         ax.plot(
             xs[every],
             mean[every],
-            label=f"{_label(pen, kern)}, {n} seeds",
+            label=f"{label}, {n} seeds",
             color=color,
             marker=marker,
             ms=3,
@@ -234,7 +243,7 @@ def _float(v):
     return float(v) if v not in (None, "") else float("nan")
 
 
-def grid_curves(rows, x="step", y="episode_return", points=200, window=0.02):
+def grid_curves(rows, x="step", y="episode_return", points=200, window=0.02, swept=()):
     """``{(env, penalty, kernel): (grid, [S, points])}``: per-seed curves on a common grid.
 
     Each seed's points with a finite ``y`` are smoothed by a moving average over
@@ -243,7 +252,7 @@ def grid_curves(rows, x="step", y="episode_return", points=200, window=0.02):
     """
     groups = {}
     for r in rows:
-        key = (r["env"], r["penalty"], r["kernel"])
+        key = cell_key(r, swept)
         groups.setdefault(key, {}).setdefault(int(r["seed"]), []).append(
             (_float(r.get(x)), _float(r.get(y)))
         )
@@ -274,28 +283,32 @@ def grid_curves(rows, x="step", y="episode_return", points=200, window=0.02):
     return out
 
 
-def plot_grid_curves(rows, path, x="step", y="episode_return", title=None, with_eval=False):
+def plot_grid_curves(
+    rows, path, x="step", y="episode_return", title=None, with_eval=False, swept=()
+):
     """Like :func:`plot_curves`, but each seed's curve is interpolated onto a common grid
     first (:func:`grid_curves`), so ``x`` may be ``episodes``, which differ per seed. With
     ``with_eval`` (and ``x == "step"``) the deterministic evaluations are drawn beside."""
-    evals = eval_curves(rows) if with_eval and x == "step" else None
-    return draw_curves(grid_curves(rows, x, y), path, x=x, y=y, title=title, eval_curves=evals)
+    evals = eval_curves(rows, swept=swept) if with_eval and x == "step" else None
+    curves = grid_curves(rows, x, y, swept=swept)
+    return draw_curves(curves, path, x=x, y=y, title=title, eval_curves=evals)
 
 
-def episode_plots(rows, out_dir, envs):
+def episode_plots(rows, out_dir, envs, swept=()):
     """``curves_episodes.png`` (return against episodes, Fig. 5's x-axis) for ``envs``.
 
     ``envs`` are the host-stepped (Gymnasium) tasks of the rows. When every row is one of
     them, ``curves.png`` (against steps) is redrawn with the interpolated curves, which
     have no gaps where updates saw no episode end, beside the deterministic evaluations.
-    Returns the paths written.
+    Returns the paths written. ``swept``: the grid's fields (a curve per point).
     """
     envs = set(envs)
     mine = [r for r in rows if r["env"] in envs]
     if not mine or not any(r.get("episodes") not in (None, "") for r in mine):
         return []
-    paths = [plot_grid_curves(mine, os.path.join(out_dir, "curves_episodes.png"), x="episodes")]
+    episodes = os.path.join(out_dir, "curves_episodes.png")
+    paths = [plot_grid_curves(mine, episodes, x="episodes", swept=swept)]
     if len(mine) == len(rows):
         curves = os.path.join(out_dir, "curves.png")
-        paths.append(plot_grid_curves(mine, curves, x="step", with_eval=True))
+        paths.append(plot_grid_curves(mine, curves, x="step", with_eval=True, swept=swept))
     return paths

@@ -14,6 +14,14 @@ update, identified by ``env``, ``penalty``, ``kernel`` and ``seed``. Here it bec
 
 A *cell* is ``(kind, env, penalty, kernel)`` with kind ``"brax"`` or ``"gym"``; the kind
 only decides which tasks also get a plot against episodes.
+
+A run of a hyper-parameter grid (``run_brax``/``run_gym(..., grid=...)``) holds several
+points, told apart by the columns of its swept fields: with ``swept`` naming them, every
+point is a group of its own (key ``(env, penalty, kernel, point)``, see
+:mod:`cimppo_jax.analysis.grouping`): its own final returns, summary entry (with
+``grid_point``), table row and curve, and the penalties of a task are compared point by
+point (task ``"env [alpha=0.1]"``). :func:`summarize` reads ``swept`` from a sweep's
+``config.json`` unless given.
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ import numpy as np
 
 from cimppo_jax.analysis import stats
 from cimppo_jax.analysis.aggregate import TASK_BOUNDS, aggregate_claim
+from cimppo_jax.analysis.grouping import cell_key, key_point, point_label, point_of, task_name
 from cimppo_jax.analysis.plots import episode_plots, plot_curves
 
 #: The penalties in the paper's order of its claim (CIM >= Clip > KL), for sorting.
@@ -49,16 +58,18 @@ def _f(v):
     return float(v) if v not in (None, "") else float("nan")
 
 
-def final_returns(rows, last_fraction=0.1):
+def final_returns(rows, last_fraction=0.1, swept=()):
     """Per (env, penalty, kernel): per-seed final returns and the step they were taken at.
 
     The final return of a seed is its last deterministic evaluation (``eval_step`` is
     the latest step one was taken at, ``steps`` the last step logged); the final training
     return is the mean episode return over the last ``last_fraction`` of its updates.
+    ``swept``: the fields of a grid; each point is then keyed ``(env, penalty, kernel,
+    point)``.
     """
     by_cell = {}
     for r in rows:
-        key = (r["env"], r["penalty"], r["kernel"])
+        key = cell_key(r, swept)
         by_cell.setdefault(key, {}).setdefault(int(r["seed"]), []).append(r)
     out = {}
     for key, seeds in by_cell.items():
@@ -82,7 +93,7 @@ def final_returns(rows, last_fraction=0.1):
     return out
 
 
-def common_eval_step(rows) -> int | None:
+def common_eval_step(rows, swept=()) -> int | None:
     """The largest step at which every (cell, seed) in ``rows`` has been evaluated.
 
     ``None`` when some seed has no evaluation. Cells of one sweep share the evaluation
@@ -92,9 +103,9 @@ def common_eval_step(rows) -> int | None:
     last = {}
     for r in rows:
         if r.get("eval_return") not in (None, ""):
-            key = (r["env"], r["penalty"], r["kernel"], r["seed"])
+            key = (*cell_key(r, swept), r["seed"])
             last[key] = max(last.get(key, 0), int(_f(r["step"])))
-    seeds = {(r["env"], r["penalty"], r["kernel"], r["seed"]) for r in rows}
+    seeds = {(*cell_key(r, swept), r["seed"]) for r in rows}
     if not seeds or seeds - last.keys():
         return None
     return min(last.values())
@@ -126,7 +137,12 @@ def write_json(path, obj) -> None:
     os.replace(tmp, path)
 
 
-def compare_tasks(rows, cells, bounds=None) -> dict:
+def _keys_of(finals, env, pen, kern):
+    # The groups of one cell: itself, or each of its grid points in the order they came.
+    return [k for k in finals if k[:3] == (env, pen, kern)]
+
+
+def compare_tasks(rows, cells, bounds=None, swept=()) -> dict:
     """``{env: comparison}`` of the penalties of every task with two or more evaluated.
 
     The comparison (:func:`cimppo_jax.analysis.stats.compare_penalties`, plus ``step`` and
@@ -135,39 +151,71 @@ def compare_tasks(rows, cells, bounds=None) -> dict:
     own. A cell not evaluated yet has nothing to compare and is left out. Penalties that
     ran the same seeds are compared seed by seed (paired); a tie at the task's maximum
     (``bounds`` or :data:`cimppo_jax.analysis.aggregate.TASK_BOUNDS`) decides nothing.
+    With ``swept`` (a grid's fields), each point of a task is a task of its own, named
+    ``"env [alpha=0.1]"`` (:func:`cimppo_jax.analysis.grouping.task_name`).
     """
     table = TASK_BOUNDS if bounds is None else bounds
-    finals = final_returns(rows)
-    by_env = {}
+    finals = final_returns(rows, swept=swept)
+    by_task = {}
     for _, env, pen, kern in cells:
-        f = finals.get((env, pen, kern))
-        if f is not None and np.isfinite(f["eval"]).any():
-            by_env.setdefault(env, {})[(pen, kern)] = f["steps"]
+        for key in _keys_of(finals, env, pen, kern):
+            if np.isfinite(finals[key]["eval"]).any():
+                by_task.setdefault((env, key_point(key)), {})[(pen, kern)] = finals[key]["steps"]
     comparisons = {}
-    for env, d in by_env.items():
+    for (env, point), d in by_task.items():
         if len(d) < 2:
             continue
-        env_rows = [r for r in rows if r["env"] == env and (r["penalty"], r["kernel"]) in d]
-        step = common_eval_step(env_rows)
+        env_rows = [
+            r
+            for r in rows
+            if r["env"] == env and (r["penalty"], r["kernel"]) in d and point_of(r, swept) == point
+        ]
+        step = common_eval_step(env_rows, swept)
         if step is not None:
             env_rows = [r for r in env_rows if int(_f(r["step"])) <= step]
-        capped = final_returns(env_rows)
+        capped = final_returns(env_rows, swept=swept)
         # One CIM kernel per comparison: the last one listed.
         pens = {}
         for pen, kern in d:
-            f = capped[(env, pen, kern)]
+            f = capped[(env, pen, kern, point) if point else (env, pen, kern)]
             pens[pen] = dict(zip(f["seeds"], f["eval"], strict=True))
         comp = stats.compare_penalties(pens, bounds=table.get(env))
         comp["step"] = step
-        sentence = stats.describe_comparison(env, comp)
+        sentence = stats.describe_comparison(task_name(env, point), comp)
         if step is not None and any(steps > step for steps in d.values()):
             sentence = sentence[:-1] + f" (compared at {step:,} steps, the common budget)."
         comp["sentence"] = sentence
-        comparisons[env] = comp
+        comparisons[task_name(env, point)] = comp
     return comparisons
 
 
-def summarize(out_dir, cells, plots: bool = True, bounds=None):
+def recorded_swept(out_dir) -> list[str]:
+    """The swept fields a sweep recorded in ``out_dir/config.json`` (``[]``: none, or no
+    record)."""
+    path = os.path.join(os.fspath(out_dir), "config.json")
+    if not os.path.exists(path):
+        return []
+    grid = load_json(path).get("grid") or {}
+    return list(grid.get("axes") or {})
+
+
+def _entry_point(s) -> tuple:
+    return tuple((s.get("grid_point") or {}).items())
+
+
+def claim_of(summary, bounds=None):
+    """:func:`~cimppo_jax.analysis.aggregate.aggregate_claim` of a summary whose grid points
+    count as tasks of their own (``"env [alpha=0.1]"``, with the env's bounds)."""
+    if not any(_entry_point(s) for s in summary):
+        return aggregate_claim(summary, bounds)
+    table = TASK_BOUNDS if bounds is None else bounds
+    tasks = [dict(s, env=task_name(s["env"], _entry_point(s))) for s in summary]
+    pairs = zip(summary, tasks, strict=True)
+    named = {t["env"]: table[s["env"]] for s, t in pairs if s["env"] in table}
+    return aggregate_claim(tasks, {**table, **named})
+
+
+def summarize(out_dir, cells, plots: bool = True, bounds=None, swept=None):
     """Writes ``summary.json`` and the curves of ``out_dir``; returns (summary, comparisons).
 
     ``summary`` has one entry per cell of ``cells`` with rows: its per-seed final returns
@@ -180,61 +228,74 @@ def summarize(out_dir, cells, plots: bool = True, bounds=None):
     ``curves_episodes.png`` the Gymnasium (``kind == "gym"``) cells' training return
     against episodes (:func:`cimppo_jax.analysis.plots.episode_plots`). ``bounds``:
     ``{env: (random, max)}`` instead of :data:`cimppo_jax.analysis.aggregate.TASK_BOUNDS`.
+    ``swept``: the fields of a hyper-parameter grid (default: those ``out_dir/config.json``
+    records); each point of a cell is an entry of its own, with ``grid_point``
+    (``{field: value}``), a task of its own in the comparisons and a curve of its own.
     """
     out_dir = os.fspath(out_dir)
+    swept = recorded_swept(out_dir) if swept is None else list(swept)
     rows = read_rows(out_dir)
-    finals = final_returns(rows)
+    finals = final_returns(rows, swept=swept)
     summary = []
     for _, env, pen, kern in cells:
-        f = finals.get((env, pen, kern))
-        if f is None:
-            continue
-        mean, half = stats.mean_ci95(f["eval"])
-        tmean, thalf = stats.mean_ci95(f["train"])
-        summary.append(
-            {
-                "env": env,
-                "penalty": pen,
-                "kernel": kern,
-                "seeds": f["seeds"],
-                "steps": f["steps"],
-                "final_return_mean": mean,
-                "final_return_ci95": half,
-                "final_return_step": f["eval_step"],
-                "final_return_per_seed": f["eval"],
-                "final_train_return_mean": tmean,
-                "final_train_return_ci95": thalf,
-            }
-        )
-    comparisons = compare_tasks(rows, cells, bounds)
+        for key in _keys_of(finals, env, pen, kern):
+            f = finals[key]
+            mean, half = stats.mean_ci95(f["eval"])
+            tmean, thalf = stats.mean_ci95(f["train"])
+            entry = {"env": env, "penalty": pen, "kernel": kern}
+            if key_point(key):
+                entry["grid_point"] = dict(key_point(key))
+            summary.append(
+                {
+                    **entry,
+                    "seeds": f["seeds"],
+                    "steps": f["steps"],
+                    "final_return_mean": mean,
+                    "final_return_ci95": half,
+                    "final_return_step": f["eval_step"],
+                    "final_return_per_seed": f["eval"],
+                    "final_train_return_mean": tmean,
+                    "final_train_return_ci95": thalf,
+                }
+            )
+    comparisons = compare_tasks(rows, cells, bounds, swept=swept)
     for s in summary:
-        if s["env"] in comparisons:
-            s["task_comparison"] = comparisons[s["env"]]
+        task = task_name(s["env"], _entry_point(s))
+        if task in comparisons:
+            s["task_comparison"] = comparisons[task]
     write_json(os.path.join(out_dir, "summary.json"), summary)
-    write_json(os.path.join(out_dir, "claim.json"), aggregate_claim(summary, bounds))
+    write_json(os.path.join(out_dir, "claim.json"), claim_of(summary, bounds))
     if rows and plots:
-        plot_curves(rows, os.path.join(out_dir, "curves.png"))
-        episode_plots(rows, out_dir, {c[1] for c in cells if c[0] == "gym"})
+        plot_curves(rows, os.path.join(out_dir, "curves.png"), swept=swept)
+        episode_plots(rows, out_dir, {c[1] for c in cells if c[0] == "gym"}, swept=swept)
     return summary, comparisons
 
 
 def format_table(summary, comparisons, bounds=None) -> str:
     """The results table of a summary, one sentence per task's comparison, then the claim
     across tasks (:func:`cimppo_jax.analysis.aggregate.aggregate_claim`, as in
-    ``claim.json``) where a task compares two penalties."""
-    head = f"{'env':<28} {'penalty':<8} {'kernel':<13} {'seeds':>5} {'steps':>10}  final return"
+    ``claim.json``) where a task compares two penalties. A grid's entries get a column
+    with their point (``alpha=0.1``)."""
+    labels = [point_label(_entry_point(s)) for s in summary]
+    width = max(map(len, labels), default=0)
+    width = max(width, len("grid point")) if width else 0
+    grid = f" {'grid point':<{width}}" if width else ""
+    head = (
+        f"{'env':<28} {'penalty':<8} {'kernel':<13}{grid} {'seeds':>5} {'steps':>10}  final return"
+    )
     lines = [head, "-" * len(head)]
-    for s in summary:
+    for s, label in zip(summary, labels, strict=True):
         half = s["final_return_ci95"]
         ci = "" if half is None or np.isnan(half) else f" ± {half:.1f}"
         mean = s["final_return_mean"]
         mean = "n/a" if mean is None or np.isnan(mean) else f"{mean:.1f}"
+        point = f" {label:<{width}}" if width else ""
         lines.append(
-            f"{s['env']:<28} {s['penalty']:<8} {s['kernel']:<13} {len(s['seeds']):>5} "
+            f"{s['env']:<28} {s['penalty']:<8} {s['kernel']:<13}{point} {len(s['seeds']):>5} "
             f"{s['steps']:>10}  {mean}{ci}"
         )
     lines += [c["sentence"] for c in comparisons.values()]
-    claim = aggregate_claim(summary, bounds) if comparisons else None
+    claim = claim_of(summary, bounds) if comparisons else None
     if claim is not None:
         lines.append(claim["sentence"])
     return "\n".join(lines)
@@ -268,9 +329,10 @@ def merge_runs(sources, out_dir, vary=("penalty",), order=PENALTY_ORDER) -> str:
     sources = [os.fspath(d) for d in sources]
     if not sources:
         raise ValueError("merge_runs needs at least one source directory")
-    settings, kinds = {}, {}
+    settings, kinds, swept = {}, {}, {}
     for d in sources:
         record = load_record(d)
+        swept.update(dict.fromkeys(recorded_swept(d)))
         settings[d] = {k: v for k, v in record.get("args", {}).items() if k not in vary}
         for c in record.get("cells", []):
             kinds[(c["env"], c["penalty"], c["kernel"])] = c["kind"]
@@ -306,5 +368,5 @@ def merge_runs(sources, out_dir, vary=("penalty",), order=PENALTY_ORDER) -> str:
     ids = list(dict.fromkeys((r["env"], r["penalty"], r["kernel"]) for r in rows))
     cells = [(kinds.get(i, "gym"), *i) for i in ids]
     cells.sort(key=lambda c: order.index(c[2]) if c[2] in order else len(order))
-    summarize(out_dir, cells)
+    summarize(out_dir, cells, swept=list(swept))
     return out_dir

@@ -49,6 +49,11 @@ def with_values(hparams: Hyperparams, point: Mapping[str, float]) -> Hyperparams
 
 
 def stack_hparams(hparams: Hyperparams, points: Sequence[Mapping[str, float]]) -> Hyperparams:
-    """One ``Hyperparams`` whose every traced leaf is a float32 array over ``points``."""
+    """One ``Hyperparams`` whose every traced leaf is an array over ``points``.
+
+    The arrays are float64 NumPy ones, which a jitted program takes as float32 (as it takes
+    Python floats) unless x64 is on: the stacked config is validated again when it is
+    built, and in float32 a bound such as ``gae_lambda <= 1`` would reject ``1.0``.
+    """
     rows = [with_values(hparams, p) for p in points]
-    return jax.tree.map(lambda *xs: np.asarray(xs, np.float32), *rows)
+    return jax.tree.map(lambda *xs: np.asarray(xs, np.float64), *rows)
