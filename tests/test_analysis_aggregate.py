@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from rliable import metrics
 
-from cimppo_jax.analysis import aggregate
+from cimppo_jax.analysis import aggregate, stats
 
 
 def _cell(env, penalty, values, kernel="biweight"):
@@ -21,14 +21,15 @@ def _cell(env, penalty, values, kernel="biweight"):
 
 
 def _summary():
-    # Normalised: clip and kl 0.5 on every seed; cim 0.7, 0.8, 0.9, 1.0 on both tasks.
-    cim = np.array([0.7, 0.8, 0.9, 1.0])
+    # Normalised: clip and kl 0.5 on every seed; cim 0.6, 0.7, 0.8, 0.9, 1.0 on both tasks
+    # (5 seeds: aggregate.MIN_RUNS).
+    cim = np.array([0.6, 0.7, 0.8, 0.9, 1.0])
     return [
-        _cell("Pendulum-v1", "clip", [-600.0] * 4),
-        _cell("Pendulum-v1", "kl", [-600.0] * 4),
+        _cell("Pendulum-v1", "clip", [-600.0] * 5),
+        _cell("Pendulum-v1", "kl", [-600.0] * 5),
         _cell("Pendulum-v1", "cim", list(-1200 + 1200 * cim), kernel="triangular"),
-        _cell("BipedalWalker-v3", "clip", [100.0] * 4),
-        _cell("BipedalWalker-v3", "kl", [100.0] * 4),
+        _cell("BipedalWalker-v3", "clip", [100.0] * 5),
+        _cell("BipedalWalker-v3", "kl", [100.0] * 5),
         _cell("BipedalWalker-v3", "cim", list(-100 + 400 * cim)),
     ]
 
@@ -43,11 +44,11 @@ def test_iqm_and_probability_of_improvement_of_known_scores():
     }
     assert claim["kernels"]["Pendulum-v1"]["cim"] == "triangular"
     iqm = claim["iqm"]
-    # cim's 8 pooled scores 0.7 .. 1.0 (each twice): the middle four 0.8, 0.8, 0.9, 0.9.
-    assert iqm["cim"]["estimate"] == pytest.approx(0.85)
+    # cim's 10 pooled scores 0.6 .. 1.0 (each twice): the middle six 0.7, 0.7, ..., 0.9.
+    assert iqm["cim"]["estimate"] == pytest.approx(0.8)
     assert iqm["clip"] == {"estimate": pytest.approx(0.5), "ci95": pytest.approx([0.5, 0.5])}
     lo, hi = iqm["cim"]["ci95"]
-    assert 0.7 <= lo < 0.85 < hi <= 1.0
+    assert 0.6 <= lo < 0.8 < hi <= 1.0
     poi = claim["probability_of_improvement"]
     assert list(poi) == ["cim>clip", "cim>kl", "clip>kl"]  # the paper's order first
     assert poi["cim>clip"]["estimate"] == 1.0 and poi["cim>clip"]["ci95"] == [1.0, 1.0]
@@ -95,3 +96,38 @@ def test_tasks_missing_a_penalty_are_left_out_by_name():
     }
     assert claim["sentence"].endswith("; left out: LunarLanderContinuous-v3.")
     assert aggregate.aggregate_claim([_cell("Pendulum-v1", "clip", [1.0])]) is None
+
+
+def test_too_few_seeds_decide_nothing_across_tasks():
+    # cim beats clip on both seeds of one task: the bootstrap interval collapses to [1, 1],
+    # the per-task paired t interval (1 degree of freedom) contains 0. Neither decides.
+    summary = [
+        _cell("Pendulum-v1", "clip", [-600.0, -500.0]),
+        _cell("Pendulum-v1", "cim", [-400.0, -200.0]),
+    ]
+    claim = aggregate.aggregate_claim(summary, reps=200)
+    poi = claim["probability_of_improvement"]["cim>clip"]
+    assert poi["ci95"] == [1.0, 1.0]
+    assert not poi["decided"] and poi["direction"] is None
+    assert poi["reason"] == "too few seeds: 2" and claim["min_runs"] == aggregate.MIN_RUNS
+    assert "P(cim > clip) 1.00 [1.00, 1.00] not decided (too few seeds: 2)" in claim["sentence"]
+    per_task = stats.difference({0: -400.0, 1: -200.0}, {0: -600.0, 1: -500.0})
+    assert per_task["method"] == stats.PAIRED and not per_task["decided"]
+    # The same separation at MIN_RUNS seeds on each task is decided; one task short of it
+    # (4 seeds of clip) makes the pair undecided again, naming the smallest count.
+    five = [
+        _cell("Pendulum-v1", "clip", [-600.0, -550.0, -500.0, -450.0, -400.0]),
+        _cell("Pendulum-v1", "cim", [-300.0, -250.0, -200.0, -150.0, -100.0]),
+    ]
+    decided = aggregate.aggregate_claim(five, reps=200)["probability_of_improvement"]["cim>clip"]
+    assert decided["decided"] and decided["direction"] == "cim > clip"
+    short = [
+        *five,
+        _cell("BipedalWalker-v3", "clip", [0.0] * 4),
+        _cell("BipedalWalker-v3", "cim", [200.0] * 5),
+    ]
+    short_poi = aggregate.aggregate_claim(short, reps=200)["probability_of_improvement"]
+    assert short_poi["cim>clip"]["reason"] == "too few seeds: 4"
+    assert not short_poi["cim>clip"]["decided"]
+    with pytest.raises(ValueError, match="min_runs must be an int >= 2, got 1"):
+        aggregate.aggregate_claim(five, min_runs=1)

@@ -16,9 +16,18 @@ These are the estimators of ``rliable`` (Agarwal et al., 2021); the point estima
 ``rliable.metrics``. The bootstrap is done here, vectorised, because ``rliable.library``
 needs the ``arch`` package, which does not import with pandas 3; it resamples the same way
 (per task, with replacement; percentile interval). A probability of improvement is
-*decided* when its interval excludes 0.5. With few tasks and seeds the bootstrap intervals
-are themselves optimistic (see :mod:`cimppo_jax.analysis.stats`); they summarise, the per-task
-t intervals decide.
+*decided* when its interval excludes 0.5, and only when every task has at least
+:data:`MIN_RUNS` runs of both penalties. With fewer, the stratified bootstrap degenerates:
+when every run of X beats every run of Y on each task, every resample does too and the
+interval collapses to ``[1, 1]``; with 2 runs each, two equal penalties separate that way by
+chance with probability 1/3 per task (2 of the 4!/(2!2!) = 6 orderings), so the claim would
+call "decided" what the per-task t interval (:func:`cimppo_jax.analysis.stats.difference`,
+12.7 standard errors either side at 1 degree of freedom) calls "not decided". At 5 runs each the
+chance is 2/252 (under 1%). Below :data:`MIN_RUNS` a pair is "not decided (too few seeds:
+n)", ``n`` the smallest run count; 5 is the paper's seed count and the protocol's (the
+fresh-seed stage of ``experiments.fair_comparison``). Even at 5 the bootstrap intervals are
+optimistic (see :mod:`cimppo_jax.analysis.stats`); they summarise, the per-task t intervals
+decide.
 """
 
 from __future__ import annotations
@@ -41,6 +50,10 @@ TASK_BOUNDS = {
     "BipedalWalker-v3": (-100.0, 300.0),
     "BipedalWalkerHardcore-v3": (-100.0, 300.0),
 }
+
+#: Fewer runs of a penalty on some task than this: its probabilities of improvement are not
+#: decided, whatever their bootstrap interval (see the module docstring).
+MIN_RUNS = 5
 
 TABLE = "table"
 OBSERVED = "observed min/max of the runs (no entry in TASK_BOUNDS)"
@@ -110,7 +123,9 @@ def _per_task_scores(summary):
     return out
 
 
-def aggregate_claim(summary, bounds=None, reps=2000, level=0.95, seed=0) -> dict | None:
+def aggregate_claim(
+    summary, bounds=None, reps=2000, level=0.95, seed=0, min_runs=MIN_RUNS
+) -> dict | None:
     """The penalties compared across the tasks of a sweep's summary (:func:`summarize`).
 
     Args:
@@ -118,14 +133,19 @@ def aggregate_claim(summary, bounds=None, reps=2000, level=0.95, seed=0) -> dict
         ``summary.json`` loaded).
       bounds: ``{env: (random, max)}`` to use instead of :data:`TASK_BOUNDS`.
       reps: bootstrap resamples.
+      min_runs: the fewest runs per task and penalty for a decided probability of
+        improvement (:data:`MIN_RUNS`); below it a pair is not decided, with ``reason``
+        ``"too few seeds: n"``.
 
     Only tasks where every penalty of the summary has a finite score enter (the others
     are listed in ``tasks_left_out``); ``None`` when no task has two penalties. Returns
     ``{"tasks", "tasks_left_out", "normalisation": {env: {random, max, source}},
     "kernels": {env: {penalty: kernel}}, "seeds": {env: {penalty: n}}, "iqm": {penalty:
     {estimate, ci95}}, "probability_of_improvement": {"p>q": {estimate, ci95, decided,
-    direction}}, "method", "sentence"}``.
+    direction, reason}}, "min_runs", "method", "sentence"}``.
     """
+    if not isinstance(min_runs, int) or min_runs < 2:
+        raise ValueError(f"min_runs must be an int >= 2, got {min_runs!r}")
     per_task = _per_task_scores(summary)
     pens = [p for p in PAPER_ORDER if any(p in d for d in per_task.values())]
     pens += sorted({p for d in per_task.values() for p in d} - set(pens))
@@ -165,14 +185,21 @@ def aggregate_claim(summary, bounds=None, reps=2000, level=0.95, seed=0) -> dict
                 axis=0,
             )
             ci = _interval(boot, level)
-            decided = ci[0] > 0.5 or ci[1] < 0.5
+            fewest = min(min(x.size, y.size) for x, y in zip(scores[p], scores[q], strict=True))
+            if fewest < min_runs:  # the bootstrap degenerates: nothing is decided
+                decided, reason = False, f"too few seeds: {fewest}"
+            elif ci[0] > 0.5 or ci[1] < 0.5:
+                decided, reason = True, "interval excludes 0.5"
+            else:
+                decided, reason = False, "interval contains 0.5"
             poi[f"{p}>{q}"] = {
                 "estimate": point,
                 "ci95": ci,
-                "decided": bool(decided),
+                "decided": decided,
                 "direction": None
                 if not decided
                 else (f"{p} > {q}" if ci[0] > 0.5 else f"{q} > {p}"),
+                "reason": reason,
             }
     out = {
         "tasks": tasks,
@@ -182,6 +209,7 @@ def aggregate_claim(summary, bounds=None, reps=2000, level=0.95, seed=0) -> dict
         "seeds": {env: {p: len(per_task[env][p][1]) for p in pens} for env in tasks},
         "iqm": iqm,
         "probability_of_improvement": poi,
+        "min_runs": min_runs,
         "method": (
             f"normalised scores (score - random) / (max - random); IQM and probability of "
             f"improvement (rliable) with {int(level * 100)}% stratified-bootstrap percentile "
@@ -202,9 +230,14 @@ def describe_claim(claim) -> str:
     poi = []
     for pair, v in claim["probability_of_improvement"].items():
         p, q = pair.split(">")
-        tag = f"decided, {v['direction']}" if v["decided"] else "not decided"
+        if v["decided"]:
+            tag = f"(decided, {v['direction']})"
+        elif v.get("reason", "").startswith("too few seeds"):
+            tag = f"not decided ({v['reason']})"
+        else:
+            tag = "(not decided)"
         poi.append(
-            f"P({p} > {q}) {v['estimate']:.2f} [{v['ci95'][0]:.2f}, {v['ci95'][1]:.2f}] ({tag})"
+            f"P({p} > {q}) {v['estimate']:.2f} [{v['ci95'][0]:.2f}, {v['ci95'][1]:.2f}] {tag}"
         )
     observed = [e for e, b in claim["normalisation"].items() if b["source"] != TABLE]
     note = f"; normalised by the runs' observed min/max: {', '.join(observed)}" if observed else ""
