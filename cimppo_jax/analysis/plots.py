@@ -299,3 +299,47 @@ def episode_plots(rows, out_dir, envs):
         curves = os.path.join(out_dir, "curves.png")
         paths.append(plot_grid_curves(mine, curves, x="step", with_eval=True))
     return paths
+
+
+def sensitivity_figure(lines, limits=None, title=None, xlabel="coefficient (log scale)"):
+    """The :class:`~matplotlib.figure.Figure` :func:`sensitivity_plot` saves."""
+    fig = Figure(figsize=(7, 4.5))
+    ax = fig.subplots()
+    lo_lim, hi_lim = (-math.inf, math.inf) if limits is None else limits
+    for label, (xs, mat) in lines.items():
+        xs, mat = np.asarray(xs, float), np.atleast_2d(np.asarray(mat, float))
+        order = np.argsort(xs)
+        xs, mat = xs[order], mat[:, order]
+        mean, lo, hi = band(mat)
+        lo, hi = np.clip(lo, lo_lim, hi_lim), np.clip(hi, lo_lim, hi_lim)
+        ok = np.isfinite(mean)
+        n = int(np.isfinite(mat).any(axis=1).sum())
+        (line,) = ax.plot(xs[ok], mean[ok], marker="o", ms=4, label=f"{label}, {n} seeds")
+        if n < MIN_BAND_SEEDS:
+            for row in mat:
+                fin = np.isfinite(row)
+                ax.plot(xs[fin], row[fin], color=line.get_color(), alpha=0.35, lw=0.8, marker=".")
+        else:
+            ax.fill_between(xs[ok], lo[ok], hi[ok], color=line.get_color(), alpha=0.2)
+    ax.set_xscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("final eval return (mean action)")
+    ax.grid(alpha=0.3, which="both")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    ax.set_title(title or "final return against the coefficient", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def sensitivity_plot(lines, path, limits=None, title=None, xlabel="coefficient (log scale)"):
+    """Saves the final return against each line's coefficient: the sensitivity figure.
+
+    ``lines``: ``{label: (coefficients [P], finals [S, P])}``, one line per entry (each
+    with its own coefficient, all on one log x-axis). The mean over seeds at each point,
+    with the t 95% band of :func:`band` (clipped to the seeds' range), clipped again to
+    ``limits`` (the ``(low, high)`` returns the task can have, if known); below
+    :data:`MIN_BAND_SEEDS` seeds each seed is drawn instead of a band.
+    """
+    sensitivity_figure(lines, limits=limits, title=title, xlabel=xlabel).savefig(path, dpi=110)
+    return path

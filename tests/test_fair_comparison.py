@@ -1,0 +1,252 @@
+"""``python -m experiments.fair_comparison``: a tiny run of every stage, its resume, its
+argument checks, and the report of synthetic rows whose numbers are known."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from cimppo_jax.analysis.stats import t_interval
+from experiments import fair_comparison as fc
+
+TINY = [
+    "--task",
+    "inverted_pendulum",
+    "--entries",
+    "clip,cim_paper",
+    "--num-envs",
+    "8",
+    "--unroll-length",
+    "8",
+    "--num-minibatches",
+    "2",
+    "--num-eval-envs",
+    "2",
+    "--no-progress",
+]
+#: Two points per entry: 2 points x 1 grid seed and 2 fresh seeds are both 2 rows, so the
+#: fresh stage reuses the grid stage's compiled program.
+TINY_GRIDS = {"clip": (0.1, 0.3), "cim_paper": (0.1, 3.0)}
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fair") / "out"
+    argv = [*TINY, "--total-steps", "128", "--grid-seeds", "0", "--fresh-seeds", "100,101"]
+    argv += ["--out", str(out)]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(fc, "GRIDS", TINY_GRIDS)
+        assert fc.main(argv) == 0
+        yield out, argv, mp
+
+
+def _csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_every_stage_runs_and_the_picks_come_first(tiny):
+    out, _, _ = tiny
+    record = json.loads((out / "config.json").read_text())
+    assert record["grids"]["clip"] == {"field": "epsilon", "values": [0.1, 0.3]}
+    assert record["num_updates"] == {"clip": 2, "cim_paper": 2}
+    picks = json.loads((out / "picks.json").read_text())
+    report = json.loads((out / "report.json").read_text())
+    for entry, field in (("clip", "epsilon"), ("cim_paper", "alpha")):
+        grid_rows = _csv(out / "grid" / entry / "metrics.csv")
+        assert sorted({float(r[field]) for r in grid_rows}) == pytest.approx(TINY_GRIDS[entry])
+        assert {r["penalty"] for r in grid_rows} == {entry}
+        ranking = picks["entries"][entry]["ranking"]
+        assert [p["value"] for p in ranking] == [
+            p["value"] for p in fc.rank(report["grid"][entry]["points"])
+        ]
+        best = picks["entries"][entry]["best"]
+        assert best == ranking[0]["value"] and best in TINY_GRIDS[entry]
+        fresh = _csv(out / "fresh" / entry / "metrics.csv")
+        assert {r["seed"] for r in fresh} == {"100", "101"}
+        (value,) = {float(r[field]) for r in fresh}
+        assert value == pytest.approx(best)
+        assert report["fresh"][entry]["complete"] and len(report["fresh"][entry]["final"]) == 2
+        assert report["rates"][f"grid/{entry}"]["env_steps"] == 2 * 128
+    (d,) = report["differences"].values()
+    assert d["method"] == "paired t" and d["seeds"] == 2
+    assert "Differences from clip: cim_paper " in report["verdict"]
+    assert "## Verdict" in (out / "report.md").read_text()
+    for plot in ("sensitivity.png", "fresh_curves.png"):
+        assert (out / "plots" / plot).stat().st_size > 0
+
+
+def test_the_same_command_again_reruns_nothing(tiny, capsys):
+    out, argv, _ = tiny
+    before = {
+        p: p.read_bytes() for p in out.rglob("metrics.csv")
+    }  # grid and fresh rows of both entries
+    assert len(before) == 4
+    capsys.readouterr()
+    assert fc.main([*argv, "--resume"]) == 0
+    printed = capsys.readouterr().out
+    assert printed.count("finished earlier, skipped") == 4
+    assert {p: p.read_bytes() for p in out.rglob("metrics.csv")} == before
+
+
+def test_other_settings_in_the_same_out_are_refused(tiny, capsys):
+    out, argv, _ = tiny
+    config = (out / "config.json").read_text()
+    with pytest.raises(SystemExit):
+        fc.main([*argv, "--grid-seeds", "0,1"])
+    err = capsys.readouterr().err
+    assert "holds another comparison: grid_seeds" in err and "choose another --out" in err
+    assert (out / "config.json").read_text() == config
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--entries", "clip,ppo"], "invalid --entries 'clip,ppo'; valid choices are"),
+        (["--task", "cartpole9"], "unknown env 'cartpole9'; valid choices are"),
+        (["--fresh-seeds", "2..6"], "--fresh-seeds must be fresh: [2] are also --grid-seeds"),
+        (["--grid-seeds", "0,0"], "invalid --grid-seeds '0,0': need distinct seeds"),
+        (["--stage", "transfer"], "--stage transfer needs --transfer-from"),
+        (["--total-steps", "0"], "--total-steps must be >= 1, got 0"),
+    ],
+)
+def test_bad_arguments_fail_before_anything_is_written(tmp_path, capsys, extra, message):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit):
+        fc.main([*TINY, "--out", str(out), *extra])
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_a_transfer_source_must_hold_picks(tmp_path, capsys):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit):
+        fc.main([*TINY, "--out", str(out), "--transfer-from", str(tmp_path / "none")])
+    assert "picks.json" in capsys.readouterr().err and not out.exists()
+
+
+# --- the report of synthetic rows -------------------------------------------------------
+
+UPDATES = 4  # 256 steps of 8 x 8
+CLIP = {0.1: [500.0, 500.0], 0.3: [500.0, 500.0]}  # tied finals; 0.3 learns sooner
+CIM = {0.1: [300.0, 340.0], 3.0: [600.0, 640.0]}
+FRESH_CLIP = [500.0, 510.0, 490.0, 505.0, 495.0]
+FRESH_CIM = [600.0, 615.0, 590.0, 610.0, 600.0]
+
+
+def _rows(entry, field, finals, early=None, kernel="gaussian"):
+    # Evaluations at updates 2 and 4 (steps 128, 256); approx_kl = 0.01 * update.
+    rows = []
+    for value, per_seed in finals.items():
+        for seed, final in per_seed.items() if isinstance(per_seed, dict) else enumerate(per_seed):
+            for u in range(1, UPDATES + 1):
+                ev = ""
+                if u == 2:
+                    ev = (early or {}).get(value, final / 2)
+                elif u == UPDATES:
+                    ev = final
+                rows.append(
+                    {
+                        "env": "inverted_pendulum",
+                        "penalty": entry,
+                        "kernel": kernel,
+                        "seed": seed,
+                        "update": u,
+                        "step": 64 * u,
+                        "approx_kl": 0.01 * u,
+                        "eval_return": ev,
+                        "sps": 1000.0,
+                        "wall_time": 0.5 * u,
+                        field: np.float32(value).item(),  # as a Brax grid logs it
+                    }
+                )
+    return rows
+
+
+def _write_rows(path, rows):
+    path.mkdir(parents=True)
+    with open(path / "metrics.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def test_report_only_rebuilds_known_numbers(tmp_path, capsys):
+    out = tmp_path / "synthetic"
+    args = fc.build_parser().parse_args(
+        [*TINY, "--total-steps", "256", "--grid-seeds", "0,1", "--out", str(out)]
+    )
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(fc, "GRIDS", {"clip": (0.1, 0.3), "cim_paper": (0.1, 3.0)})
+        plan = fc.make_plan(args)
+    fc.prepare_out(plan, resume=False, argv=[])
+    _write_rows(out / "grid" / "clip", _rows("clip", "epsilon", CLIP, early={0.3: 450.0}))
+    _write_rows(out / "grid" / "cim_paper", _rows("cim_paper", "alpha", CIM))
+    picks = fc.write_picks(plan)
+    # The finals of clip tie at 500: the area under the curve decides (0.3 learned sooner).
+    assert picks["entries"]["clip"]["best"] == 0.3 and picks["entries"]["cim_paper"]["best"] == 3.0
+    fresh_seeds = dict(zip(range(100, 105), FRESH_CLIP, strict=True))
+    _write_rows(out / "fresh" / "clip", _rows("clip", "epsilon", {0.3: fresh_seeds}))
+    cim_seeds = dict(zip(range(100, 105), FRESH_CIM, strict=True))
+    _write_rows(out / "fresh" / "cim_paper", _rows("cim_paper", "alpha", {3.0: cim_seeds}))
+    assert fc.main(["--out", str(out), "--report-only"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    clip_pts = report["grid"]["clip"]["points"]
+    # AUC per step over steps 128..256: (early + final) / 2.
+    assert [p["auc_mean"] for p in clip_pts] == [375.0, 475.0]
+    assert clip_pts[0]["approx_kl_mean"] == pytest.approx(0.025)
+    cim_pts = report["grid"]["cim_paper"]["points"]
+    assert cim_pts[1]["final_mean"] == 620.0
+    assert cim_pts[1]["final_ci95"] == pytest.approx(list(t_interval([600.0, 640.0])))
+    fresh = report["fresh"]["clip"]
+    assert fresh["value"] == 0.3 and fresh["final_mean"] == pytest.approx(np.mean(FRESH_CLIP))
+    assert fresh["final_ci95"] == pytest.approx(list(t_interval(FRESH_CLIP)))
+    d = report["differences"]["cim_paper-clip"]
+    diffs = np.subtract(FRESH_CIM, FRESH_CLIP)
+    assert d["estimate"] == pytest.approx(diffs.mean())
+    assert d["ci95"] == pytest.approx(list(t_interval(diffs)))
+    assert d["decided"] and d["direction"] == "cim_paper > clip"
+    verdict = report["verdict"]
+    assert "The picks were clip epsilon=0.3, cim_paper alpha=3." in verdict
+    assert "Differences from clip: cim_paper +103.0 [" in verdict
+    assert "(paired t, decided: cim_paper > clip)." in verdict
+    assert "At an equal tuning budget cim_paper beat Clip-PPO on inverted_pendulum." in verdict
+    assert report["rates"]["grid/clip"] == {
+        "env_steps": 2 * 2 * 256,
+        "wall_s": 2.0,
+        "env_steps_per_s": 512.0,
+        "median_chunk_sps": 1000.0,
+    }
+    md = (out / "report.md").read_text()
+    assert "| cim_paper - clip | +103.0 |" in md and verdict in md
+    assert (out / "plots" / "sensitivity.png").stat().st_size > 0
+    assert verdict in capsys.readouterr().out
+    # The picks are written down once: rows changed afterwards do not change them.
+    (out / "grid" / "clip" / "metrics.csv").unlink()
+    assert fc.write_picks(plan) == picks
+
+
+def test_an_unfinished_grid_picks_nothing(tmp_path):
+    out = tmp_path / "short"
+    args = fc.build_parser().parse_args([*TINY, "--total-steps", "256", "--out", str(out)])
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(fc, "GRIDS", {"clip": (0.1, 0.3), "cim_paper": (0.1, 3.0)})
+        plan = fc.make_plan(args)
+    fc.prepare_out(plan, resume=False, argv=[])
+    _write_rows(out / "grid" / "clip", _rows("clip", "epsilon", CLIP))
+    with pytest.raises(ValueError, match=r"the grid stage of \['clip', 'cim_paper'\] is not"):
+        fc.write_picks(plan)  # clip: 2 of the 3 grid seeds; cim_paper: no rows
+    assert not (out / "picks.json").exists()
+    report = fc.write_report(str(out))
+    assert "no point has been picked yet" in report["verdict"]
+
+
+def test_eval_auc_is_a_mean_return_over_the_evaluated_steps():
+    assert fc.eval_auc([100, 200, 400], [0.0, 100.0, 100.0]) == pytest.approx(250 / 3)
+    assert fc.eval_auc([300], [7.0]) == 7.0
+    assert np.isnan(fc.eval_auc([], []))
+    assert fc.ALPHA_GRID == (0.01, 0.074, 0.55, 4.1, 30.0)
+    assert len({len(v) for v in fc.GRIDS.values()}) == 1  # the same budget for every entry
