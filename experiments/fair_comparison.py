@@ -755,7 +755,9 @@ def verdict(report) -> str:
         means = [p["final_mean"] for p in g["points"] if np.isfinite(p["final_mean"])]
         if means:
             spread.append((max(means) - min(means), n))
-    if spread:
+    if len(spread) == 1:
+        parts[-1] += f"; across its points the mean final return varied by {_fmt(spread[0][0])}"
+    elif spread:
         spread.sort()
         parts[-1] += (
             "; across its points the mean final return varied least for "
@@ -773,7 +775,7 @@ def verdict(report) -> str:
         + "."
     )
     fresh = report["fresh"]
-    if not fresh or not all(f["complete"] for f in fresh.values()):
+    if any(n not in fresh or not fresh[n]["complete"] for n in report["picks"]):
         parts.append("The fresh-seed stage is not finished.")
         return " ".join(parts)
     seeds = report["fresh_seeds"]

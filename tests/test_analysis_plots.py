@@ -77,3 +77,25 @@ def test_five_seeds_get_a_clipped_band():
     # Without eval curves, the old layout: one panel per env, titled by the env.
     fig = plots.curves_figure(plots.seed_curves(rows))
     assert [ax.get_title() for ax in fig.axes if ax.get_visible()] == ["inverted_pendulum"]
+
+
+def test_sensitivity_plot_draws_each_entry_on_a_log_axis_with_clipped_bands(tmp_path):
+    rng = np.random.default_rng(0)
+    five = np.clip(900 + 100 * rng.normal(size=(5, 3)), 0, 1000)
+    five[:, 2] = 1000.0  # every seed at the max: the band must not pass it
+    lines = {
+        "clip (epsilon)": ([0.3, 0.1, 0.2], five),  # unsorted coefficients are sorted
+        "kl (d_targ)": ([0.01, 0.1, 0.3], np.full((3, 3), 500.0)),  # 3 seeds: lines
+    }
+    fig = plots.sensitivity_figure(lines, limits=(0.0, 1000.0))
+    (ax,) = fig.axes
+    assert ax.get_xscale() == "log"
+    assert ax.lines[0].get_xdata().tolist() == [0.1, 0.2, 0.3]
+    assert len(ax.lines) == 1 + 1 + 3  # clip's mean; kl's mean and a line per seed
+    (poly,) = [c for c in ax.collections if isinstance(c, PolyCollection)]
+    ys = poly.get_paths()[0].vertices[:, 1]
+    assert ys.max() <= 1000.0 and ys.min() >= five.min()
+    labels = ax.get_legend_handles_labels()[1]
+    assert labels == ["clip (epsilon), 5 seeds", "kl (d_targ), 3 seeds"]
+    path = str(tmp_path / "s.png")
+    assert plots.sensitivity_plot(lines, path) == path and (tmp_path / "s.png").stat().st_size
