@@ -91,10 +91,11 @@ def test_sensitivity_plot_draws_each_entry_on_a_log_axis_with_clipped_bands(tmp_
     (ax,) = fig.axes
     assert ax.get_xscale() == "log"
     assert ax.lines[0].get_xdata().tolist() == [0.1, 0.2, 0.3]
-    assert len(ax.lines) == 1 + 1 + 3  # clip's mean; kl's mean and a line per seed
-    (poly,) = [c for c in ax.collections if isinstance(c, PolyCollection)]
-    ys = poly.get_paths()[0].vertices[:, 1]
+    assert len(ax.lines) == 1 + 1 + 3  # clip's mean; kl's mean and dots per seed
+    clip_band, kl_band = [c for c in ax.collections if isinstance(c, PolyCollection)]
+    ys = clip_band.get_paths()[0].vertices[:, 1]
     assert ys.max() <= 1000.0 and ys.min() >= five.min()
+    assert set(kl_band.get_paths()[0].vertices[:, 1]) == {500.0}  # zero spread: zero width
     labels = ax.get_legend_handles_labels()[1]
     assert labels == ["clip (epsilon), 5 seeds", "kl (d_targ), 3 seeds"]
     path = str(tmp_path / "s.png")

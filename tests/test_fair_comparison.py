@@ -86,7 +86,7 @@ def test_the_same_command_again_reruns_nothing(tiny, capsys):
     }  # grid and fresh rows of both entries
     assert len(before) == 4
     capsys.readouterr()
-    assert fc.main([*argv, "--resume"]) == 0
+    assert fc.main(argv) == 0  # the same command: nothing to do but the report
     printed = capsys.readouterr().out
     assert printed.count("finished earlier, skipped") == 4
     assert {p: p.read_bytes() for p in out.rglob("metrics.csv")} == before
@@ -111,6 +111,7 @@ def test_other_settings_in_the_same_out_are_refused(tiny, capsys):
         (["--grid-seeds", "0,0"], "invalid --grid-seeds '0,0': need distinct seeds"),
         (["--stage", "transfer"], "--stage transfer needs --transfer-from"),
         (["--total-steps", "0"], "--total-steps must be >= 1, got 0"),
+        (["--resume"], "--resume: no comparison to continue in"),
     ],
 )
 def test_bad_arguments_fail_before_anything_is_written(tmp_path, capsys, extra, message):

@@ -315,12 +315,12 @@ def sensitivity_figure(lines, limits=None, title=None, xlabel="coefficient (log 
         ok = np.isfinite(mean)
         n = int(np.isfinite(mat).any(axis=1).sum())
         (line,) = ax.plot(xs[ok], mean[ok], marker="o", ms=4, label=f"{label}, {n} seeds")
-        if n < MIN_BAND_SEEDS:
+        if n >= 2:
+            ax.fill_between(xs[ok], lo[ok], hi[ok], color=line.get_color(), alpha=0.2)
+        if n < MIN_BAND_SEEDS:  # the band says little: each seed's return as a dot too
             for row in mat:
                 fin = np.isfinite(row)
-                ax.plot(xs[fin], row[fin], color=line.get_color(), alpha=0.35, lw=0.8, marker=".")
-        else:
-            ax.fill_between(xs[ok], lo[ok], hi[ok], color=line.get_color(), alpha=0.2)
+                ax.plot(xs[fin], row[fin], color=line.get_color(), alpha=0.5, ls="", marker=".")
     ax.set_xscale("log")
     ax.set_xlabel(xlabel)
     ax.set_ylabel("final eval return (mean action)")
@@ -338,8 +338,8 @@ def sensitivity_plot(lines, path, limits=None, title=None, xlabel="coefficient (
     ``lines``: ``{label: (coefficients [P], finals [S, P])}``, one line per entry (each
     with its own coefficient, all on one log x-axis). The mean over seeds at each point,
     with the t 95% band of :func:`band` (clipped to the seeds' range), clipped again to
-    ``limits`` (the ``(low, high)`` returns the task can have, if known); below
-    :data:`MIN_BAND_SEEDS` seeds each seed is drawn instead of a band.
+    ``limits`` (the ``(low, high)`` returns the task can have, if known). A grid stage has
+    few seeds (3): below :data:`MIN_BAND_SEEDS` each seed's return is also drawn, as a dot.
     """
     sensitivity_figure(lines, limits=limits, title=title, xlabel=xlabel).savefig(path, dpi=110)
     return path
