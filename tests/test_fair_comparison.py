@@ -251,3 +251,28 @@ def test_eval_auc_is_a_mean_return_over_the_evaluated_steps():
     assert np.isnan(fc.eval_auc([], []))
     assert fc.ALPHA_GRID == (0.01, 0.074, 0.55, 4.1, 30.0)
     assert len({len(v) for v in fc.GRIDS.values()}) == 1  # the same budget for every entry
+
+
+def test_transfer_points_are_the_sources_best_and_written_once(tmp_path):
+    src = tmp_path / "source"
+    src.mkdir()
+    ranking = [{"value": v} for v in (0.3, 0.1, 0.5, 0.2, 0.05)]
+    picks = {"task": "hopper", "entries": {"clip": {"field": "epsilon", "ranking": ranking}}}
+    (src / "picks.json").write_text(json.dumps(picks))
+    out = tmp_path / "out"
+    args = fc.build_parser().parse_args(
+        [*TINY, "--entries", "clip", "--total-steps", "256", "--out", str(out)]
+    )
+    plan = fc.make_plan(args)
+    fc.prepare_out(plan, resume=False, argv=[])
+    transfer = fc.transfer_picks(plan, [str(src)])
+    assert transfer == {"hopper": {"source": str(src), "entries": {"clip": [0.3, 0.1, 0.5]}}}
+    fc.write_transfer_picks(plan, transfer)
+    fc.write_transfer_picks(plan, transfer)  # the same points again: fine
+    other = {"hopper": {"source": str(src), "entries": {"clip": [0.3, 0.1, 0.2]}}}
+    with pytest.raises(ValueError, match="holds other transfer points: hopper.entries.clip"):
+        fc.write_transfer_picks(plan, other)
+    picks["entries"]["clip"]["field"] = "d_targ"
+    (src / "picks.json").write_text(json.dumps(picks))
+    with pytest.raises(ValueError, match="clip swept 'd_targ', here 'epsilon'"):
+        fc.transfer_picks(plan, [str(src)])
