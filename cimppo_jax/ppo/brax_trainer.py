@@ -26,6 +26,7 @@ with contextlib.redirect_stdout(io.StringIO()):
     from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
 
 from cimppo_jax.config import check_choice, check_positive_int
+from cimppo_jax.ppo import parallel
 from cimppo_jax.ppo.agent import act, make_network, sample_action
 from cimppo_jax.ppo.config import Hyperparams, RolloutConfig
 from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
@@ -127,9 +128,9 @@ class TrainState:
 
 def _load_env(name: str, backend: str):
     # Envs are cached and may first be built inside a jit trace: their arrays must be
-    # concrete constants, not tracers of that trace.
+    # concrete constants, not tracers of that trace, and on this process's devices.
     with jax.ensure_compile_time_eval():
-        return envs.get_environment(name, backend=backend)
+        return parallel.process_local_env(envs.get_environment(name, backend=backend))
 
 
 @functools.cache

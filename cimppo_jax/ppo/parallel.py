@@ -127,6 +127,46 @@ def initialize_distributed(coordinator_address=None, num_processes=None, process
     return True
 
 
+def _is_local(x) -> bool:
+    return not isinstance(x, jax.Array) or x.is_fully_addressable
+
+
+def process_local_env(env):
+    """Moves a Brax env's system onto this process's devices (a multi-process job only).
+
+    Brax builds every env's ``System`` with ``mjx.put_model``, which places the MuJoCo
+    model on ``jax.devices()[0]``: in a multi-process job that is process 0's device, so in
+    every other process those arrays hold no data and a program that closes over them
+    (e.g. ``env.dt``) cannot compile ("Closing over jax.Array that spans non-addressable
+    devices"). Such leaves are rebuilt from the system's own ``mj_model`` on this process's
+    first device; leaves the env set itself (e.g. a replaced ``opt.timestep``) are already
+    local and kept. ``env`` (unwrapped) is changed in place and returned. One process: a
+    no-op.
+    """
+    if jax.process_count() == 1 or all(map(_is_local, jax.tree.leaves(env.sys))):
+        return env
+    from mujoco import mjx
+
+    fresh = mjx.put_model(env.sys.mj_model, device=jax.local_devices()[0])
+    fields = {}
+    for name, value in vars(fresh).items():
+        old = getattr(env.sys, name)
+        if not all(map(_is_local, jax.tree.leaves(old))):
+            fields[name] = jax.tree.map(lambda o, f: o if _is_local(o) else f, old, value)
+    env.sys = env.sys.replace(**fields)
+    remote = [
+        jax.tree_util.keystr(path)
+        for path, leaf in jax.tree_util.tree_leaves_with_path(vars(env))
+        if not _is_local(leaf)
+    ]
+    if remote:
+        raise ValueError(
+            f"env {type(env).__name__} keeps arrays on another process's device after "
+            f"rebuilding its system: {remote[:5]}; build them from host (NumPy) values"
+        )
+    return env
+
+
 def to_host(tree):
     """NumPy copies of a pytree's arrays, also of global arrays of a multi-process job.
 
