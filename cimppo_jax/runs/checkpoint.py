@@ -5,6 +5,11 @@ killed mid-save leaves the previous checkpoint intact (and the temporary directo
 the next :class:`Checkpointer` on that directory removes). The metadata is strict JSON:
 NaN and infinity are stored as ``null``.
 
+Orbax refuses zero-size arrays (MJX env states hold some, e.g. ``pipeline_state.act`` of an
+env without actuator activations). They hold no data, so each is saved as a marker (a small
+int64 array: :data:`EMPTY_MARKER`, then the shape) and restored as the template's leaf of
+the same place (its shape, dtype and sharding), after checking the marker's shape agrees.
+
 A checkpoint damaged after it was written (a truncated or deleted file) cannot be read:
 :meth:`Checkpointer.restore` then warns in one line and restores the newest older step
 that can be read, which is why at least two steps are kept.
@@ -16,6 +21,7 @@ import os
 import warnings
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 
 from cimppo_jax.runs.metrics import to_json
@@ -37,6 +43,47 @@ def _reason(e: BaseException, limit: int = 160) -> str:
     text = str(e).strip().splitlines()[0] if str(e).strip() else ""
     text = f"{type(e).__name__}: {text}" if text else type(e).__name__
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _is_empty(x) -> bool:
+    return getattr(x, "shape", None) is not None and 0 in tuple(x.shape)
+
+
+#: First entry of the marker a zero-size array is saved as (then its shape): odd and beyond
+#: 2**53, so no float array read back as int64 and no real array dimension can equal it.
+EMPTY_MARKER = -(2**62) - 1
+
+
+def _marker(shape) -> np.ndarray:
+    return np.asarray([EMPTY_MARKER, *shape], np.int64)
+
+
+def _mark_empty(tree):
+    """``tree`` with each zero-size array replaced by its marker (what orbax can store)."""
+    return jax.tree.map(lambda x: _marker(x.shape) if _is_empty(x) else x, tree)
+
+
+def _refill_empty(restored, like):
+    """``like``'s zero-size leaves put back where ``restored`` holds their shape markers.
+
+    A marker that is not the template leaf's shape (a checkpoint of another env) is a
+    ``ValueError``, like any shape mismatch orbax finds.
+    """
+
+    def refill(path, r, template):
+        if not _is_empty(template):
+            return r
+        r = np.asarray(r)
+        if r.shape != (template.ndim + 1,) or not np.array_equal(r, _marker(template.shape)):
+            raise ValueError(
+                f"{jax.tree_util.keystr(path)}: the checkpoint holds no zero-size array of "
+                f"shape {tuple(template.shape)} there (another env's state?)"
+            )
+        if isinstance(template, jax.Array | np.ndarray):
+            return template  # zero-size: nothing to restore but its shape and placement
+        return np.zeros(template.shape, template.dtype)
+
+    return jax.tree_util.tree_map_with_path(refill, restored, like)
 
 
 def _sync(name: str) -> None:
@@ -83,20 +130,21 @@ class Checkpointer:
         self._manager.save(
             step,
             args=ocp.args.Composite(
-                state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(to_json(meta))
+                state=ocp.args.StandardSave(_mark_empty(state)),
+                meta=ocp.args.JsonSave(to_json(meta)),
             ),
             force=True,
         )
         self._manager.wait_until_finished()
 
-    def _restore_step(self, step: int, abstract):
+    def _restore_step(self, step: int, abstract, like):
         restored = self._manager.restore(
             step,
             args=ocp.args.Composite(
                 state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()
             ),
         )
-        return restored["state"], restored["meta"]
+        return _refill_empty(restored["state"], like), restored["meta"]
 
     def restore(self, like, set_aside: bool = False):
         """``(step, state, meta)`` of the newest checkpoint that can be read, or ``None``.
@@ -113,11 +161,11 @@ class Checkpointer:
         steps = sorted(self._manager.all_steps(), reverse=True)
         if not steps:
             return None
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+        abstract = _mark_empty(jax.tree.map(ocp.utils.to_shape_dtype_struct, like))
         failures = []
         for step in steps:
             try:
-                state, meta = self._restore_step(step, abstract)
+                state, meta = self._restore_step(step, abstract, like)
             except Exception as e:  # any failure to read the step: try the one before
                 failures.append((step, e))
                 continue
