@@ -5,8 +5,8 @@ killed mid-save leaves the previous checkpoint intact (and the temporary directo
 the next :class:`Checkpointer` on that directory removes). The metadata is strict JSON:
 NaN and infinity are stored as ``null``.
 
-Orbax refuses zero-size arrays (MJX env states hold some, e.g. ``pipeline_state.act`` of an
-env without actuator activations). They hold no data, so each is saved as a marker (a small
+Orbax refuses zero-size arrays (MJX physics states hold some, e.g. ``pipeline_state.act`` of a
+model without actuator activations). They hold no data, so each is saved as a marker (a small
 int64 array: :data:`EMPTY_MARKER`, then the shape) and restored as the template's leaf of
 the same place (its shape, dtype and sharding), after checking the marker's shape agrees.
 
@@ -66,7 +66,7 @@ def _mark_empty(tree):
 def _refill_empty(restored, like):
     """``like``'s zero-size leaves put back where ``restored`` holds their shape markers.
 
-    A marker that is not the template leaf's shape (a checkpoint of another env) is a
+    A marker that is not the template leaf's shape (a checkpoint of another model) is a
     ``ValueError``, like any shape mismatch orbax finds.
     """
 
@@ -77,7 +77,7 @@ def _refill_empty(restored, like):
         if r.shape != (template.ndim + 1,) or not np.array_equal(r, _marker(template.shape)):
             raise ValueError(
                 f"{jax.tree_util.keystr(path)}: the checkpoint holds no zero-size array of "
-                f"shape {tuple(template.shape)} there (another env's state?)"
+                f"shape {tuple(template.shape)} there (a state of another kind?)"
             )
         if isinstance(template, jax.Array | np.ndarray):
             return template  # zero-size: nothing to restore but its shape and placement
