@@ -70,3 +70,54 @@ def test_a_zero_size_template_leaf_does_not_restore_a_saved_array(tmp_path):
     with pytest.raises(CheckpointRestoreError, match="no checkpoint .* can be restored"):
         ckpt.restore(like=_state())
     ckpt.close()
+
+
+@pytest.fixture(scope="module")
+def mjx_runs(tmp_path_factory):
+    pytest.importorskip("mujoco.mjx", reason="mujoco's mjx is not installed")
+    from cimppo_jax.networks import NetworkConfig
+    from cimppo_jax.ppo.brax_trainer import TrainConfig
+    from cimppo_jax.ppo.config import PPOConfig
+    from cimppo_jax.ppo.runner import BraxBackend, run_brax
+    from cimppo_jax.runs import RunOptions, read_rows
+
+    config = TrainConfig(
+        env="inverted_pendulum",
+        backend="mjx",
+        num_envs=4,
+        unroll_length=4,
+        total_steps=4 * 4 * 2,
+        max_episode_steps=20,
+        num_eval_episodes=2,
+        ppo=PPOConfig(
+            num_minibatches=1,
+            num_epochs=1,
+            network=NetworkConfig(actor_widths=(8,), critic_widths=(8,)),
+        ),
+    )
+    root = tmp_path_factory.mktemp("mjx")
+    opts = dict(chunk_updates=1, eval_every=0, progress=False)
+    run_brax(config, out_dir=root / "whole", options=RunOptions(**opts))
+    run_brax(config, out_dir=root / "split", options=RunOptions(stop_after=1, **opts))
+    resumed = run_brax(config, out_dir=root / "split", resume=True, options=RunOptions(**opts))
+    init = BraxBackend(config).init_state()
+    return (
+        init,
+        resumed,
+        read_rows(root / "whole" / "metrics.csv"),
+        read_rows(root / "split" / "metrics.csv"),
+    )
+
+
+def test_an_mjx_state_has_a_zero_size_leaf(mjx_runs):
+    init = mjx_runs[0]
+    assert any(0 in leaf.shape for leaf in jax.tree.leaves(init.env_state))
+
+
+def test_an_mjx_run_stopped_after_one_chunk_resumes_to_the_same_rows(mjx_runs):
+    _, resumed, whole, split = mjx_runs
+    assert resumed.complete and resumed.updates_done == 2
+    drop = ("sps", "wall_time")
+    assert [{k: v for k, v in r.items() if k not in drop} for r in split] == [
+        {k: v for k, v in r.items() if k not in drop} for r in whole
+    ]
