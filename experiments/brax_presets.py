@@ -35,6 +35,10 @@ PRESETS = {
         ppo=PPOConfig(num_minibatches=16, num_epochs=4),
         hparams=dict(gamma=0.97, gae_lambda=0.95, actor_lr=3e-4, critic_lr=3e-4),
     ),
+    # Backend: the default ("generalized") is kept. On a 2-core CPU, mjx runs ant's fused
+    # update (this network, 128 envs x 16, 4 x 4 minibatch steps) 1.9-2.5x faster, and
+    # compiles slower (45 s vs 20-32 s); its learning on ant was not checked, and its
+    # physics differ, so docs/RESULTS.md's ant numbers are generalized's.
     "ant": dict(
         num_envs=2048,
         unroll_length=16,
