@@ -37,8 +37,8 @@ PRESETS = {
     ),
     # Backend: the default ("generalized") is kept. On a 2-core CPU, mjx runs ant's fused
     # update (this network, 128 envs x 16, 4 x 4 minibatch steps) 1.9-2.5x faster, and
-    # compiles slower (45 s vs 20-32 s); its learning on ant was not checked, and its
-    # physics differ, so docs/RESULTS.md's ant numbers are generalized's.
+    # compiles slower (45 s vs 20-32 s); but its physics differ and learning on ant with it
+    # was not checked, which a change of default needs first.
     "ant": dict(
         num_envs=2048,
         unroll_length=16,
