@@ -11,7 +11,10 @@ sweep ran, not the flags it was given), restores the run's latest checkpoint and
 ``--episodes`` episodes per seed with the deterministic (mean) action, on evaluation envs
 seeded apart from the training ones and from the sweep's own evaluations. Prints a table
 and merges the results into ``<out>/evaluation.json`` (an entry per run; runs not
-evaluated this time keep theirs). ``--video`` (Gymnasium runs) writes
+evaluated this time keep theirs). A run that trained a hyper-parameter grid (its record's
+``grid``, see ``experiments.sweep``) is rebuilt with that grid, so that its checkpoint of
+points x seeds rows restores; its entry then also holds ``points``, one result per grid
+point (a table line each). ``--video`` (Gymnasium runs) writes
 ``<out>/videos/<run>_seed<k>.gif`` (``--video-format mp4`` needs imageio).
 
 Everything is checked before anything is evaluated or written: an unknown ``--env`` or
@@ -53,15 +56,30 @@ def has_checkpoint(out_dir, cell) -> bool:
     return os.path.isdir(path) and any(n.isdigit() for n in os.listdir(path))
 
 
-def evaluate_brax(config, seeds, ckpt, episodes):
-    """``(update, returns [S])``: mean deterministic return of ``episodes`` episodes per seed."""
+def evaluate_brax(config, seeds, ckpt, episodes, grid=None):
+    """``(update, returns [R])``: mean deterministic return of ``episodes`` episodes per row.
+
+    A row per seed, or with ``grid`` (``{name: values}``) per grid point x seed, point-major,
+    as :class:`cimppo_jax.ppo.runner.BraxBackend` trained them.
+    """
     import jax
 
     from cimppo_jax.ppo.brax_trainer import init_train_state, make_evaluate
+    from cimppo_jax.ppo.grid import grid_points, stack_hparams
     from cimppo_jax.ppo.runner import EVAL_KEY_SALT, seed_keys
 
-    keys = seed_keys(seeds)
-    like = jax.jit(jax.vmap(functools.partial(init_train_state, config)))(keys)
+    points = grid_points(grid) if grid else [{}]
+    rows = [s for _ in points for s in seeds]
+    keys = seed_keys(rows)
+    if grid:  # the state's shapes are those of the stacked rows; their values are restored
+
+        def init(key, hparams):
+            return init_train_state(config.replace(hparams=hparams), key)
+
+        hparams = stack_hparams(config.hparams, [p for p in points for _ in seeds])
+        like = jax.jit(jax.vmap(init))(keys, hparams)
+    else:
+        like = jax.jit(jax.vmap(functools.partial(init_train_state, config)))(keys)
     update, state, _ = ckpt.restore(like)
     evaluate = jax.jit(jax.vmap(make_evaluate(config.replace(num_eval_episodes=episodes))))
     eval_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(
@@ -71,19 +89,25 @@ def evaluate_brax(config, seeds, ckpt, episodes):
 
 
 def evaluate_cell(out_dir, cell, config, episodes, video=None, seed_index=0) -> dict:
-    """The evaluation record of one run: per-seed mean returns (and, Gymnasium, each episode)."""
+    """The evaluation record of one run: per-seed mean returns (and, Gymnasium, each episode).
+
+    A grid run (``cell["grid"]``) has a row per point x seed: ``mean_return_per_seed``
+    then lists every row (point-major), and ``points`` holds each point's own
+    ``mean_return_per_seed`` and ``mean_return``.
+    """
     from cimppo_jax.runs.checkpoint import Checkpointer
 
     seeds = [int(s) for s in cell["seeds"]]
+    grid = cell.get("grid") or None
     ckpt = Checkpointer(checkpoint_dir(out_dir, cell))
     result = {k: cell[k] for k in ("name", "kind", "env", "penalty", "kernel")}
     try:
         if cell["kind"] == "brax":
-            update, per_seed = evaluate_brax(config, seeds, ckpt, episodes)
+            update, per_seed = evaluate_brax(config, seeds, ckpt, episodes, grid=grid)
         else:
             from cimppo_jax.gym.trainer import GymTrainer
 
-            trainer = GymTrainer(config, seeds)
+            trainer = GymTrainer(config, seeds, grid=grid)
             try:
                 update, state, _ = ckpt.restore(trainer.init_state())
                 returns, lengths = trainer.evaluate(
@@ -102,14 +126,27 @@ def evaluate_cell(out_dir, cell, config, episodes, video=None, seed_index=0) -> 
                 trainer.close()
     finally:
         ckpt.close()
+    per_seed = np.asarray(per_seed)
     result.update(
         update=int(update),
         step=int(update) * config.steps_per_update,
         seeds=seeds,
         episodes=episodes,
-        mean_return_per_seed=np.asarray(per_seed).tolist(),
+        mean_return_per_seed=per_seed.tolist(),
         mean_return=float(np.mean(per_seed)),
     )
+    if grid:
+        from cimppo_jax.ppo.grid import grid_points
+
+        by_point = per_seed.reshape(-1, len(seeds))  # rows are point-major
+        result["points"] = [
+            {
+                "grid_point": point,
+                "mean_return_per_seed": returns.tolist(),
+                "mean_return": float(np.mean(returns)),
+            }
+            for point, returns in zip(grid_points(grid), by_point, strict=True)
+        ]
     return result
 
 
@@ -191,13 +228,24 @@ def main(argv=None, kinds=("brax", "gym"), prog="python -m experiments.evaluate"
     for cell, config in zip(cells, configs, strict=True):
         r = evaluate_cell(a.out, cell, config, a.episodes, a.video_format if a.video else None)
         results.append(r)
-        mean, half = analysis.mean_ci95(r["mean_return_per_seed"])
-        ci = "" if np.isnan(half) else f" ± {half:.1f}"
-        print(
-            f"{r['env']:<28} {r['penalty']:<6} {r['kernel']:<12} step {r['step']:>9}  "
-            f"mean return {mean:.1f}{ci} over {len(r['seeds'])} seeds x {a.episodes} episodes"
-            + (f"  video {r['video']['path']}" if "video" in r else "")
-        )
+        lines = [("", r["mean_return_per_seed"])]
+        if "points" in r:  # a line per grid point
+            lines = [
+                (
+                    " " + ",".join(f"{k}={v:g}" for k, v in p["grid_point"].items()),
+                    p["mean_return_per_seed"],
+                )
+                for p in r["points"]
+            ]
+        for i, (point, returns) in enumerate(lines):
+            mean, half = analysis.mean_ci95(returns)
+            ci = "" if np.isnan(half) else f" ± {half:.1f}"
+            video = f"  video {r['video']['path']}" if "video" in r and i == 0 else ""
+            print(
+                f"{r['env']:<28} {r['penalty']:<6} {r['kernel']:<12}{point} step "
+                f"{r['step']:>9}  mean return {mean:.1f}{ci} over {len(r['seeds'])} seeds x "
+                f"{a.episodes} episodes{video}"
+            )
     done = {r["name"] for r in results}
     kept = [
         r

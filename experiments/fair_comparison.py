@@ -18,13 +18,14 @@ Entries (:data:`ENTRIES`): ``clip`` (epsilon), ``kl`` (the KL target ``d_targ``)
 
 Stages:
 
-1. ``grid``: every point of every entry on the grid seeds (default 0, 1, 2). On Brax one
-   entry's grid is one program (:func:`cimppo_jax.ppo.runner.run_brax` with ``grid=``); on
-   Gymnasium :func:`cimppo_jax.gym.runner.run_gym` runs once per point (:func:`_run_entry`).
+1. ``grid``: every point of every entry on the grid seeds (default 0, 1, 2). One entry's
+   grid is one program on either backend (:func:`cimppo_jax.ppo.runner.run_brax` or
+   :func:`cimppo_jax.gym.runner.run_gym` with ``grid=``, :func:`_run_entry`).
    Each entry's best point is the one with the highest mean final deterministic evaluation
    return over the grid seeds (the ``eval_return`` of the last evaluation), ties broken by
-   the area under the evaluation curve (:func:`eval_auc`). The picks and every point's
-   score go to ``picks.json`` before any later stage starts, and are never rewritten.
+   the area under the evaluation curve (:func:`eval_auc`); a diverged point ranks last.
+   The picks and every point's score go to ``picks.json`` before any later stage starts,
+   and are never rewritten.
 2. ``fresh``: each entry's best point on the fresh seeds (default 100 to 104), same budget.
 3. ``transfer`` (with ``--transfer-from DIR[,DIR]``): the 3 best grid points of each entry
    read from ``DIR/picks.json`` (a comparison on another task), on the fresh seeds. Written
@@ -36,6 +37,14 @@ entry's resolved config), ``grid/<entry>/``, ``fresh/<entry>/``,
 ``checkpoints/``), ``picks.json``, ``transfer_picks.json``, and the report
 (:func:`write_report`): ``report.md``, ``report.json``, ``plots/sensitivity.png``,
 ``plots/fresh_curves.png``. ``--report-only`` rebuilds the report from those files.
+
+Diverging points: a non-finite loss or parameter in one row stops its whole program. That
+run directory is then split (``split.json``): each of its points runs on its own in
+``<run dir>/points/<field>=<value>/`` (a run directory each, resumable), and a point that
+diverges alone gets a ``diverged.json`` there (the update it stopped at) while the other
+points complete. A diverged point has no final return: it ranks last, and the report, its
+tables, ``report.json`` (``status``, ``diverged``) and the sensitivity plot name it. The
+rows its program logged before it stopped stay where they were, superseded.
 
 Resuming: the same command again continues. A finished run is skipped (its rows hold every
 point and seed at the last update); a stopped one continues from its checkpoint (the run
@@ -50,6 +59,7 @@ import datetime
 import json
 import math
 import os
+import re
 import sys
 import time
 
@@ -101,6 +111,10 @@ TRANSFER_POINTS = 3
 CHALLENGERS = ("cim_paper", "cim_authors")
 #: Settings of ``config.json`` that do not change what runs.
 NOT_COMPARED = ("command", "versions", "created")
+#: In a run directory whose program diverged: its points then run one at a time.
+SPLIT_FILE = "split.json"
+#: In a one-point run directory whose run diverged: the point's outcome (never rerun).
+DIVERGED_FILE = "diverged.json"
 
 
 def parse_seeds(text: str, flag: str) -> list[int]:
@@ -364,13 +378,54 @@ def _by_run(rows, field, values):
     return out
 
 
+def point_dir(run_dir, field, value) -> str:
+    """The run directory of one point of a split run: ``run_dir/points/<field>=<value>``."""
+    return os.path.join(run_dir, "points", f"{field}={value:g}")
+
+
+def is_split(run_dir) -> bool:
+    """Whether ``run_dir``'s program diverged and its points run one at a time instead."""
+    return os.path.exists(os.path.join(run_dir, SPLIT_FILE))
+
+
+def runs_of(run_dir, field, values) -> list[tuple[str, list]]:
+    """``[(directory, values)]``: where the rows of ``values`` are (see :func:`_run_entry`).
+
+    The one program of ``run_dir``; once it is split, a run per point instead (the rows the
+    program logged before it stopped are superseded, and kept).
+    """
+    if is_split(run_dir):
+        return [(point_dir(run_dir, field, v), [v]) for v in values]
+    return [(run_dir, list(values))]
+
+
+def stage_rows(run_dir, field, values) -> list[dict]:
+    """The rows of ``values`` in ``run_dir`` (its program's, or its points' runs)."""
+    return [r for d, _ in runs_of(run_dir, field, values) for r in analysis.read_rows(d)]
+
+
+def diverged_points(run_dir, field, values) -> dict:
+    """``{index in values: record}`` of the points recorded as diverged (``diverged.json``)."""
+    out = {}
+    for d, vs in runs_of(run_dir, field, values):
+        path = os.path.join(d, DIVERGED_FILE)
+        if os.path.exists(path) and len(vs) == 1:
+            record = analysis.load_json(path)
+            out[list(values).index(vs[0])] = {
+                k: record.get(k) for k in ("update", "updates_done", "message")
+            }
+    return out
+
+
 def run_complete(run_dir, field, values, seeds, num_updates) -> bool:
-    """Whether ``run_dir``'s rows hold every point and seed at the last update."""
-    runs = _by_run(analysis.read_rows(run_dir), field, values)
+    """Whether every point of ``values`` in ``run_dir`` is done: each seed's rows reach the
+    last update, or the point is recorded as diverged."""
+    runs = _by_run(stage_rows(run_dir, field, values), field, values)
+    diverged = diverged_points(run_dir, field, values)
     return all(
-        (i, s) in runs and int(runs[(i, s)][-1]["update"]) >= num_updates
+        i in diverged
+        or all((i, s) in runs and int(runs[(i, s)][-1]["update"]) >= num_updates for s in seeds)
         for i in range(len(values))
-        for s in seeds
     )
 
 
@@ -397,15 +452,19 @@ def _mean_ci(values: dict):
     return mean, list(t_interval(v))
 
 
-def point_stats(rows, field, values, seeds, num_updates) -> list[dict]:
+def point_stats(rows, field, values, seeds, num_updates, diverged=None) -> list[dict]:
     """Per point of ``values``: its seeds' final evaluation, area under the curve, KL.
 
     ``final``, ``auc``, ``approx_kl``: ``{seed: value}``; a seed's final return is its last
     evaluation, ``approx_kl`` its mean over the logged updates. ``*_mean`` and ``*_ci95``
     (Student t, :func:`cimppo_jax.analysis.stats.t_interval`) are over the seeds;
-    ``complete`` says whether every seed reached ``num_updates``.
+    ``complete`` says whether every seed reached ``num_updates``. ``diverged``
+    (``{index: record}``, :func:`diverged_points`): those points went non-finite and
+    stopped, so they have no final return nor area (``diverged`` holds the record,
+    ``None`` elsewhere). ``status``: ``"complete"``, ``"diverged"`` or ``"running"``.
     """
     runs = _by_run(rows, field, values)
+    diverged = diverged or {}
     out = []
     for i, value in enumerate(values):
         final, auc, kl, done = {}, {}, {}, []
@@ -413,7 +472,7 @@ def point_stats(rows, field, values, seeds, num_updates) -> list[dict]:
             rs = runs.get((i, s), [])
             done.append(int(rs[-1]["update"]) if rs else 0)
             ev = [(_f(r["step"]), _f(r["eval_return"])) for r in rs if r.get("eval_return")]
-            if ev:
+            if ev and i not in diverged:  # a stopped run has no final return
                 final[s] = ev[-1][1]
                 auc[s] = eval_auc(*zip(*ev, strict=True))
             k = np.array([_f(r.get("approx_kl")) for r in rs])
@@ -422,6 +481,8 @@ def point_stats(rows, field, values, seeds, num_updates) -> list[dict]:
         fm, fci = _mean_ci(final)
         am, aci = _mean_ci(auc)
         km, kci = _mean_ci(kl)
+        complete = min(done) >= num_updates and len(final) == len(seeds)
+        status = "diverged" if i in diverged else "complete" if complete else "running"
         out.append(
             {
                 "value": value,
@@ -435,18 +496,27 @@ def point_stats(rows, field, values, seeds, num_updates) -> list[dict]:
                 "approx_kl_mean": km,
                 "approx_kl_ci95": kci,
                 "updates_done": min(done),
-                "complete": min(done) >= num_updates and len(final) == len(seeds),
+                "complete": complete,
+                "status": status,
+                "diverged": diverged.get(i),
             }
         )
     return out
 
 
 def rank(points: list[dict]) -> list[dict]:
-    """``points`` best first: by mean final return, then area under the curve; NaN last."""
+    """``points`` best first: by mean final return, then area under the curve; NaN last,
+    diverged points after every other (the later they stopped, the better)."""
 
     def key(p):
         f, a = p["final_mean"], p["auc_mean"]
-        return (-f if np.isfinite(f) else math.inf, -a if np.isfinite(a) else math.inf)
+        stopped = -p["updates_done"] if p.get("diverged") else 0
+        return (
+            bool(p.get("diverged")),
+            stopped,
+            -f if np.isfinite(f) else math.inf,
+            -a if np.isfinite(a) else math.inf,
+        )
 
     return sorted(points, key=key)
 
@@ -454,34 +524,74 @@ def rank(points: list[dict]) -> list[dict]:
 # --- running ----------------------------------------------------------------------------
 
 
-def _run_entry(kind, config, seeds, field, values, run_dir, ids, options):
-    """Trains every point of ``values`` x ``seeds`` of ``config`` into ``run_dir``.
-
-    Brax: one program (``grid=``), rows point-major with the ``field`` column. Gymnasium:
-    one :func:`~cimppo_jax.gym.runner.run_gym` per point, the point in ``ids`` (a column
-    and the checkpoint's name); a finished point is not rerun.
-    """
+def _train(kind, config, seeds, grid, run_dir, ids, options) -> None:
+    # One program: every point of ``grid`` x seed a row, resumed from its checkpoint.
     if kind == "brax":
         from cimppo_jax.ppo.runner import run_brax
 
-        grid = {field: list(values)}
         run_brax(config, seeds, out_dir=run_dir, ids=ids, resume=True, options=options, grid=grid)
-        return
-    from cimppo_jax.gym.runner import run_gym
+    else:
+        from cimppo_jax.gym.runner import run_gym
 
+        run_gym(config, seeds, out_dir=run_dir, ids=ids, resume=True, options=options, grid=grid)
+
+
+def _record_divergence(run_dir, field, value, error) -> dict:
+    # ``update``: the first non-finite one (from NonFiniteError's message); ``updates_done``:
+    # the last one logged, where its rows (and its last checkpoint) stop.
+    found = re.search(r"at update (\d+)", str(error))
+    done = [int(r["update"]) for r in analysis.read_rows(run_dir)]
+    record = {
+        "field": field,
+        "value": value,
+        "update": int(found.group(1)) if found else None,
+        "updates_done": max(done, default=0),
+        "message": str(error),
+    }
+    analysis.write_json(os.path.join(run_dir, DIVERGED_FILE), record)
+    return record
+
+
+def _run_entry(kind, config, seeds, field, values, run_dir, ids, options):
+    """Trains every point of ``values`` x ``seeds`` of ``config`` into ``run_dir``.
+
+    One program on either backend (``grid={field: values}``): rows point-major, a column
+    per swept field. A non-finite loss or parameter in any row stops that program
+    (``NonFiniteError``); the run is then split (:data:`SPLIT_FILE`): every point runs on
+    its own in :func:`point_dir`, resumable, and a point that diverges alone is recorded
+    there as diverged (:data:`DIVERGED_FILE`, with the update it stopped at) while the
+    others complete. A one-point run that diverges is recorded as diverged where it is.
+    A finished or diverged point is not rerun.
+    """
+    num_updates = config.num_updates
+    if not is_split(run_dir):
+        if os.path.exists(os.path.join(run_dir, DIVERGED_FILE)):
+            return
+        try:
+            _train(kind, config, seeds, {field: list(values)}, run_dir, ids, options)
+            return
+        except FloatingPointError as e:  # NonFiniteError: one row stops the whole program
+            if len(values) == 1:
+                r = _record_divergence(run_dir, field, values[0], e)
+                print(f"{field}={values[0]:g} diverged at update {r['update']}: {e}", flush=True)
+                return
+            analysis.write_json(
+                os.path.join(run_dir, SPLIT_FILE),
+                {"field": field, "values": list(values), "reason": str(e)},
+            )
+            print(f"{e}\n-> rerunning the {len(values)} points one at a time", flush=True)
     for value in values:
-        if run_complete(run_dir, field, [value], seeds, config.num_updates):
+        d = point_dir(run_dir, field, value)
+        if os.path.exists(os.path.join(d, DIVERGED_FILE)) or run_complete(
+            d, field, [value], seeds, num_updates
+        ):
             continue
-        pen = config.hparams.penalty.replace(**{field: value})
-        point = config.replace(hparams=config.hparams.replace(penalty=pen))
-        run_gym(
-            point,
-            seeds,
-            out_dir=run_dir,
-            ids={**ids, field: f"{value:g}"},
-            resume=True,
-            options=options,
-        )
+        os.makedirs(d, exist_ok=True)
+        try:
+            _train(kind, config, seeds, {field: [value]}, d, ids, options)
+        except FloatingPointError as e:
+            r = _record_divergence(d, field, value, e)
+            print(f"{field}={value:g} diverged at update {r['update']}: {e}", flush=True)
 
 
 def _eta(seconds: float) -> str:
@@ -526,9 +636,15 @@ def run_stage(plan: Plan, stage: str, jobs, progress: bool) -> dict:
         done_steps, busy = done_steps + steps, busy + dt
         rates[label] = steps / dt
         left = sum(total[n:]) / (done_steps / busy) if busy > 0 else float("nan")
+        diverged = diverged_points(run_dir, entry.field, values)
+        note = (
+            "; diverged: " + ", ".join(f"{entry.field}={values[i]:g}" for i in sorted(diverged))
+            if diverged
+            else ""
+        )
         print(
             f"{tag}: done in {dt:.0f} s, {steps / dt:,.0f} env-steps/s "
-            f"(compile included); stage ETA {_eta(left)}",
+            f"(compile included){note}; stage ETA {_eta(left)}",
             flush=True,
         )
     return rates
@@ -538,24 +654,39 @@ def grid_scores(plan: Plan) -> dict:
     """``{entry: [point stats]}`` of the grid stage (see :func:`point_stats`)."""
     out = {}
     for e in plan.entries:
-        rows = analysis.read_rows(os.path.join(plan.out, "grid", e.name))
-        out[e.name] = point_stats(rows, e.field, e.values, plan.grid_seeds, e.config.num_updates)
+        run_dir = os.path.join(plan.out, "grid", e.name)
+        out[e.name] = point_stats(
+            stage_rows(run_dir, e.field, e.values),
+            e.field,
+            e.values,
+            plan.grid_seeds,
+            e.config.num_updates,
+            diverged_points(run_dir, e.field, e.values),
+        )
     return out
 
 
 def write_picks(plan: Plan) -> dict:
     """``picks.json``: each entry's best grid point and its ranking, once the grid is done.
 
-    Never rewritten: a ``picks.json`` already there is what the later stages use.
+    A diverged point ranks last (``diverged``: the update it stopped at, else ``None``); an
+    entry whose every point diverged has nothing to pick (ValueError). Never rewritten: a
+    ``picks.json`` already there is what the later stages use.
     """
     path = os.path.join(plan.out, "picks.json")
     if os.path.exists(path):
         return analysis.load_json(path)
     scores = grid_scores(plan)
-    short = [n for n, pts in scores.items() if not all(p["complete"] for p in pts)]
+    short = [n for n, pts in scores.items() if any(p["status"] == "running" for p in pts)]
     if short:
         raise ValueError(
             f"the grid stage of {short} is not finished; run --stage grid first (in {plan.out!r})"
+        )
+    lost = [n for n, pts in scores.items() if all(p["diverged"] for p in pts)]
+    if lost:
+        raise ValueError(
+            f"every grid point of {lost} diverged, so there is no best point to pick; "
+            f"see the report in {plan.out!r} and choose another grid"
         )
     picks = {
         "task": plan.task,
@@ -565,8 +696,12 @@ def write_picks(plan: Plan) -> dict:
         "entries": {},
     }
     for e in plan.entries:
+        keys = ("value", "final_mean", "final_ci95", "auc_mean", "approx_kl_mean")
         ranking = [
-            {k: p[k] for k in ("value", "final_mean", "final_ci95", "auc_mean", "approx_kl_mean")}
+            {
+                **{k: p[k] for k in keys},
+                "diverged": p["diverged"]["update"] if p["diverged"] else None,
+            }
             for p in rank(scores[e.name])
         ]
         picks["entries"][e.name] = {
@@ -599,7 +734,9 @@ def transfer_picks(plan: Plan, sources) -> dict:
         out[task] = {
             "source": os.fspath(d),
             "entries": {
-                n: [p["value"] for p in picks["entries"][n]["ranking"][:TRANSFER_POINTS]]
+                n: [p["value"] for p in picks["entries"][n]["ranking"] if not p.get("diverged")][
+                    :TRANSFER_POINTS
+                ]
                 for n in plan.record["entries"]
             },
         }
@@ -642,26 +779,49 @@ def _num_updates(record, name) -> int:
     return int(record["num_updates"][name])
 
 
-def run_rate(rows, kind, field) -> dict:
-    """A run directory's measured speed: ``env_steps_per_s`` (all its env steps over its
-    wall time, compilation included) and ``median_chunk_sps`` (per compiled chunk)."""
-    if not rows:
+def run_rate(programs, field) -> dict:
+    """The measured speed of ``programs`` (each one program's rows, on its own clock):
+    ``env_steps_per_s`` (all their env steps over their wall time, compilation included)
+    and ``median_chunk_sps`` (per compiled chunk)."""
+    steps = seconds = 0.0
+    sps = []
+    for rows in programs:
+        last, wall = {}, 0.0
+        for r in rows:
+            key = (r.get(field), r["seed"])
+            last[key] = max(last.get(key, 0.0), _f(r["step"]))
+            wall = max(wall, _f(r["wall_time"]))
+        steps, seconds = steps + float(sum(last.values())), seconds + wall
+        sps += [_f(r.get("sps")) for r in rows]
+    if not sps:
         return {"env_steps": 0, "wall_s": float("nan"), "env_steps_per_s": float("nan")}
-    last, wall = {}, {}
-    for r in rows:
-        key = (r.get(field), r["seed"])
-        last[key] = max(last.get(key, 0.0), _f(r["step"]))
-        # Brax: one program, one clock for every point; Gymnasium: a run (clock) per point.
-        clock = None if kind == "brax" else r.get(field)
-        wall[clock] = max(wall.get(clock, 0.0), _f(r["wall_time"]))
-    steps, seconds = float(sum(last.values())), float(sum(wall.values()))
-    sps = np.array([_f(r.get("sps")) for r in rows])
+    sps = np.array(sps)
     return {
         "env_steps": int(steps),
         "wall_s": seconds,
         "env_steps_per_s": steps / seconds if seconds > 0 else float("nan"),
         "median_chunk_sps": float(np.nanmedian(sps)) if np.isfinite(sps).any() else float("nan"),
     }
+
+
+def stage_rate(run_dir, field, values) -> dict:
+    """:func:`run_rate` of ``run_dir``: its program and, once split, its points' runs (the
+    steps the program took before it stopped were spent too)."""
+    programs = [analysis.read_rows(d) for d, _ in runs_of(run_dir, field, values)]
+    if is_split(run_dir):
+        programs.append(analysis.read_rows(run_dir))
+    return run_rate(programs, field)
+
+
+def _stage_points(run_dir, field, values, seeds, num_updates) -> list[dict]:
+    return point_stats(
+        stage_rows(run_dir, field, values),
+        field,
+        values,
+        seeds,
+        num_updates,
+        diverged_points(run_dir, field, values),
+    )
 
 
 def build_report(out) -> dict:
@@ -681,16 +841,12 @@ def build_report(out) -> dict:
         "rates": {},
     }
     for n in record["entries"]:
-        rows = analysis.read_rows(os.path.join(out, "grid", n))
-        report["rates"][f"grid/{n}"] = run_rate(rows, record["kind"], grids[n]["field"])
+        run_dir, field, values = os.path.join(out, "grid", n), grids[n]["field"], grids[n]["values"]
+        report["rates"][f"grid/{n}"] = stage_rate(run_dir, field, values)
         report["grid"][n] = {
-            "field": grids[n]["field"],
-            "points": point_stats(
-                rows,
-                grids[n]["field"],
-                grids[n]["values"],
-                record["grid_seeds"],
-                _num_updates(record, n),
+            "field": field,
+            "points": _stage_points(
+                run_dir, field, values, record["grid_seeds"], _num_updates(record, n)
             ),
         }
     picks_path = os.path.join(out, "picks.json")
@@ -698,15 +854,14 @@ def build_report(out) -> dict:
         picks = analysis.load_json(picks_path)
         report["picks"] = {n: d["best"] for n, d in picks["entries"].items()}
         for n, best in report["picks"].items():
-            rows = analysis.read_rows(os.path.join(out, "fresh", n))
-            if rows:
-                rate = run_rate(rows, record["kind"], grids[n]["field"])
-                report["rates"][f"fresh/{n}"] = rate
-            (p,) = point_stats(
-                rows, grids[n]["field"], [best], record["fresh_seeds"], _num_updates(record, n)
+            run_dir, field = os.path.join(out, "fresh", n), grids[n]["field"]
+            if stage_rows(run_dir, field, [best]):
+                report["rates"][f"fresh/{n}"] = stage_rate(run_dir, field, [best])
+            (p,) = _stage_points(
+                run_dir, field, [best], record["fresh_seeds"], _num_updates(record, n)
             )
-            if p["final"]:
-                report["fresh"][n] = {"field": grids[n]["field"], **p}
+            if p["final"] or p["diverged"]:
+                report["fresh"][n] = {"field": field, **p}
     bounds = TASK_BOUNDS.get(task)
     task_max, tol = (
         (None, 0.0) if bounds is None else (bounds[1], TIE_TOLERANCE * abs(bounds[1] - bounds[0]))
@@ -726,15 +881,11 @@ def build_report(out) -> dict:
         for source, t in analysis.load_json(tpath).items():
             report["transfer"][source] = {}
             for n, values in t["entries"].items():
-                rows = analysis.read_rows(os.path.join(out, "transfer", source, n))
+                run_dir, field = os.path.join(out, "transfer", source, n), grids[n]["field"]
                 report["transfer"][source][n] = {
-                    "field": grids[n]["field"],
-                    "points": point_stats(
-                        rows,
-                        grids[n]["field"],
-                        values,
-                        record["fresh_seeds"],
-                        _num_updates(record, n),
+                    "field": field,
+                    "points": _stage_points(
+                        run_dir, field, values, record["fresh_seeds"], _num_updates(record, n)
                     ),
                 }
     report["verdict"] = verdict(report)
@@ -765,6 +916,18 @@ def verdict(report) -> str:
             f"({_fmt(spread[-1][0])})"
         )
     parts[-1] += "."
+    lost = [
+        f"{n} {g['field']}={p['value']:g} (update {p['diverged']['update']})"
+        for n, g in grid.items()
+        for p in g["points"]
+        if p.get("diverged")
+    ]
+    if lost:
+        parts.append(
+            "Diverged (a non-finite loss or parameter stopped the run; ranked last): "
+            + ", ".join(lost)
+            + "."
+        )
     if report["picks"] is None:
         parts.append("The grid stage is not finished: no point has been picked yet.")
         return " ".join(parts)
@@ -775,11 +938,18 @@ def verdict(report) -> str:
         + "."
     )
     fresh = report["fresh"]
-    if any(n not in fresh or not fresh[n]["complete"] for n in report["picks"]):
+    if any(n not in fresh or fresh[n]["status"] == "running" for n in report["picks"]):
         parts.append("The fresh-seed stage is not finished.")
         return " ".join(parts)
+    lost = [n for n in fresh if fresh[n]["diverged"]]
+    if lost:
+        parts.append(
+            "On the fresh seeds the best point of "
+            + ", ".join(f"{n} diverged at update {fresh[n]['diverged']['update']}" for n in lost)
+            + "."
+        )
     seeds = report["fresh_seeds"]
-    order = sorted(fresh, key=lambda n: -fresh[n]["final_mean"])
+    order = sorted((n for n in fresh if n not in lost), key=lambda n: -fresh[n]["final_mean"])
     parts.append(
         f"On {len(seeds)} fresh seeds the best points reached (mean final return, 95% t "
         "interval) "
@@ -825,6 +995,12 @@ def _point_table(points, field) -> list[str]:
         "|---:|---:|---|---|---:|:---:|",
     ]
     for p in points:
+        if p.get("diverged"):
+            lines.append(
+                f"| {p['value']:g} | 0 | diverged | n/a | {_fmt(p['approx_kl_mean'], 4)} "
+                f"| diverged at update {p['diverged']['update']} |"
+            )
+            continue
         lines.append(
             f"| {p['value']:g} | {len(p['final'])} "
             f"| {_fmt(p['final_mean'])} {_ci(p['final_ci95'])} "
@@ -864,6 +1040,12 @@ def report_markdown(report) -> str:
             "|---|---|---:|---|---|---:|",
         ]
         for n, f in report["fresh"].items():
+            if f.get("diverged"):
+                lines.append(
+                    f"| {n} | {f['field']}={f['value']:g} | 0 | diverged at update "
+                    f"{f['diverged']['update']} | n/a | {_fmt(f['approx_kl_mean'], 4)} |"
+                )
+                continue
             lines.append(
                 f"| {n} | {f['field']}={f['value']:g} | {len(f['final'])} | "
                 f"{_fmt(f['final_mean'])} {_ci(f['final_ci95'])} | {_fmt(f['auc_mean'])} | "
@@ -911,8 +1093,11 @@ def write_report(out) -> dict:
     for n, g in report["grid"].items():
         seeds = sorted({s for p in g["points"] for s in p["final"]})
         if seeds:
+            # A diverged point has no final return: a gap in its line, named in the label.
             mat = np.array([[p["final"].get(s, np.nan) for p in g["points"]] for s in seeds])
-            lines[f"{n} ({g['field']})"] = ([p["value"] for p in g["points"]], mat)
+            lost = [f"{p['value']:g}" for p in g["points"] if p.get("diverged")]
+            label = f"{n} ({g['field']}" + (f"; diverged at {', '.join(lost)})" if lost else ")")
+            lines[label] = ([p["value"] for p in g["points"]], mat)
     if lines:
         sensitivity_plot(
             lines,
@@ -922,7 +1107,9 @@ def write_report(out) -> dict:
             "entry's coefficient",
         )
     fresh_rows = [
-        r for n in report["fresh"] for r in analysis.read_rows(os.path.join(out, "fresh", n))
+        r
+        for n, f in report["fresh"].items()
+        for r in stage_rows(os.path.join(out, "fresh", n), f["field"], [f["value"]])
     ]
     if fresh_rows:
         plot_curves(fresh_rows, os.path.join(plots, "fresh_curves.png"))
@@ -1011,11 +1198,8 @@ def main(argv=None) -> int:
         print(f"stopped; the same command continues in {plan.out}", flush=True)
         return 130
     except ValueError as e:  # e.g. --stage fresh before the grid is finished
+        write_report(plan.out)  # what is there so far (e.g. every point diverged)
         parser.error(str(e))
-    except FloatingPointError as e:  # NonFiniteError: one grid row stops its whole program
-        print(f"stopped: {e}", flush=True)
-        write_report(plan.out)
-        return 1
     report = write_report(plan.out)
     print("\n" + report["verdict"])
     print(f"\nreport in {plan.out}/ (report.md, report.json, plots/)")
