@@ -548,6 +548,7 @@ def _record_divergence(run_dir, field, value, error) -> dict:
         "updates_done": max(done, default=0),
         "message": str(error),
     }
+    os.makedirs(run_dir, exist_ok=True)
     analysis.write_json(os.path.join(run_dir, DIVERGED_FILE), record)
     return record
 

@@ -276,3 +276,123 @@ def test_transfer_points_are_the_sources_best_and_written_once(tmp_path):
     (src / "picks.json").write_text(json.dumps(picks))
     with pytest.raises(ValueError, match="clip swept 'd_targ', here 'epsilon'"):
         fc.transfer_picks(plan, [str(src)])
+
+
+# --- Gymnasium: one program per entry -----------------------------------------------------
+
+GYM_TINY = [
+    "--task",
+    "Pendulum-v1",
+    "--entries",
+    "clip",
+    "--num-envs",
+    "2",
+    "--unroll-length",
+    "8",
+    "--num-minibatches",
+    "2",
+    "--eval-episodes",
+    "1",
+    "--total-steps",
+    "32",
+    "--grid-seeds",
+    "0",
+    "--fresh-seeds",
+    "100,101",
+    "--no-progress",
+]
+
+
+def test_a_gymnasium_entry_is_one_program_and_resumes_as_done(tmp_path, capsys):
+    out = tmp_path / "gym"
+    argv = [*GYM_TINY, "--out", str(out)]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(fc, "GRIDS", {"clip": (0.1, 0.3)})
+        assert fc.main(argv) == 0
+        rows = _csv(out / "grid" / "clip" / "metrics.csv")
+        # 2 points x 1 seed x 2 updates (a chunk's rows point-major), one run (checkpoint).
+        assert [(r["update"], float(r["epsilon"])) for r in rows] == [
+            (u, e) for u in ("1", "2") for e in (0.1, 0.3)
+        ]
+        assert len(list((out / "grid" / "clip" / "checkpoints").iterdir())) == 1
+        report = json.loads((out / "report.json").read_text())
+        points = report["grid"]["clip"]["points"]
+        assert [p["status"] for p in points] == ["complete", "complete"]
+        assert all(len(p["final"]) == 1 for p in points)
+        assert (
+            report["fresh"]["clip"]["complete"] and report["rates"]["grid/clip"]["env_steps"] == 64
+        )
+        before = {p: p.read_bytes() for p in out.rglob("metrics.csv")}
+        capsys.readouterr()
+        assert fc.main(argv) == 0  # finished: nothing runs again
+        assert capsys.readouterr().out.count("finished earlier, skipped") == 2
+        assert {p: p.read_bytes() for p in out.rglob("metrics.csv")} == before
+
+
+# --- a point that diverges ----------------------------------------------------------------
+
+#: alpha = 3e38 (near float32's largest) makes the CIM objective overflow at once.
+DIVERGING = {"cim_paper": (0.1, 3e38)}
+
+
+@pytest.fixture(scope="module")
+def diverged(tmp_path_factory):
+    out = tmp_path_factory.mktemp("diverge") / "out"
+    argv = [*TINY, "--entries", "cim_paper", "--total-steps", "192", "--grid-seeds", "0"]
+    argv += ["--fresh-seeds", "100", "--out", str(out)]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(fc, "GRIDS", DIVERGING)
+        assert fc.main(argv) == 0
+        yield out, argv
+
+
+def test_a_diverging_point_is_rerun_alone_recorded_and_ranked_last(diverged, capsys):
+    out, argv = diverged
+    entry = out / "grid" / "cim_paper"
+    split = json.loads((entry / fc.SPLIT_FILE).read_text())
+    assert split["values"] == [0.1, 3e38] and "non-finite" in split["reason"]
+    good, bad = (entry / "points" / "alpha=0.1", entry / "points" / "alpha=3e+38")
+    assert {r["update"] for r in _csv(good / "metrics.csv")} == {"1", "2", "3"}
+    assert not (good / fc.DIVERGED_FILE).exists()
+    record = json.loads((bad / fc.DIVERGED_FILE).read_text())
+    assert 1 <= record["update"] <= 3 and record["updates_done"] == record["update"] - 1
+    bad_rows = _csv(bad / "metrics.csv") if (bad / "metrics.csv").exists() else []
+    assert len(bad_rows) == record["updates_done"]  # its rows stop where it stopped
+    picks = json.loads((out / "picks.json").read_text())["entries"]["cim_paper"]
+    assert picks["best"] == 0.1
+    assert [(p["value"], p["diverged"]) for p in picks["ranking"]] == [
+        (0.1, None),
+        (3e38, record["update"]),
+    ]
+    report = json.loads((out / "report.json").read_text())
+    points = report["grid"]["cim_paper"]["points"]
+    assert [p["status"] for p in points] == ["complete", "diverged"]
+    assert points[1]["final"] == {} and points[1]["diverged"]["update"] == record["update"]
+    assert f"cim_paper alpha=3e+38 (update {record['update']})" in report["verdict"]
+    assert "| 3e+38 | 0 | diverged | n/a |" in (out / "report.md").read_text()
+    assert report["fresh"]["cim_paper"]["complete"]  # the fresh stage ran the pick
+    # The same command again: every point is done (one complete, one diverged).
+    before = {p: p.read_bytes() for p in out.rglob("*.csv")}
+    capsys.readouterr()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(fc, "GRIDS", DIVERGING)
+        assert fc.main(argv) == 0
+    assert capsys.readouterr().out.count("finished earlier, skipped") == 2
+    assert {p: p.read_bytes() for p in out.rglob("*.csv")} == before
+
+
+def test_a_one_point_run_that_diverges_is_recorded_where_it_is(diverged, tmp_path):
+    # After the module's run, so that the one-row program is compiled already.
+    args = fc.build_parser().parse_args(
+        [*TINY, "--entries", "cim_paper", "--total-steps", "192", "--out", str(tmp_path / "x")]
+    )
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(fc, "GRIDS", DIVERGING)
+        plan = fc.make_plan(args)
+    e = plan.entry("cim_paper")
+    run_dir = str(tmp_path / "fresh")
+    options = fc.run_options(e.config.num_updates)
+    fc._run_entry("brax", e.config, [100], "alpha", (3e38,), run_dir, e.ids, options)
+    assert not fc.is_split(run_dir)  # nothing to split: the point itself is recorded
+    assert fc.diverged_points(run_dir, "alpha", [3e38])[0]["update"] >= 1
+    assert fc.run_complete(run_dir, "alpha", [3e38], [100], e.config.num_updates)
