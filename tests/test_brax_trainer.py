@@ -97,7 +97,7 @@ def test_truncation_keeps_the_true_final_observation():
     # Episodes of 3 steps: step 3 is a time limit, its next_obs the state after the
     # third action, and the following obs the reset state.
     config = small_config(num_envs=4, unroll_length=8, max_episode_steps=3, total_steps=4 * 8)
-    state = init_train_state(config, jax.random.PRNGKey(3))
+    state = jax.jit(init_train_state)(config, jax.random.PRNGKey(3))  # eager: 20 s
     env = make_env(config.env, config.backend, config.episode_length, config.action_repeat)
     first_obs = state.env_state.obs
     _, batch, _ = jax.jit(make_rollout(config))(state)
@@ -105,8 +105,9 @@ def test_truncation_keeps_the_true_final_observation():
     assert np.all(term + trunc <= 1)
     # Replay the same actions by hand, without auto-reset.
     s = state.env_state
+    step = jax.jit(env.env.step)  # EpisodeWrapper only; op by op it takes a minute
     for t in range(3):
-        s = env.env.step(s, jnp.clip(batch.action[t], -1.0, 1.0))  # EpisodeWrapper only
+        s = step(s, jnp.clip(batch.action[t], -1.0, 1.0))
         running = term[:t].sum(axis=0) == 0  # the replay is valid until a pole falls
         np.testing.assert_allclose(batch.next_obs[t][running], s.obs[running], atol=1e-5)
     alive = term[:3].sum(axis=0) == 0  # envs whose pole did not fall in 3 steps

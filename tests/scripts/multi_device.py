@@ -41,8 +41,12 @@ report = {"num_devices": len(jax.devices())}
 def train(devices, placement="envs", updates=3):
     backend = BraxBackend(config, [0, 1], devices=devices, placement=placement)
     state = backend.init_state()
-    state, metrics = backend.advance(state, updates)
-    return backend, state, {k: np.asarray(v) for k, v in metrics.items()}
+    history = []
+    for _ in range(updates):  # chunks of one update: the program run_brax uses below
+        state, metrics = backend.advance(state, 1)
+        history.append(metrics)
+    metrics = {k: np.concatenate([m[k] for m in history], axis=-1) for k in history[0]}
+    return backend, state, metrics
 
 
 def max_rel(a, b):
