@@ -38,7 +38,6 @@ SLOW_FILES = (
     "test_sweep_grid.py",
     "test_gym_grid.py",
     "test_fair_comparison.py",
-    "test_evaluate_grid.py",
     "test_bench.py",
     "test_gym_sweep.py",
     "test_numpy_policy.py",

@@ -105,9 +105,11 @@ import conftest
 from test_brax_runner import tiny_config
 from cimppo_jax.ppo.runner import run_brax
 from cimppo_jax.runs import RunOptions
-run_brax(tiny_config(400), [0], out_dir=sys.argv[1],
-         options=RunOptions(chunk_updates=1, progress=False))
+run_brax(tiny_config(400), [0, 1], out_dir=sys.argv[1],
+         options=RunOptions(chunk_updates=2, progress=False))
 """
+# Seeds and chunk as in test_resume_is_exact: the child's program is that test's, so it
+# comes from the compilation cache instead of compiling again.
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
@@ -138,21 +140,23 @@ def test_signal_stops_a_real_run_with_one_checkpoint_and_one_hint(tmp_path, sign
     assert stdout.count("rerun with --resume") == 1, stdout
     assert not glob.glob(str(ckpt_dir / "*orbax-checkpoint-tmp*"))
     step = Checkpointer(ckpt_dir).latest_step()
-    assert 1 <= step < 400
+    assert 2 <= step < 400
     # it resumes where it stopped: two more updates, no row missing or twice
-    opts = RunOptions(chunk_updates=1, stop_after=step + 2, progress=False)
-    result = run_brax(tiny_config(400), [0], out_dir=out, resume=True, options=opts)
+    opts = RunOptions(chunk_updates=2, stop_after=step + 2, progress=False)
+    result = run_brax(tiny_config(400), [0, 1], out_dir=out, resume=True, options=opts)
     assert result.updates_done == step + 2
-    updates = [int(r["update"]) for r in read_rows(out / "metrics.csv")]
-    assert updates == list(range(1, step + 3))
-    assert np.all(np.isfinite([float(r["policy_loss"]) for r in read_rows(out / "metrics.csv")]))
+    rows = read_rows(out / "metrics.csv")
+    for seed in ("0", "1"):
+        assert [int(r["update"]) for r in rows if r["seed"] == seed] == list(range(1, step + 3))
+    assert np.all(np.isfinite([float(r["policy_loss"]) for r in rows]))
 
 
 def test_resume_with_other_settings_is_refused_even_without_config_json(tmp_path):
     """The checkpoint carries the resolved config: alpha 1 cannot be resumed as alpha 5."""
-    config = tiny_config(num_updates=2)
-    opts = RunOptions(chunk_updates=1, progress=False, stop_after=1)
-    run_brax(config, [0], out_dir=tmp_path, options=opts)
+    config = tiny_config(num_updates=4)
+    # seeds and chunk of test_resume_is_exact: its compiled program, from the cache
+    opts = RunOptions(chunk_updates=2, progress=False, stop_after=2)
+    run_brax(config, [0, 1], out_dir=tmp_path, options=opts)
     other = config.replace(hparams=config.hparams.replace(penalty=PenaltyConfig(alpha=5.0)))
     with pytest.raises(ValueError, match=r"config\.hparams\.penalty\.alpha was 1\.0, now 5\.0"):
-        run_brax(other, [0], out_dir=tmp_path, resume=True, options=opts)
+        run_brax(other, [0, 1], out_dir=tmp_path, resume=True, options=opts)

@@ -338,7 +338,7 @@ DIVERGING = {"cim_paper": (0.1, 3e38)}
 @pytest.fixture(scope="module")
 def diverged(tmp_path_factory):
     out = tmp_path_factory.mktemp("diverge") / "out"
-    argv = [*TINY, "--entries", "cim_paper", "--total-steps", "192", "--grid-seeds", "0"]
+    argv = [*TINY, "--entries", "cim_paper", "--total-steps", "128", "--grid-seeds", "0"]
     argv += ["--fresh-seeds", "100", "--out", str(out)]
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(fc, "GRIDS", DIVERGING)
@@ -352,10 +352,10 @@ def test_a_diverging_point_is_rerun_alone_recorded_and_ranked_last(diverged, cap
     split = json.loads((entry / fc.SPLIT_FILE).read_text())
     assert split["values"] == [0.1, 3e38] and "non-finite" in split["reason"]
     good, bad = (entry / "points" / "alpha=0.1", entry / "points" / "alpha=3e+38")
-    assert {r["update"] for r in _csv(good / "metrics.csv")} == {"1", "2", "3"}
+    assert {r["update"] for r in _csv(good / "metrics.csv")} == {"1", "2"}
     assert not (good / fc.DIVERGED_FILE).exists()
     record = json.loads((bad / fc.DIVERGED_FILE).read_text())
-    assert 1 <= record["update"] <= 3 and record["updates_done"] == record["update"] - 1
+    assert 1 <= record["update"] <= 2 and record["updates_done"] == record["update"] - 1
     bad_rows = _csv(bad / "metrics.csv") if (bad / "metrics.csv").exists() else []
     assert len(bad_rows) == record["updates_done"]  # its rows stop where it stopped
     picks = json.loads((out / "picks.json").read_text())["entries"]["cim_paper"]
@@ -384,7 +384,7 @@ def test_a_diverging_point_is_rerun_alone_recorded_and_ranked_last(diverged, cap
 def test_a_one_point_run_that_diverges_is_recorded_where_it_is(diverged, tmp_path):
     # After the module's run, so that the one-row program is compiled already.
     args = fc.build_parser().parse_args(
-        [*TINY, "--entries", "cim_paper", "--total-steps", "192", "--out", str(tmp_path / "x")]
+        [*TINY, "--entries", "cim_paper", "--total-steps", "128", "--out", str(tmp_path / "x")]
     )
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(fc, "GRIDS", DIVERGING)

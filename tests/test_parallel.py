@@ -32,7 +32,7 @@ def test_four_forced_devices(report):
     assert report["num_devices"] == 4
 
 
-@pytest.mark.parametrize("run", ["2-envs", "4-envs", "2-seeds"])
+@pytest.mark.parametrize("run", ["4-envs", "2-seeds"])
 def test_a_run_on_several_devices_equals_one_device(report, run):
     r = report[run]
     assert r["params_max_rel"] < TOL and r["metrics_max_rel"] < TOL

@@ -1,5 +1,7 @@
 """``python -m experiments.sweep`` with several values on hyper-parameter flags: a grid that
-every run trains in one program (Brax and Gymnasium), with a table row per point."""
+every run trains in one program (Brax and Gymnasium), with a table row per point; and
+``python -m experiments.evaluate`` of those sweeps, each run rebuilt with its recorded grid
+(so that its checkpoint of points x seeds rows restores) and reported per point."""
 
 from __future__ import annotations
 
@@ -9,7 +11,7 @@ import pytest
 
 from cimppo_jax.analysis import read_rows
 from cimppo_jax.ppo import runner
-from experiments import sweep
+from experiments import evaluate, sweep
 
 ALPHAS = [0.1, 1.0, 10.0]
 BRAX = [
@@ -52,6 +54,24 @@ def _args(argv):
     args = sweep.build_parser().parse_args(argv)
     args.argv = argv
     return args
+
+
+def _check_evaluation(out, capsys, field, values, seeds, update, cells):
+    capsys.readouterr()
+    assert evaluate.main(["--out", str(out), "--episodes", "1"]) == 0
+    printed = capsys.readouterr().out
+    results = json.loads((out / "evaluation.json").read_text())
+    assert len(results) == cells
+    for v in values:  # a line per point and cell
+        assert sum(f"{field}={v:g} step" in line for line in printed.splitlines()) == cells
+    for result in results:
+        assert result["update"] == update and result["seeds"] == seeds
+        assert len(result["mean_return_per_seed"]) == len(values) * len(seeds)  # every row
+        assert [p["grid_point"] for p in result["points"]] == [{field: v} for v in values]
+        for i, p in enumerate(result["points"]):  # rows are point-major
+            rows = result["mean_return_per_seed"][i * len(seeds) : (i + 1) * len(seeds)]
+            assert p["mean_return_per_seed"] == rows
+            assert p["mean_return"] == pytest.approx(sum(rows) / len(rows))
 
 
 def test_several_values_make_a_grid_recorded_in_every_cell():
@@ -110,6 +130,7 @@ def test_a_brax_grid_sweep_has_rows_and_summary_entries_per_point(tmp_path, caps
     record = json.loads((out / "config.json").read_text())
     assert record["grid"]["points"] == [{"alpha": a} for a in ALPHAS]
     assert record["cells"][0]["grid_points"] == record["grid"]["points"]
+    _check_evaluation(out, capsys, "alpha", ALPHAS, [0], update=2, cells=1)
 
 
 def test_a_gym_grid_sweep_compares_penalties_point_by_point(tmp_path, capsys):
@@ -134,3 +155,4 @@ def test_a_gym_grid_sweep_compares_penalties_point_by_point(tmp_path, capsys):
     with pytest.raises(SystemExit):
         sweep.main([*argv[:-2], "--epsilon", "0.1", "0.2", "--out", str(out), "--resume"])
     assert "grid" in capsys.readouterr().err
+    _check_evaluation(out, capsys, "epsilon", [0.1, 0.3], [0, 1], update=2, cells=2)

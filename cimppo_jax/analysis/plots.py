@@ -142,7 +142,14 @@ def plot_curves(
     return draw_curves(curves, path, x=x, y=y, title=title, eval_curves=evals)
 
 
+#: Colours of the cells whose penalty column is none of COLORS' (e.g. a comparison's
+#: entries ``cim_paper``, ``cim_authors``), in the order they come in a panel.
+EXTRA_COLORS = ("tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+
+
 def _label(pen, kern):
+    if pen not in COLORS:  # an entry's own name, as it is
+        return pen
     return f"{pen.upper()}-PPO" + (f" ({kern})" if pen == "cim" else "")
 
 
@@ -150,11 +157,15 @@ def _draw_panel(ax, curves, env, markers):
     # One panel: per cell the mean, and a clipped band or (few seeds) each seed's line.
     # The points of a grid get colours of their own, in the order they come.
     points = list(dict.fromkeys(key_point(k) for k in curves if k[0] == env and key_point(k)))
+    others = list(dict.fromkeys(k[1] for k in curves if k[0] == env and k[1] not in COLORS))
     for key, (xs, mat) in curves.items():
         (e, pen, kern), point = key[:3], key_point(key)
         if e != env:
             continue
-        color = f"C{points.index(point) % 10}" if point else COLORS.get(pen)
+        if point:
+            color = f"C{points.index(point) % 10}"
+        else:
+            color = COLORS.get(pen) or EXTRA_COLORS[others.index(pen) % len(EXTRA_COLORS)]
         label = _label(pen, kern) + (f" [{point_label(point)}]" if point else "")
         marker = "o" if markers or len(xs) == 1 else None
         every = np.isfinite(mat).all(axis=0)  # the mean where every seed has a value

@@ -1,6 +1,6 @@
 """Run under XLA_FLAGS=--xla_force_host_platform_device_count=4 by tests/test_parallel.py.
 
-Trains one tiny config on 1, 2 and 4 forced CPU devices (both placements), checks a
+Trains one tiny config on 1, 2 (seeds split) and 4 (envs split) forced CPU devices, checks a
 checkpoint written on 4 devices resumes on 1, and prints a JSON report.
 """
 
@@ -56,7 +56,9 @@ def max_rel(a, b):
 
 _, ref_state, ref_metrics = train(1)
 ref_params = jax.tree.leaves(ref_state.learner.params)
-for devices, placement in [(2, "envs"), (4, "envs"), (2, "seeds")]:
+# Two devices are tested with seeds placement (and with envs placement by the two-process
+# test, tests/test_distributed.py); each further run here is two more compiles.
+for devices, placement in [(4, "envs"), (2, "seeds")]:
     _, state, metrics = train(devices, placement)
     params = state.learner.params
     leaves = jax.tree.leaves(params)
