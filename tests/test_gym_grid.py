@@ -6,37 +6,20 @@ import chex
 import jax
 import numpy as np
 import pytest
+from test_gym_runner import CONFIG as RUNNER_CONFIG
 
 from cimppo_jax.config import PenaltyConfig
 from cimppo_jax.gym.runner import GymBackend, run_gym
-from cimppo_jax.gym.trainer import GymTrainConfig, GymTrainer
-from cimppo_jax.networks import NetworkConfig
-from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.gym.trainer import GymTrainer
 from cimppo_jax.runs import RunOptions, read_rows
 
 # KL-PPO, swept over init_beta (which enters through the init): its dynamics are smooth, so
 # a point's rows match a separate run closely. (CIM's sqrt(kappa(0) - V) has an unbounded
 # slope near equal policies, which turns the float rounding of another vmap width into
 # visible differences after a few updates.) normalize_reward: gamma enters there too.
-CONFIG = GymTrainConfig(
-    env="Pendulum-v1",
-    num_envs=2,
-    unroll_length=32,
+CONFIG = RUNNER_CONFIG.replace(  # test_gym_runner's static settings, 3 updates, KL-PPO
     total_steps=3 * 64,
-    max_episode_steps=50,
-    num_eval_episodes=1,
-    ppo=PPOConfig(
-        num_epochs=2,
-        num_minibatches=4,
-        normalize_reward=True,
-        network=NetworkConfig(actor_widths=(16,), critic_widths=(16,)),
-    ),
-    hparams=Hyperparams(
-        actor_lr=1e-3,
-        critic_lr=1e-3,
-        gamma=0.9,
-        penalty=PenaltyConfig(penalty="kl"),
-    ),
+    hparams=RUNNER_CONFIG.hparams.replace(penalty=PenaltyConfig(penalty="kl")),
 )
 SEEDS = [0, 1]
 BETAS = [0.3, 1.0, 3.0]
