@@ -14,15 +14,19 @@ targets (mean final return over seeds, the deterministic evaluation at the end o
 run) and the SB3 zoo's PPO reference points are printed beside the results, per penalty,
 and written to ``<root>/targets.json``.
 
-``--penalty clip|kl|cim`` runs one penalty of a task in ``<root>/<task>-<penalty>``, so
-that the three can run as three processes at once (a host-stepped run keeps about one core
-busy)::
+``--penalty clip|kl|cim|cim_authors`` runs one penalty of a task in
+``<root>/<task>-<penalty>``, so that they can run as processes at once (a host-stepped run
+keeps about one core busy). ``cim`` is the paper's CIM (the ``paper`` variant of
+:mod:`cimppo_jax.variants`); ``cim_authors`` the authors' code's (``--cim-variant authors``),
+which ``all`` does not run. The paper preset's Fig. 5 with the authors' variant added::
 
-    for p in clip kl cim; do python -m experiments.gym_targets --task bipedal --penalty $p & done
+    for p in clip kl cim cim_authors; do
+        python -m experiments.gym_targets --task paper --penalty $p &
+    done
 
 The results step (also ``--check``) merges such split runs into ``<root>/<task>-merged``
 (``metrics.csv``, ``summary.json``, curves), after checking that they differ in nothing but
-the penalty; the comparison there is taken at the budget all of them reached.
+the penalty (and the CIM variant); the comparison there is taken at the budget all of them reached.
 """
 
 from __future__ import annotations
@@ -44,7 +48,10 @@ TASKS = {
 }
 
 
-PENALTIES = PAPER_PENALTIES
+#: The penalty labels a task can be split into: the paper's three and CIM variants,
+#: ``cim_<variant>`` (the label the sweep gives a variant's runs) -> ``--cim-variant``.
+VARIANT_PENALTIES = {"cim_authors": "authors"}
+PENALTIES = (*PAPER_PENALTIES, *VARIANT_PENALTIES)
 
 
 def sweep_argv(task, args):
@@ -55,7 +62,11 @@ def sweep_argv(task, args):
         argv = ["--env", "paper", "--preset", "paper"]
     else:
         argv = ["--env", TASKS[task][0], "--preset", "tuned"]
-    argv += ["--penalty", args.penalty, "--seeds", str(args.seeds), "--out", out]
+    if args.penalty in VARIANT_PENALTIES:
+        argv += ["--penalty", "cim", "--cim-variant", VARIANT_PENALTIES[args.penalty]]
+    else:
+        argv += ["--penalty", args.penalty]
+    argv += ["--seeds", str(args.seeds), "--out", out]
     if args.total_steps:
         argv += ["--total-steps", str(args.total_steps)]
     if args.gym_vector != "sync":
@@ -68,18 +79,22 @@ def sweep_argv(task, args):
 
 
 def merge_split(root, task) -> str | None:
-    """Merges ``<root>/<task>-{clip,kl,cim}`` into ``<root>/<task>-merged``; returns it.
+    """Merges ``<root>/<task>-{clip,kl,cim,cim_authors}`` into ``<root>/<task>-merged``;
+    returns it.
 
     ``None`` when there is no split run of ``task``. Raises ``ValueError`` when the split
-    runs differ in anything but the penalty (their comparison would not be fair); see
-    :func:`cimppo_jax.analysis.merge_runs`.
+    runs differ in anything but the penalty and CIM variant (their comparison would not be
+    fair); see :func:`cimppo_jax.analysis.merge_runs`.
     """
     parts = [os.path.join(root, f"{task}-{p}") for p in PENALTIES]
     parts = [d for d in parts if os.path.exists(os.path.join(d, "metrics.csv"))]
     if not parts:
         return None
     out = analysis.merge_runs(
-        parts, os.path.join(root, f"{task}-merged"), vary=("penalty",), order=PENALTIES
+        parts,
+        os.path.join(root, f"{task}-merged"),
+        vary=("penalty", "cim_variant"),
+        order=PENALTIES,
     )
     print(f"merged {', '.join(parts)} -> {out}")
     return out
@@ -137,7 +152,7 @@ def check(root) -> list:
 
 def print_rows(rows):
     head = (
-        f"{'task':<9} {'env':<26} {'penalty':<7} {'seeds':>5} {'ran':>9} {'eval at':>9}  "
+        f"{'task':<9} {'env':<26} {'penalty':<11} {'seeds':>5} {'ran':>9} {'eval at':>9}  "
         f"{'final return':>16}  target"
     )
     print(head + "\n" + "-" * len(head))
@@ -152,7 +167,7 @@ def print_rows(rows):
             )
         )
         print(
-            f"{r['task']:<9} {r['env']:<26} {r['penalty']:<7} {r['seeds']:>5} "
+            f"{r['task']:<9} {r['env']:<26} {r['penalty']:<11} {r['seeds']:>5} "
             f"{r['steps']:>9} {r['eval_step']:>9}  {r['mean']:>9.1f}{ci:<7}  {tgt}"
         )
         if r["comparison"]:

@@ -179,6 +179,34 @@ def test_gym_targets_split_penalty_has_its_own_out_dir(tmp_path):
     argv, out = gym_targets.sweep_argv("bipedal", args)
     assert out == os.path.join(str(tmp_path), "bipedal-kl")
     assert argv[argv.index("--penalty") + 1] == "kl" and "--resume" not in argv
+    # The authors' variant is a split of its own: the sweep's cim with --cim-variant.
+    args.penalty = "cim_authors"
+    argv, out = gym_targets.sweep_argv("paper", args)
+    assert out == os.path.join(str(tmp_path), "paper-cim_authors")
+    assert argv[argv.index("--penalty") + 1] == "cim"
+    assert argv[argv.index("--cim-variant") + 1] == "authors"
+
+
+def test_merge_split_runs_with_the_authors_variant(tmp_path):
+    args = {"env": [ENV], "preset": "paper", "seeds": 3, "total_steps": None}
+    for pen, kern, variant, slope in (
+        ("clip", "biweight", "paper", 1),
+        ("cim", "biweight", "paper", 2),
+        ("cim_authors", "gaussian", "authors", 3),
+    ):
+        _write(
+            tmp_path / f"paper-{pen}",
+            _rows(pen, kern, 10, 5, lambda s, u, k=slope: k * u + s),
+            {**args, "penalty": [pen if variant == "paper" else "cim"], "cim_variant": variant},
+        )
+    gym_targets.merge_split(str(tmp_path), "paper")
+    rows = gym_targets.check(str(tmp_path))
+    assert [(r["penalty"], r["kernel"], r["mean"]) for r in rows] == [
+        ("clip", "biweight", 11.0),
+        ("cim", "biweight", 21.0),
+        ("cim_authors", "gaussian", 31.0),
+    ]
+    gym_targets.print_rows(rows)
 
 
 def test_curves_on_a_common_grid_and_an_empty_figure(tmp_path):
