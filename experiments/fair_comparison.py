@@ -825,6 +825,27 @@ def _stage_points(run_dir, field, values, seeds, num_updates) -> list[dict]:
     )
 
 
+def versus_clip(points: dict, task_max, tol, names) -> tuple[dict, dict]:
+    """``({"<n>-clip": difference}, {...})`` of the final returns and of the AUCs of each
+    entry ``n`` of ``names`` against clip, paired by seed (:func:`difference`); ``points``:
+    ``{entry: point}`` (:func:`point_stats`), only complete points compared. A tie at
+    ``task_max`` decides nothing for the final returns; the AUC has no maximum to tie at."""
+    final, auc = {}, {}
+    clip = points.get("clip")
+    if clip is None or not clip["complete"]:
+        return final, auc
+    for n in names:
+        if n not in points or not points[n]["complete"]:
+            continue
+        for out, key, top in ((final, "final", task_max), (auc, "auc", None)):
+            d = difference(points[n][key], clip[key], task_max=top, tie_tol=tol)
+            d["direction"] = {"a > b": f"{n} > clip", "b > a": f"clip > {n}", None: None}[
+                d["direction"]
+            ]
+            out[f"{n}-clip"] = d
+    return final, auc
+
+
 def build_report(out) -> dict:
     """The report's numbers, from the files in ``out`` (``config.json``, rows, picks)."""
     record = analysis.load_record(out)
@@ -838,7 +859,9 @@ def build_report(out) -> dict:
         "picks": None,
         "fresh": {},
         "differences": {},
+        "auc_differences": {},
         "transfer": {},
+        "transfer_differences": {},
         "rates": {},
     }
     for n in record["entries"]:
@@ -867,16 +890,9 @@ def build_report(out) -> dict:
     task_max, tol = (
         (None, 0.0) if bounds is None else (bounds[1], TIE_TOLERANCE * abs(bounds[1] - bounds[0]))
     )
-    fresh = report["fresh"]
-    for n in CHALLENGERS:
-        if n in fresh and "clip" in fresh and fresh[n]["complete"] and fresh["clip"]["complete"]:
-            d = difference(
-                fresh[n]["final"], fresh["clip"]["final"], task_max=task_max, tie_tol=tol
-            )
-            d["direction"] = {"a > b": f"{n} > clip", "b > a": f"clip > {n}", None: None}[
-                d["direction"]
-            ]
-            report["differences"][f"{n}-clip"] = d
+    report["differences"], report["auc_differences"] = versus_clip(
+        report["fresh"], task_max, tol, CHALLENGERS
+    )
     tpath = os.path.join(out, "transfer_picks.json")
     if os.path.exists(tpath):
         for source, t in analysis.load_json(tpath).items():
@@ -889,12 +905,98 @@ def build_report(out) -> dict:
                         run_dir, field, values, record["fresh_seeds"], _num_updates(record, n)
                     ),
                 }
+            # Compared at each entry's first point, the source's best: chosen before the run.
+            first = {
+                n: {"field": t["field"], **t["points"][0]}
+                for n, t in report["transfer"][source].items()
+            }
+            final, auc = versus_clip(first, task_max, tol, [n for n in first if n != "clip"])
+            report["transfer_differences"][source] = {"final": final, "auc": auc}
     report["verdict"] = verdict(report)
     return report
 
 
+def _said(diffs: dict) -> str:
+    """``"cim_paper -1.0 [-2.0, 0.1] (paired t, not decided: ...); ..."``."""
+    said = []
+    for pair, d in diffs.items():
+        name = pair.split("-")[0]
+        what = f"{name} {d['estimate']:+,.1f} {_ci(d['ci95'])} ({d['method']}, "
+        what += f"decided: {d['direction']})" if d["decided"] else f"not decided: {d['reason']})"
+        said.append(what)
+    return "; ".join(said)
+
+
+def _grid_ran(report) -> bool:
+    return any(p["updates_done"] for g in report["grid"].values() for p in g["points"])
+
+
 def verdict(report) -> str:
-    """One paragraph, from the report's numbers: the picks, best vs best, the sensitivity."""
+    """One paragraph, from the report's numbers: the picks, best vs best, the sensitivity,
+    then the transfer of other tasks' points. A comparison that only ran a transfer says
+    only that."""
+    parts = [tuning_verdict(report)] if _grid_ran(report) or not report["transfer"] else []
+    for source, entries in report["transfer"].items():
+        parts.append(transfer_verdict(report, source, entries))
+    return " ".join(parts)
+
+
+def transfer_verdict(report, source, entries) -> str:
+    """The transfer of ``source``'s points: each entry at its best point of ``source``
+    (the comparison chosen before the run), its best of them here, differences from clip."""
+    task = report["task"]
+    first = {n: {"field": t["field"], **t["points"][0]} for n, t in entries.items()}
+    if any(p["status"] == "running" for t in entries.values() for p in t["points"]):
+        done = sum(p["status"] != "running" for t in entries.values() for p in t["points"])
+        total = sum(len(t["points"]) for t in entries.values())
+        return f"The transfer of {source}'s points to {task} is not finished ({done}/{total})."
+    seeds = report["fresh_seeds"]
+    parts = [
+        f"On {task}, {len(seeds)} fresh seeds, each entry at the {TRANSFER_POINTS} best points "
+        f"of {source} (written down before the run). At {source}'s best point (mean final "
+        "return, 95% t interval): "
+        + ", ".join(
+            f"{n} {p['field']}={p['value']:g} "
+            + (
+                f"diverged at update {p['diverged']['update']}"
+                if p["diverged"]
+                else f"{_fmt(p['final_mean'])} {_ci(p['final_ci95'])}"
+            )
+            for n, p in first.items()
+        )
+        + "."
+    ]
+    best = {n: rank(t["points"])[0] for n, t in entries.items()}
+    parts.append(
+        f"The best of the {TRANSFER_POINTS} here (picked on the same seeds, so an optimistic "
+        "score, equally so for every entry): "
+        + ", ".join(
+            f"{n} {entries[n]['field']}={p['value']:g} {_fmt(p['final_mean'])}"
+            for n, p in best.items()
+        )
+        + "."
+    )
+    diffs = report["transfer_differences"].get(source, {})
+    if diffs.get("final"):
+        parts.append(f"Differences from clip at {source}'s best points: " + _said(diffs["final"]))
+        parts[-1] += "; in AUC per step: " + _said(diffs["auc"]) + "."
+        won = [d["direction"] for d in diffs["final"].values() if d["decided"]]
+        better = [w.split(" > ")[0] for w in won if w.endswith("> clip")]
+        worse = [w.split(" > ")[1] for w in won if w.startswith("clip >")]
+        if better:
+            parts.append(f"With {source}'s settings {' and '.join(better)} beat Clip-PPO.")
+        if worse:
+            parts.append(f"With {source}'s settings Clip-PPO beat {' and '.join(worse)}.")
+        if not better and not worse:
+            parts.append(
+                f"With {source}'s settings no CIM variant is shown better or worse than "
+                "Clip-PPO in final return."
+            )
+    return " ".join(parts)
+
+
+def tuning_verdict(report) -> str:
+    """The grid, its picks and the best points on the fresh seeds, in one paragraph."""
     task = report["task"]
     grid = report["grid"]
     n_points = {n: len(g["points"]) for n, g in grid.items()}
@@ -960,14 +1062,15 @@ def verdict(report) -> str:
         + "."
     )
     diffs = report["differences"]
-    said = []
-    for pair, d in diffs.items():
-        name = pair.split("-")[0]
-        what = f"{name} {d['estimate']:+,.1f} {_ci(d['ci95'])} ({d['method']}, "
-        what += f"decided: {d['direction']})" if d["decided"] else f"not decided: {d['reason']})"
-        said.append(what)
+    said = _said(diffs)
     if said:
-        parts.append("Differences from clip: " + "; ".join(said) + ".")
+        parts.append("Differences from clip: " + said + ".")
+        if report.get("auc_differences"):
+            parts.append(
+                "In area under the evaluation curve per step: "
+                + _said(report["auc_differences"])
+                + "."
+            )
         won = [d["direction"] for d in diffs.values() if d["decided"]]
         better = [w.split(" > ")[0] for w in won if w.endswith("> clip")]
         worse = [w.split(" > ")[1] for w in won if w.startswith("clip >")]
@@ -1011,6 +1114,34 @@ def _point_table(points, field) -> list[str]:
     return lines
 
 
+def _safe(name: str) -> str:
+    """A file-name part of a task name (``Pendulum-v1`` stays, ``a/b`` -> ``a_b``)."""
+    return re.sub(r"[^A-Za-z0-9._-]", "_", name)
+
+
+def _difference_table(final: dict, auc: dict) -> list[str]:
+    if not final:
+        return []
+    lines = [
+        "",
+        "| difference (paired by seed) | final return: estimate, 95% interval | decided "
+        "| AUC / step: estimate, 95% interval | decided |",
+        "|---|---|---|---|---|",
+    ]
+
+    def tag(d):
+        return f"yes, {d['direction']}" if d["decided"] else f"no ({d['reason']})"
+
+    for pair, d in final.items():
+        a = auc.get(pair)
+        auc_cells = f"{a['estimate']:+,.1f} {_ci(a['ci95'])} | {tag(a)}" if a else "n/a | n/a"
+        lines.append(
+            f"| {pair.replace('-', ' - ')} ({d['method']}) | {d['estimate']:+,.1f} "
+            f"{_ci(d['ci95'])} | {tag(d)} | {auc_cells} |"
+        )
+    return lines
+
+
 def report_markdown(report) -> str:
     task = report["task"]
     lines = [
@@ -1026,12 +1157,13 @@ def report_markdown(report) -> str:
         "",
         report["verdict"],
         "",
-        "## Grid (sensitivity: plots/sensitivity.png)",
     ]
     picks = report["picks"] or {}
-    for n, g in report["grid"].items():
-        best = f" (picked {g['field']}={picks[n]:g})" if n in picks else ""
-        lines += ["", f"### {n}{best}", "", *_point_table(g["points"], g["field"])]
+    if _grid_ran(report) or not report["transfer"]:
+        lines.append("## Grid (sensitivity: plots/sensitivity.png)")
+        for n, g in report["grid"].items():
+            best = f" (picked {g['field']}={picks[n]:g})" if n in picks else ""
+            lines += ["", f"### {n}{best}", "", *_point_table(g["points"], g["field"])]
     if report["fresh"]:
         lines += [
             "",
@@ -1052,22 +1184,21 @@ def report_markdown(report) -> str:
                 f"{_fmt(f['final_mean'])} {_ci(f['final_ci95'])} | {_fmt(f['auc_mean'])} | "
                 f"{_fmt(f['approx_kl_mean'], 4)} |"
             )
-        if report["differences"]:
-            lines += [
-                "",
-                "| difference | estimate | 95% interval | method | decided |",
-                "|---|---:|---|---|---|",
-            ]
-            for pair, d in report["differences"].items():
-                tag = f"yes, {d['direction']}" if d["decided"] else f"no ({d['reason']})"
-                lines.append(
-                    f"| {pair.replace('-', ' - ')} | {d['estimate']:+,.1f} | {_ci(d['ci95'])} | "
-                    f"{d['method']} | {tag} |"
-                )
+        lines += _difference_table(report["differences"], report.get("auc_differences", {}))
     for source, entries in report["transfer"].items():
-        lines += ["", f"## Transfer: the {TRANSFER_POINTS} best points of {source}, fresh seeds"]
+        name = _safe(source)
+        lines += [
+            "",
+            f"## Transfer: the {TRANSFER_POINTS} best points of {source}, fresh seeds "
+            f"(plots/transfer_{name}.png, curves of the first points: "
+            f"plots/transfer_{name}_curves.png)",
+        ]
         for n, t in entries.items():
             lines += ["", f"### {n}", "", *_point_table(t["points"], t["field"])]
+        diffs = report.get("transfer_differences", {}).get(source, {})
+        if diffs.get("final"):
+            lines += ["", f"Each entry at {source}'s best point (the first row above):"]
+            lines += _difference_table(diffs["final"], diffs["auc"])
     if report["rates"]:
         lines += [
             "",
@@ -1114,6 +1245,32 @@ def write_report(out) -> dict:
     ]
     if fresh_rows:
         plot_curves(fresh_rows, os.path.join(plots, "fresh_curves.png"))
+    for source, entries in report["transfer"].items():
+        name = _safe(source)
+        lines = {}
+        for n, t in entries.items():
+            seeds = sorted({s for p in t["points"] for s in p["final"]})
+            if seeds:
+                mat = np.array([[p["final"].get(s, np.nan) for p in t["points"]] for s in seeds])
+                lines[f"{n} ({t['field']})"] = ([p["value"] for p in t["points"]], mat)
+        if lines:
+            sensitivity_plot(
+                lines,
+                os.path.join(plots, f"transfer_{name}.png"),
+                limits=RETURN_RANGE.get(report["task"]),
+                title=f"{report['task']}: final return at {source}'s {TRANSFER_POINTS} best points",
+            )
+        rows = []
+        for n, t in entries.items():
+            values = [p["value"] for p in t["points"]]
+            run_dir = os.path.join(out, "transfer", source, n)
+            rows += [
+                r
+                for r in stage_rows(run_dir, t["field"], values)
+                if point_of(r, t["field"], values) == 0
+            ]
+        if rows:
+            plot_curves(rows, os.path.join(plots, f"transfer_{name}_curves.png"))
     analysis.write_json(os.path.join(out, "report.json"), report)
     with open(os.path.join(out, "report.md"), "w") as f:
         f.write(report_markdown(report))

@@ -221,8 +221,13 @@ def test_report_only_rebuilds_known_numbers(tmp_path, capsys):
         "env_steps_per_s": 512.0,
         "median_chunk_sps": 1000.0,
     }
+    # The area under the curve, paired too: each seed's is 0.75 of its final return here.
+    a = report["auc_differences"]["cim_paper-clip"]
+    assert a["estimate"] == pytest.approx(0.75 * diffs.mean())
+    assert a["ci95"] == pytest.approx(list(t_interval(0.75 * diffs)))
+    assert "In area under the evaluation curve per step: cim_paper +77.2 [" in verdict
     md = (out / "report.md").read_text()
-    assert "| cim_paper - clip | +103.0 |" in md and verdict in md
+    assert "| cim_paper - clip (paired t) | +103.0 [" in md and verdict in md
     assert (out / "plots" / "sensitivity.png").stat().st_size > 0
     assert verdict in capsys.readouterr().out
     # The picks are written down once: rows changed afterwards do not change them.
@@ -276,6 +281,48 @@ def test_transfer_points_are_the_sources_best_and_written_once(tmp_path):
     (src / "picks.json").write_text(json.dumps(picks))
     with pytest.raises(ValueError, match="clip swept 'd_targ', here 'epsilon'"):
         fc.transfer_picks(plan, [str(src)])
+
+
+def test_a_transfer_only_comparison_reports_the_sources_best_points(tmp_path, capsys):
+    out = tmp_path / "transfer-only"
+    args = fc.build_parser().parse_args([*TINY, "--total-steps", "256", "--out", str(out)])
+    plan = fc.make_plan(args)
+    fc.prepare_out(plan, resume=False, argv=[])
+    points = {"clip": [0.3, 0.1, 0.2], "cim_paper": [4.1, 0.55, 30.0]}
+    picks = {"src-task": {"source": "elsewhere", "entries": points}}
+    fc.write_transfer_picks(plan, picks)
+    seeds = range(100, 105)
+    clip = {0.3: dict(zip(seeds, FRESH_CLIP, strict=True)), 0.1: dict.fromkeys(seeds, 520.0)}
+    clip[0.2] = dict.fromkeys(seeds, 100.0)
+    # CIM at the source's best (4.1) is worse than clip's; its second point is the best here.
+    cim = {4.1: dict(zip(seeds, np.subtract(FRESH_CLIP, 50.0), strict=True))}
+    cim |= {0.55: dict.fromkeys(seeds, 700.0), 30.0: dict.fromkeys(seeds, 0.0)}
+    base = out / "transfer" / "src-task"
+    _write_rows(base / "clip", _rows("clip", "epsilon", clip))
+    _write_rows(base / "cim_paper", _rows("cim_paper", "alpha", cim))
+    assert fc.main(["--out", str(out), "--report-only"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    d = report["transfer_differences"]["src-task"]["final"]["cim_paper-clip"]
+    assert d["estimate"] == pytest.approx(-50.0) and d["method"] == "paired t"
+    assert d["decided"] and d["direction"] == "clip > cim_paper"  # the same -50 on each seed
+    verdict = report["verdict"]
+    assert "tuned over" not in verdict  # no grid ran here: nothing said about one
+    assert "clip epsilon=0.3 500.0 [" in verdict and "cim_paper alpha=4.1 450.0 [" in verdict
+    assert "The best of the 3 here" in verdict and "cim_paper alpha=0.55 700.0" in verdict
+    assert "With src-task's settings Clip-PPO beat cim_paper." in verdict
+    md = (out / "report.md").read_text()
+    assert "## Grid" not in md and "| cim_paper - clip (paired t) | -50.0 [" in md
+    assert (out / "plots" / "transfer_src-task.png").stat().st_size > 0
+    assert (out / "plots" / "transfer_src-task_curves.png").stat().st_size > 0
+    # Unfinished: a point with fewer updates than the run's is "running".
+    rows = [
+        r for r in _rows("clip", "epsilon", clip) if not (r["update"] == 4 and r["seed"] == 100)
+    ]
+    (base / "clip" / "metrics.csv").unlink()
+    (base / "clip").rmdir()
+    _write_rows(base / "clip", rows)
+    report = fc.write_report(str(out))
+    assert "is not finished" in report["verdict"]
 
 
 # --- Gymnasium: one program per entry -----------------------------------------------------
