@@ -980,19 +980,26 @@ def transfer_verdict(report, source, entries) -> str:
     if diffs.get("final"):
         parts.append(f"Differences from clip at {source}'s best points: " + _said(diffs["final"]))
         parts[-1] += "; in AUC per step: " + _said(diffs["auc"]) + "."
-        won = [d["direction"] for d in diffs["final"].values() if d["decided"]]
+        parts += _outcomes(diffs["final"], diffs["auc"], f"With {source}'s settings", task)
+    return " ".join(parts)
+
+
+def _outcomes(final: dict, auc: dict, lead: str, task: str) -> list[str]:
+    """Who beat Clip-PPO (decided differences only) in final return, then in AUC per step."""
+    out = []
+    for diffs, what in ((final, "in final return"), (auc, "in AUC per step")):
+        if not diffs:
+            continue
+        won = [d["direction"] for d in diffs.values() if d["decided"]]
         better = [w.split(" > ")[0] for w in won if w.endswith("> clip")]
         worse = [w.split(" > ")[1] for w in won if w.startswith("clip >")]
         if better:
-            parts.append(f"With {source}'s settings {' and '.join(better)} beat Clip-PPO.")
+            out.append(f"{lead} {' and '.join(better)} beat Clip-PPO {what} on {task}.")
         if worse:
-            parts.append(f"With {source}'s settings Clip-PPO beat {' and '.join(worse)}.")
+            out.append(f"{lead} Clip-PPO beat {' and '.join(worse)} {what} on {task}.")
         if not better and not worse:
-            parts.append(
-                f"With {source}'s settings no CIM variant is shown better or worse than "
-                "Clip-PPO in final return."
-            )
-    return " ".join(parts)
+            out.append(f"{lead} none is shown better or worse than Clip-PPO {what} on {task}.")
+    return out
 
 
 def tuning_verdict(report) -> str:
@@ -1071,22 +1078,9 @@ def tuning_verdict(report) -> str:
                 + _said(report["auc_differences"])
                 + "."
             )
-        won = [d["direction"] for d in diffs.values() if d["decided"]]
-        better = [w.split(" > ")[0] for w in won if w.endswith("> clip")]
-        worse = [w.split(" > ")[1] for w in won if w.startswith("clip >")]
-        if better:
-            parts.append(
-                f"At an equal tuning budget {' and '.join(better)} beat Clip-PPO on {task}."
-            )
-        if worse:
-            parts.append(
-                f"At an equal tuning budget Clip-PPO beat {' and '.join(worse)} on {task}."
-            )
-        if not better and not worse:
-            parts.append(
-                f"At an equal tuning budget neither CIM variant is shown better or worse than "
-                f"Clip-PPO on {task}."
-            )
+        parts += _outcomes(
+            diffs, report.get("auc_differences", {}), "At an equal tuning budget", task
+        )
     else:
         parts.append("Clip or no CIM variant ran, so CIM is not compared with Clip.")
     return " ".join(parts)

@@ -214,7 +214,11 @@ def test_report_only_rebuilds_known_numbers(tmp_path, capsys):
     assert "The picks were clip epsilon=0.3, cim_paper alpha=3." in verdict
     assert "Differences from clip: cim_paper +103.0 [" in verdict
     assert "(paired t, decided: cim_paper > clip)." in verdict
-    assert "At an equal tuning budget cim_paper beat Clip-PPO on inverted_pendulum." in verdict
+    assert (
+        "At an equal tuning budget cim_paper beat Clip-PPO in final return on inverted_pendulum."
+        in verdict
+    )
+    assert "cim_paper beat Clip-PPO in AUC per step on inverted_pendulum." in verdict
     assert report["rates"]["grid/clip"] == {
         "env_steps": 2 * 2 * 256,
         "wall_s": 2.0,
@@ -309,7 +313,7 @@ def test_a_transfer_only_comparison_reports_the_sources_best_points(tmp_path, ca
     assert "tuned over" not in verdict  # no grid ran here: nothing said about one
     assert "clip epsilon=0.3 500.0 [" in verdict and "cim_paper alpha=4.1 450.0 [" in verdict
     assert "The best of the 3 here" in verdict and "cim_paper alpha=0.55 700.0" in verdict
-    assert "With src-task's settings Clip-PPO beat cim_paper." in verdict
+    assert "With src-task's settings Clip-PPO beat cim_paper in final return on" in verdict
     md = (out / "report.md").read_text()
     assert "## Grid" not in md and "| cim_paper - clip (paired t) | -50.0 [" in md
     assert (out / "plots" / "transfer_src-task.png").stat().st_size > 0
