@@ -107,8 +107,6 @@ DEFAULT_FRESH_SEEDS = (100, 101, 102, 103, 104)
 EVALS_PER_RUN = 10
 #: Grid points of each entry a transfer runs (the source's best first).
 TRANSFER_POINTS = 3
-#: The entries compared against clip on the fresh seeds.
-CHALLENGERS = ("cim_paper", "cim_authors")
 #: Settings of ``config.json`` that do not change what runs.
 NOT_COMPARED = ("command", "versions", "created")
 #: In a run directory whose program diverged: its points then run one at a time.
@@ -891,7 +889,7 @@ def build_report(out) -> dict:
         (None, 0.0) if bounds is None else (bounds[1], TIE_TOLERANCE * abs(bounds[1] - bounds[0]))
     )
     report["differences"], report["auc_differences"] = versus_clip(
-        report["fresh"], task_max, tol, CHALLENGERS
+        report["fresh"], task_max, tol, [n for n in report["fresh"] if n != "clip"]
     )
     tpath = os.path.join(out, "transfer_picks.json")
     if os.path.exists(tpath):
@@ -1082,7 +1080,7 @@ def tuning_verdict(report) -> str:
             diffs, report.get("auc_differences", {}), "At an equal tuning budget", task
         )
     else:
-        parts.append("Clip or no CIM variant ran, so CIM is not compared with Clip.")
+        parts.append("Clip or no other entry ran, so nothing is compared with Clip.")
     return " ".join(parts)
 
 
