@@ -105,7 +105,7 @@ DEFAULT_GRID_SEEDS = (0, 1, 2)
 DEFAULT_FRESH_SEEDS = (100, 101, 102, 103, 104)
 #: Deterministic evaluations per run (about; the last update is always evaluated).
 EVALS_PER_RUN = 10
-#: Grid points of each entry a transfer runs (the source's best first).
+#: Grid points of each entry a transfer runs by default (the source's best first).
 TRANSFER_POINTS = 3
 #: Settings of ``config.json`` that do not change what runs.
 NOT_COMPARED = ("command", "versions", "created")
@@ -163,6 +163,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="DIR[,DIR]",
         help="comparisons on other tasks: run their 3 best points of each entry here",
+    )
+    p.add_argument(
+        "--transfer-points",
+        type=int,
+        default=TRANSFER_POINTS,
+        help=f"how many of each entry's best points a transfer runs (default {TRANSFER_POINTS})",
     )
     p.add_argument(
         "--resume",
@@ -718,9 +724,9 @@ def write_picks(plan: Plan) -> dict:
     return picks
 
 
-def transfer_picks(plan: Plan, sources) -> dict:
-    """``{source task: {entry: [values]}}``: the :data:`TRANSFER_POINTS` best grid points of
-    each entry in each source's ``picks.json`` (ValueError naming what is missing)."""
+def transfer_picks(plan: Plan, sources, points: int = TRANSFER_POINTS) -> dict:
+    """``{source task: {entry: [values]}}``: the ``points`` best grid points of each entry
+    in each source's ``picks.json`` (ValueError naming what is missing)."""
     out = {}
     for d in sources:
         picks = analysis.load_json(os.path.join(d, "picks.json"))
@@ -734,7 +740,7 @@ def transfer_picks(plan: Plan, sources) -> dict:
             "source": os.fspath(d),
             "entries": {
                 n: [p["value"] for p in picks["entries"][n]["ranking"] if not p.get("diverged")][
-                    :TRANSFER_POINTS
+                    :points
                 ]
                 for n in plan.record["entries"]
             },
@@ -939,6 +945,10 @@ def verdict(report) -> str:
     return " ".join(parts)
 
 
+def _best(k: int) -> str:
+    return "best point" if k == 1 else f"{k} best points"
+
+
 def transfer_verdict(report, source, entries) -> str:
     """The transfer of ``source``'s points: each entry at its best point of ``source``
     (the comparison chosen before the run), its best of them here, differences from clip."""
@@ -949,9 +959,10 @@ def transfer_verdict(report, source, entries) -> str:
         total = sum(len(t["points"]) for t in entries.values())
         return f"The transfer of {source}'s points to {task} is not finished ({done}/{total})."
     seeds = report["fresh_seeds"]
+    k = max(len(t["points"]) for t in entries.values())
     parts = [
-        f"On {task}, {len(seeds)} fresh seeds, each entry at the {TRANSFER_POINTS} best points "
-        f"of {source} (written down before the run). At {source}'s best point (mean final "
+        f"On {task}, {len(seeds)} fresh seeds, each entry at the {_best(k)} of {source} "
+        f"(written down before the run). At {source}'s best point (mean final "
         "return, 95% t interval): "
         + ", ".join(
             f"{n} {p['field']}={p['value']:g} "
@@ -965,15 +976,16 @@ def transfer_verdict(report, source, entries) -> str:
         + "."
     ]
     best = {n: rank(t["points"])[0] for n, t in entries.items()}
-    parts.append(
-        f"The best of the {TRANSFER_POINTS} here (picked on the same seeds, so an optimistic "
-        "score, equally so for every entry): "
-        + ", ".join(
-            f"{n} {entries[n]['field']}={p['value']:g} {_fmt(p['final_mean'])}"
-            for n, p in best.items()
+    if k > 1:
+        parts.append(
+            f"The best of the {k} here (picked on the same seeds, so an optimistic "
+            "score, equally so for every entry): "
+            + ", ".join(
+                f"{n} {entries[n]['field']}={p['value']:g} {_fmt(p['final_mean'])}"
+                for n, p in best.items()
+            )
+            + "."
         )
-        + "."
-    )
     diffs = report["transfer_differences"].get(source, {})
     if diffs.get("final"):
         parts.append(f"Differences from clip at {source}'s best points: " + _said(diffs["final"]))
@@ -1179,9 +1191,10 @@ def report_markdown(report) -> str:
         lines += _difference_table(report["differences"], report.get("auc_differences", {}))
     for source, entries in report["transfer"].items():
         name = _safe(source)
+        k = max(len(t["points"]) for t in entries.values())
         lines += [
             "",
-            f"## Transfer: the {TRANSFER_POINTS} best points of {source}, fresh seeds "
+            f"## Transfer: the {_best(k)} of {source}, fresh seeds "
             f"(plots/transfer_{name}.png, curves of the first points: "
             f"plots/transfer_{name}_curves.png)",
         ]
@@ -1250,7 +1263,7 @@ def write_report(out) -> dict:
                 lines,
                 os.path.join(plots, f"transfer_{name}.png"),
                 limits=RETURN_RANGE.get(report["task"]),
-                title=f"{report['task']}: final return at {source}'s {TRANSFER_POINTS} best points",
+                title=f"{report['task']}: final return at {source}'s transferred points",
             )
         rows = []
         for n, t in entries.items():
@@ -1272,11 +1285,13 @@ def write_report(out) -> dict:
 # --- the command line -------------------------------------------------------------------
 
 
-def run(plan: Plan, stage: str, transfer_from, progress: bool) -> None:
+def run(
+    plan: Plan, stage: str, transfer_from, progress: bool, transfer_points: int = TRANSFER_POINTS
+) -> None:
     """The stages of ``stage`` in order; the picks are written before a later stage runs."""
     transfer = None
     if transfer_from:
-        transfer = transfer_picks(plan, transfer_from)
+        transfer = transfer_picks(plan, transfer_from, transfer_points)
     if stage in ("grid", "all"):
         jobs = [
             (e.name, e, e.values, plan.grid_seeds, os.path.join(plan.out, "grid", e.name))
@@ -1331,9 +1346,14 @@ def main(argv=None) -> int:
     try:
         if args.stage == "transfer" and not sources:
             raise ValueError("--stage transfer needs --transfer-from DIR[,DIR]")
+        if not 1 <= args.transfer_points <= len(GRIDS["clip"]):
+            raise ValueError(
+                f"--transfer-points {args.transfer_points}: give 1 to {len(GRIDS['clip'])}"
+            )
         plan = make_plan(args)
         if sources:
-            transfer_picks(plan, sources)  # readable and valid before anything is written
+            # readable and valid before anything is written
+            transfer_picks(plan, sources, args.transfer_points)
         prepare_out(plan, args.resume, argv)
     except (ValueError, OSError) as e:
         parser.error(str(e))
@@ -1343,7 +1363,7 @@ def main(argv=None) -> int:
         flush=True,
     )
     try:
-        run(plan, args.stage, sources, progress=not args.no_progress)
+        run(plan, args.stage, sources, not args.no_progress, args.transfer_points)
     except KeyboardInterrupt:
         print(f"stopped; the same command continues in {plan.out}", flush=True)
         return 130

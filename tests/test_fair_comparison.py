@@ -112,6 +112,7 @@ def test_other_settings_in_the_same_out_are_refused(tiny, capsys):
         (["--stage", "transfer"], "--stage transfer needs --transfer-from"),
         (["--total-steps", "0"], "--total-steps must be >= 1, got 0"),
         (["--resume"], "--resume: no comparison to continue in"),
+        (["--transfer-points", "0"], "--transfer-points 0: give 1 to 5"),
     ],
 )
 def test_bad_arguments_fail_before_anything_is_written(tmp_path, capsys, extra, message):
@@ -276,6 +277,7 @@ def test_transfer_points_are_the_sources_best_and_written_once(tmp_path):
     fc.prepare_out(plan, resume=False, argv=[])
     transfer = fc.transfer_picks(plan, [str(src)])
     assert transfer == {"hopper": {"source": str(src), "entries": {"clip": [0.3, 0.1, 0.5]}}}
+    assert fc.transfer_picks(plan, [str(src)], points=1)["hopper"]["entries"] == {"clip": [0.3]}
     fc.write_transfer_picks(plan, transfer)
     fc.write_transfer_picks(plan, transfer)  # the same points again: fine
     other = {"hopper": {"source": str(src), "entries": {"clip": [0.3, 0.1, 0.2]}}}
