@@ -54,10 +54,10 @@ def _rows(penalty, kernel, updates, eval_every, value, seeds=3, steps_per_update
     return rows
 
 
-def _write(out, rows, args=None):
+def _write(out, rows, args=None, fields=FIELDS):
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "metrics.csv"), "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=FIELDS)
+        w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         w.writerows(rows)
     if args is not None:
@@ -199,10 +199,20 @@ def test_merge_split_runs_with_the_authors_variant(tmp_path):
             _rows(pen, kern, 10, 5, lambda s, u, k=slope: k * u + s),
             {**args, "penalty": [pen if variant == "paper" else "cim"], "cim_variant": variant},
         )
-    gym_targets.merge_split(str(tmp_path), "paper")
+    # KL-only columns (``kl_after_update``) in one source: the merge keeps them.
+    kl_rows = [
+        {**r, "kl_after_update": 0.5} for r in _rows("kl", "biweight", 10, 5, lambda s, u: u)
+    ]
+    kl_args = {**args, "penalty": ["kl"], "cim_variant": "paper"}
+    _write(tmp_path / "paper-kl", kl_rows, kl_args, fields=[*FIELDS, "kl_after_update"])
+    out = gym_targets.merge_split(str(tmp_path), "paper")
+    merged = analysis.read_rows(out)
+    assert {r["kl_after_update"] for r in merged if r["penalty"] == "kl"} == {"0.5"}
+    assert {r["kl_after_update"] for r in merged if r["penalty"] != "kl"} == {""}
     rows = gym_targets.check(str(tmp_path))
     assert [(r["penalty"], r["kernel"], r["mean"]) for r in rows] == [
         ("clip", "biweight", 11.0),
+        ("kl", "biweight", 10.0),
         ("cim", "biweight", 21.0),
         ("cim_authors", "gaussian", 31.0),
     ]

@@ -349,15 +349,17 @@ def merge_runs(sources, out_dir, vary=("penalty",), order=PENALTY_ORDER) -> str:
                 f"not only in {list(vary)}"
             )
     os.makedirs(out_dir, exist_ok=True)
-    rows, fields = [], None
+    rows, fields = [], {}
     for d in sources:
         with open(os.path.join(d, "metrics.csv"), newline="") as f:
             reader = csv.DictReader(f)
-            fields = fields or reader.fieldnames
+            # Penalties log columns of their own (KL's ``kl_after_update``): the union,
+            # empty where a source has no such column.
+            fields.update(dict.fromkeys(reader.fieldnames or []))
             rows += [r for r in reader if None not in r.values()]  # a run may be writing
     tmp = os.path.join(out_dir, "metrics.csv.tmp")
     with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fields or [])
+        w = csv.DictWriter(f, fieldnames=list(fields))
         w.writeheader()
         w.writerows(rows)
     os.replace(tmp, os.path.join(out_dir, "metrics.csv"))
