@@ -168,7 +168,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--transfer-points",
         type=int,
         default=TRANSFER_POINTS,
-        help=f"how many of each entry's best points a transfer runs (default {TRANSFER_POINTS})",
+        help="how many of each entry's best source points a transfer runs (at most the "
+        f"source's points that did not diverge; default {TRANSFER_POINTS})",
     )
     p.add_argument(
         "--resume",
@@ -1221,20 +1222,27 @@ def report_markdown(report) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _sensitivity_lines(entries: dict) -> dict:
+    """``{label: (values, finals [seeds, points])}`` of :func:`sensitivity_plot`, from
+    ``{entry: {"field", "points"}}``. A diverged point has no final return: a gap in its
+    line, named in the label."""
+    lines = {}
+    for n, g in entries.items():
+        seeds = sorted({s for p in g["points"] for s in p["final"]})
+        if seeds:
+            mat = np.array([[p["final"].get(s, np.nan) for p in g["points"]] for s in seeds])
+            lost = [f"{p['value']:g}" for p in g["points"] if p.get("diverged")]
+            label = f"{n} ({g['field']}" + (f"; diverged at {', '.join(lost)})" if lost else ")")
+            lines[label] = ([p["value"] for p in g["points"]], mat)
+    return lines
+
+
 def write_report(out) -> dict:
     """``report.json``, ``report.md`` and ``plots/`` of ``out``, from its files only."""
     report = build_report(out)
     plots = os.path.join(out, "plots")
     os.makedirs(plots, exist_ok=True)
-    lines = {}
-    for n, g in report["grid"].items():
-        seeds = sorted({s for p in g["points"] for s in p["final"]})
-        if seeds:
-            # A diverged point has no final return: a gap in its line, named in the label.
-            mat = np.array([[p["final"].get(s, np.nan) for p in g["points"]] for s in seeds])
-            lost = [f"{p['value']:g}" for p in g["points"] if p.get("diverged")]
-            label = f"{n} ({g['field']}" + (f"; diverged at {', '.join(lost)})" if lost else ")")
-            lines[label] = ([p["value"] for p in g["points"]], mat)
+    lines = _sensitivity_lines(report["grid"])
     if lines:
         sensitivity_plot(
             lines,
@@ -1252,12 +1260,7 @@ def write_report(out) -> dict:
         plot_curves(fresh_rows, os.path.join(plots, "fresh_curves.png"))
     for source, entries in report["transfer"].items():
         name = _safe(source)
-        lines = {}
-        for n, t in entries.items():
-            seeds = sorted({s for p in t["points"] for s in p["final"]})
-            if seeds:
-                mat = np.array([[p["final"].get(s, np.nan) for p in t["points"]] for s in seeds])
-                lines[f"{n} ({t['field']})"] = ([p["value"] for p in t["points"]], mat)
+        lines = _sensitivity_lines(entries)
         if lines:
             sensitivity_plot(
                 lines,
@@ -1346,10 +1349,8 @@ def main(argv=None) -> int:
     try:
         if args.stage == "transfer" and not sources:
             raise ValueError("--stage transfer needs --transfer-from DIR[,DIR]")
-        if not 1 <= args.transfer_points <= len(GRIDS["clip"]):
-            raise ValueError(
-                f"--transfer-points {args.transfer_points}: give 1 to {len(GRIDS['clip'])}"
-            )
+        if args.transfer_points < 1:
+            raise ValueError(f"--transfer-points must be >= 1, got {args.transfer_points}")
         plan = make_plan(args)
         if sources:
             # readable and valid before anything is written

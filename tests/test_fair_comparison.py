@@ -112,7 +112,7 @@ def test_other_settings_in_the_same_out_are_refused(tiny, capsys):
         (["--stage", "transfer"], "--stage transfer needs --transfer-from"),
         (["--total-steps", "0"], "--total-steps must be >= 1, got 0"),
         (["--resume"], "--resume: no comparison to continue in"),
-        (["--transfer-points", "0"], "--transfer-points 0: give 1 to 5"),
+        (["--transfer-points", "0"], "--transfer-points must be >= 1, got 0"),
     ],
 )
 def test_bad_arguments_fail_before_anything_is_written(tmp_path, capsys, extra, message):
