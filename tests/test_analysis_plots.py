@@ -104,14 +104,14 @@ def test_sensitivity_plot_draws_each_entry_on_a_log_axis_with_clipped_bands(tmp_
 
 def test_entries_of_other_names_get_colours_and_labels_of_their_own():
     # A comparison's entries (cim_paper, cim_authors) beside the known penalties: every
-    # curve a colour of its own, labelled by its name.
+    # curve a colour of its own, labelled by its name (a CIM variant as one, with its kernel).
     rows = [r for pen in ("clip", "kl", "cim_paper", "cim_authors") for r in _rows(5, pen=pen)]
     fig = plots.curves_figure(plots.seed_curves(rows))
     lines = {line.get_label(): line.get_color() for line in _panel(fig, "inverted_pendulum").lines}
     assert list(lines) == [
         "CLIP-PPO, 5 seeds",
         "KL-PPO, 5 seeds",
-        "cim_paper, 5 seeds",
-        "cim_authors, 5 seeds",
+        "CIM-PPO, paper variant (gaussian), 5 seeds",
+        "CIM-PPO, authors variant (gaussian), 5 seeds",
     ]
     assert len(set(lines.values())) == 4
