@@ -152,7 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--entries",
         default=",".join(ENTRIES),
-        help=f"comma-separated, from {list(ENTRIES)}",
+        help=f"comma-separated, from {list(ENTRIES)}; they run in this order (the "
+        "comparison, its config.json and its report are the same in any order)",
     )
     p.add_argument("--out", default=None, help="output directory (default: runs/fair-<task>)")
     p.add_argument(
@@ -213,6 +214,8 @@ class Plan:
     fresh_seeds: list
     out: str
     record: dict  # what config.json holds
+    #: The order the entries run in (``--entries``'s); not part of the comparison.
+    run_order: list = dataclasses.field(default_factory=list)
 
     def entry(self, name) -> Entry:
         return next(e for e in self.entries if e.name == name)
@@ -262,7 +265,8 @@ def make_plan(args) -> Plan:
             f"invalid --entries {args.entries!r}; valid choices are distinct names from "
             f"{list(ENTRIES)}"
         )
-    names = [n for n in ENTRIES if n in names]  # the protocol's order
+    run_order = names
+    names = [n for n in ENTRIES if n in names]  # the protocol's order, whatever the run's
     grid_seeds = parse_seeds(args.grid_seeds, "--grid-seeds")
     fresh_seeds = parse_seeds(args.fresh_seeds, "--fresh-seeds")
     shared = sorted(set(grid_seeds) & set(fresh_seeds))
@@ -315,7 +319,7 @@ def make_plan(args) -> Plan:
         },
     }
     record = json.loads(json.dumps(record))
-    return Plan(env, kind, entries, grid_seeds, fresh_seeds, out, record)
+    return Plan(env, kind, entries, grid_seeds, fresh_seeds, out, record, run_order)
 
 
 def prepare_out(plan: Plan, resume: bool, argv) -> None:
@@ -609,6 +613,8 @@ def _eta(seconds: float) -> str:
 def run_stage(plan: Plan, stage: str, jobs, progress: bool) -> dict:
     """Runs ``jobs`` (``[(label, entry, values, seeds, run_dir)]``), one stage-level line per
     run started and finished (env-steps/s, the stage's ETA). Returns ``{label: rate}``."""
+    if plan.run_order:  # --entries's order (a stable sort: sources stay in theirs)
+        jobs = sorted(jobs, key=lambda j: plan.run_order.index(j[1].name))
     total = [
         len(v) * len(s) * e.config.num_updates * e.config.steps_per_update for _, e, v, s, _ in jobs
     ]

@@ -123,6 +123,21 @@ def test_bad_arguments_fail_before_anything_is_written(tmp_path, capsys, extra, 
     assert not out.exists()
 
 
+def test_entries_run_in_the_order_given_and_the_comparison_is_the_same(tmp_path, monkeypatch):
+    ran = []
+    monkeypatch.setattr(fc, "_run_entry", lambda kind, config, seeds, field, *a: ran.append(field))
+    monkeypatch.setattr(fc, "run_complete", lambda *a: False)
+    plans = []
+    for order in ("cim_paper,clip", "clip,cim_paper"):
+        args = fc.build_parser().parse_args([*TINY, "--entries", order, "--out", str(tmp_path)])
+        plan = fc.make_plan(args)
+        jobs = [(e.name, e, (0.1,), [0], str(tmp_path / e.name)) for e in plan.entries]
+        fc.run_stage(plan, "grid", jobs, progress=False)
+        plans.append(plan)
+    assert ran == ["alpha", "epsilon", "epsilon", "alpha"]
+    assert plans[0].record == plans[1].record  # one comparison, whatever the order
+
+
 def test_a_transfer_source_must_hold_picks(tmp_path, capsys):
     out = tmp_path / "out"
     with pytest.raises(SystemExit):
