@@ -27,9 +27,11 @@ Stages:
    The picks and every point's score go to ``picks.json`` before any later stage starts,
    and are never rewritten.
 2. ``fresh``: each entry's best point on the fresh seeds (default 100 to 104), same budget.
-3. ``transfer`` (with ``--transfer-from DIR[,DIR]``): the 3 best grid points of each entry
-   read from ``DIR/picks.json`` (a comparison on another task), on the fresh seeds. Written
-   to ``transfer_picks.json`` before they run. ``--stage all`` runs it when the flag is given.
+3. ``transfer`` (with ``--transfer-from DIR[,DIR]``): the 3 (``--transfer-points``) best grid
+   points of each entry read from ``DIR/picks.json`` (a comparison on another task), on the
+   fresh seeds. Written to ``transfer_picks.json`` before they run. ``--stage all`` runs it
+   when the flag is given. Its report compares each entry at the source's best point with
+   clip, paired by seed (the comparison chosen before the run).
 
 Output in ``--out`` (default ``runs/fair-<task>``): ``config.json`` (the settings and every
 entry's resolved config), ``grid/<entry>/``, ``fresh/<entry>/``,
