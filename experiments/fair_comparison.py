@@ -879,7 +879,8 @@ def build_report(out) -> dict:
     }
     for n in record["entries"]:
         run_dir, field, values = os.path.join(out, "grid", n), grids[n]["field"], grids[n]["values"]
-        report["rates"][f"grid/{n}"] = stage_rate(run_dir, field, values)
+        if stage_rows(run_dir, field, values):
+            report["rates"][f"grid/{n}"] = stage_rate(run_dir, field, values)
         report["grid"][n] = {
             "field": field,
             "points": _stage_points(
@@ -912,6 +913,8 @@ def build_report(out) -> dict:
             report["transfer"][source] = {}
             for n, values in t["entries"].items():
                 run_dir, field = os.path.join(out, "transfer", source, n), grids[n]["field"]
+                if stage_rows(run_dir, field, values):
+                    report["rates"][f"transfer/{source}/{n}"] = stage_rate(run_dir, field, values)
                 report["transfer"][source][n] = {
                     "field": field,
                     "points": _stage_points(

@@ -333,6 +333,7 @@ def test_a_transfer_only_comparison_reports_the_sources_best_points(tmp_path, ca
     assert "With src-task's settings Clip-PPO beat cim_paper in final return on" in verdict
     md = (out / "report.md").read_text()
     assert "## Grid" not in md and "| cim_paper - clip (paired t) | -50.0 [" in md
+    assert set(report["rates"]) == {"transfer/src-task/clip", "transfer/src-task/cim_paper"}
     assert (out / "plots" / "transfer_src-task.png").stat().st_size > 0
     assert (out / "plots" / "transfer_src-task_curves.png").stat().st_size > 0
     # Unfinished: a point with fewer updates than the run's is "running".
