@@ -115,3 +115,10 @@ def test_entries_of_other_names_get_colours_and_labels_of_their_own():
         "CIM-PPO, authors variant (gaussian), 5 seeds",
     ]
     assert len(set(lines.values())) == 4
+    # An entry not evaluated yet (cim_paper) leaves the others' colours the same in the
+    # evaluation panel as in the training one.
+    evals = {k: v for k, v in plots.seed_curves(rows).items() if k[1] != "cim_paper"}
+    fig = plots.curves_figure(plots.seed_curves(rows), eval_curves=evals)
+    ev, train = fig.axes[0], fig.axes[1]
+    colour = {ax: {ln.get_label(): ln.get_color() for ln in ax.lines} for ax in (ev, train)}
+    assert colour[ev] == {k: v for k, v in colour[train].items() if "paper" not in k}

@@ -155,11 +155,13 @@ def _label(pen, kern):
     return f"{pen.upper()}-PPO" + (f" ({kern})" if pen == "cim" else "")
 
 
-def _draw_panel(ax, curves, env, markers):
+def _draw_panel(ax, curves, env, markers, keys=None):
     # One panel: per cell the mean, and a clipped band or (few seeds) each seed's line.
-    # The points of a grid get colours of their own, in the order they come.
-    points = list(dict.fromkeys(key_point(k) for k in curves if k[0] == env and key_point(k)))
-    others = list(dict.fromkeys(k[1] for k in curves if k[0] == env and k[1] not in COLORS))
+    # The points of a grid get colours of their own, in the order they come in ``keys``
+    # (every panel's cells, so that a cell has one colour in all of a figure's panels).
+    keys = list(curves) if keys is None else keys
+    points = list(dict.fromkeys(key_point(k) for k in keys if k[0] == env and key_point(k)))
+    others = list(dict.fromkeys(k[1] for k in keys if k[0] == env and k[1] not in COLORS))
     for key, (xs, mat) in curves.items():
         (e, pen, kern), point = key[:3], key_point(key)
         if e != env:
@@ -220,14 +222,15 @@ def curves_figure(curves, x="step", y="episode_return", title=None, eval_curves=
     if not envs:
         axes[0, 0].text(0.5, 0.5, "no episode has ended yet", ha="center", va="center")
         axes[0, 0].set_axis_off()
+    keys = list(dict.fromkeys([*curves, *evals]))
     for ax, (env, which) in zip(axes.flat, panels, strict=False):
         if which == "eval":
-            _draw_panel(ax, evals, env, markers=True)
+            _draw_panel(ax, evals, env, markers=True, keys=keys)
             ax.set_title(f"{env}: deterministic evaluation")
             ax.set_ylabel("eval return (mean action)")
             ax.set_xlabel("environment steps")
         else:
-            _draw_panel(ax, curves, env, markers=False)
+            _draw_panel(ax, curves, env, markers=False, keys=keys)
             ax.set_title(f"{env}: training" if evals else env)
             ax.set_xlabel({"step": "environment steps", "episodes": "episodes"}.get(x, x))
             ax.set_ylabel(y.replace("_", " "))
