@@ -859,6 +859,19 @@ def versus_clip(points: dict, task_max, tol, names) -> tuple[dict, dict]:
     return final, auc
 
 
+def _add_rate(report, name, run_dir, field, values) -> None:
+    # A stage that has not run has no rows and no speed (and no row in the table).
+    rate = stage_rate(run_dir, field, values)
+    if rate["env_steps"]:
+        report["rates"][name] = rate
+
+
+def _first_points(entries: dict) -> dict:
+    """``{entry: point}`` of a transfer's first points (the source's best: the comparison
+    chosen before the run), each with its ``field``."""
+    return {n: {"field": t["field"], **t["points"][0]} for n, t in entries.items()}
+
+
 def build_report(out) -> dict:
     """The report's numbers, from the files in ``out`` (``config.json``, rows, picks)."""
     record = analysis.load_record(out)
@@ -879,8 +892,7 @@ def build_report(out) -> dict:
     }
     for n in record["entries"]:
         run_dir, field, values = os.path.join(out, "grid", n), grids[n]["field"], grids[n]["values"]
-        if stage_rows(run_dir, field, values):
-            report["rates"][f"grid/{n}"] = stage_rate(run_dir, field, values)
+        _add_rate(report, f"grid/{n}", run_dir, field, values)
         report["grid"][n] = {
             "field": field,
             "points": _stage_points(
@@ -893,8 +905,7 @@ def build_report(out) -> dict:
         report["picks"] = {n: d["best"] for n, d in picks["entries"].items()}
         for n, best in report["picks"].items():
             run_dir, field = os.path.join(out, "fresh", n), grids[n]["field"]
-            if stage_rows(run_dir, field, [best]):
-                report["rates"][f"fresh/{n}"] = stage_rate(run_dir, field, [best])
+            _add_rate(report, f"fresh/{n}", run_dir, field, [best])
             (p,) = _stage_points(
                 run_dir, field, [best], record["fresh_seeds"], _num_updates(record, n)
             )
@@ -913,19 +924,14 @@ def build_report(out) -> dict:
             report["transfer"][source] = {}
             for n, values in t["entries"].items():
                 run_dir, field = os.path.join(out, "transfer", source, n), grids[n]["field"]
-                if stage_rows(run_dir, field, values):
-                    report["rates"][f"transfer/{source}/{n}"] = stage_rate(run_dir, field, values)
+                _add_rate(report, f"transfer/{source}/{n}", run_dir, field, values)
                 report["transfer"][source][n] = {
                     "field": field,
                     "points": _stage_points(
                         run_dir, field, values, record["fresh_seeds"], _num_updates(record, n)
                     ),
                 }
-            # Compared at each entry's first point, the source's best: chosen before the run.
-            first = {
-                n: {"field": t["field"], **t["points"][0]}
-                for n, t in report["transfer"][source].items()
-            }
+            first = _first_points(report["transfer"][source])
             final, auc = versus_clip(first, task_max, tol, [n for n in first if n != "clip"])
             report["transfer_differences"][source] = {"final": final, "auc": auc}
     report["verdict"] = verdict(report)
@@ -965,7 +971,7 @@ def transfer_verdict(report, source, entries) -> str:
     """The transfer of ``source``'s points: each entry at its best point of ``source``
     (the comparison chosen before the run), its best of them here, differences from clip."""
     task = report["task"]
-    first = {n: {"field": t["field"], **t["points"][0]} for n, t in entries.items()}
+    first = _first_points(entries)
     if any(p["status"] == "running" for t in entries.values() for p in t["points"]):
         done = sum(p["status"] != "running" for t in entries.values() for p in t["points"])
         total = sum(len(t["points"]) for t in entries.values())
