@@ -5,7 +5,6 @@ The losses are pure functions you can import into your own JAX code::
     from cimppo_jax import policy_cim, cim_objective
 """
 
-from cimppo_jax import _xla_flags  # noqa: F401  (first: sets an XLA flag before any compile)
 from cimppo_jax.cim import ESTIMATORS, cim, cim_squared, correntropy, policy_cim
 from cimppo_jax.config import PENALTIES, PenaltyConfig
 from cimppo_jax.gae import gae

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cimppo_jax import PenaltyConfig
+from cimppo_jax.compat import training_jit
 from cimppo_jax.networks import NetworkConfig
 from cimppo_jax.ppo.brax_trainer import TrainConfig, train
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
@@ -51,14 +52,14 @@ def config_for(penalty: PenaltyConfig) -> TrainConfig:
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m experiments.cim_ablation")
+    p = argparse.ArgumentParser(prog="python -m experiments.cim_ablation", allow_abbrev=False)
     p.add_argument("--out", default="runs/cim_ablation.json")
     p.add_argument("--seeds", type=int, default=2)
     args = p.parse_args(argv)
     keys = jnp.stack([jax.random.PRNGKey(s) for s in range(args.seeds)])
     results = {}
     for name, penalty in VARIANTS.items():
-        _, m = jax.jit(jax.vmap(train, in_axes=(None, 0)))(config_for(penalty), keys)
+        _, m = training_jit(jax.vmap(train, in_axes=(None, 0)))(config_for(penalty), keys)
         ret = np.asarray(m["episode_return"])
         results[name] = {
             "last5_return_per_seed": np.nanmean(ret[:, -5:], axis=1).round(1).tolist(),

@@ -32,6 +32,7 @@ import sys
 import numpy as np
 
 from cimppo_jax import analysis
+from cimppo_jax.compat import training_jit
 from cimppo_jax.configio import config_from_dict
 
 #: Offset of the evaluation rounds here from the sweep's (which use the update number).
@@ -81,7 +82,7 @@ def evaluate_brax(config, seeds, ckpt, episodes, grid=None):
     else:
         like = jax.jit(jax.vmap(functools.partial(init_train_state, config)))(keys)
     update, state, _ = ckpt.restore(like)
-    evaluate = jax.jit(jax.vmap(make_evaluate(config.replace(num_eval_episodes=episodes))))
+    evaluate = training_jit(jax.vmap(make_evaluate(config.replace(num_eval_episodes=episodes))))
     eval_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(
         keys, EVAL_KEY_SALT + EVAL_ROUND + int(update)
     )
@@ -201,7 +202,10 @@ def select(record, out_dir, envs, penalties, kinds):
 
 def main(argv=None, kinds=("brax", "gym"), prog="python -m experiments.evaluate"):
     p = argparse.ArgumentParser(
-        prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        allow_abbrev=False,
+        prog=prog,
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--out", required=True, help="the sweep's output directory")
     p.add_argument("--env", nargs="+", default=None, help="only these tasks")

@@ -67,7 +67,7 @@ import time
 
 import numpy as np
 
-from cimppo_jax import analysis
+from cimppo_jax import analysis, compat
 from cimppo_jax.analysis.aggregate import TASK_BOUNDS
 from cimppo_jax.analysis.plots import plot_curves, sensitivity_plot
 from cimppo_jax.analysis.stats import TIE_TOLERANCE, difference, t_interval
@@ -136,6 +136,7 @@ def parse_seeds(text: str, flag: str) -> list[int]:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
+        allow_abbrev=False,
         prog="python -m experiments.fair_comparison",
         description="Clip-, KL- and CIM-PPO with the same tuning budget: a grid of each "
         "entry's own coefficient, the best point on fresh seeds, the report.",
@@ -300,6 +301,7 @@ def make_plan(args) -> Plan:
         devices = parallel.make_mesh().size
         for e in entries:  # the runs place each row's envs over the devices
             parallel.check_divides("envs", len(fresh_seeds), e.config.num_envs, devices)
+            sweep.build_brax_envs(e.config)  # loads on this install, before --out exists
     out = args.out or os.path.join("runs", f"fair-{env}")
     record = {
         "task": env,
@@ -346,16 +348,12 @@ def prepare_out(plan: Plan, resume: bool, argv) -> None:
             f"--out {plan.out!r} is not empty and holds no config.json; choose another --out"
         )
     os.makedirs(plan.out, exist_ok=True)
-    import jax
-
-    import cimppo_jax
-
     analysis.write_json(
         path,
         {
             **plan.record,
             "command": " ".join(["python -m experiments.fair_comparison", *argv]),
-            "versions": {"cimppo_jax": cimppo_jax.__version__, "jax": jax.__version__},
+            "versions": compat.versions(),
             "created": datetime.datetime.now().isoformat(timespec="seconds"),
         },
     )
@@ -875,6 +873,13 @@ def _first_points(entries: dict) -> dict:
 def build_report(out) -> dict:
     """The report's numbers, from the files in ``out`` (``config.json``, rows, picks)."""
     record = analysis.load_record(out)
+    missing = [k for k in ("task", "grids", "entries", "configs") if k not in record]
+    if missing:
+        what = "a sweep's directory" if "cells" in record else "another kind of directory"
+        raise ValueError(
+            f"{out!r} is not a fair comparison's directory (its config.json has no "
+            f"{missing[0]!r}: {what}); give the --out of an experiments.fair_comparison run"
+        )
     task, grids = record["task"], record["grids"]
     report = {
         "task": task,
@@ -1373,7 +1378,7 @@ def main(argv=None) -> int:
             # readable and valid before anything is written
             transfer_picks(plan, sources, args.transfer_points)
         prepare_out(plan, args.resume, argv)
-    except (ValueError, OSError) as e:
+    except (ValueError, OSError, compat.IncompatibleVersionsError) as e:
         parser.error(str(e))
     print(
         f"fair comparison on {plan.task}: entries {plan.record['entries']}, "

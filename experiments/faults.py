@@ -517,6 +517,7 @@ def format_table(rows) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
+        allow_abbrev=False,
         prog="python -m experiments.faults",
         description="Inject stops, torn logs and damaged checkpoints; resume; check.",
     )

@@ -178,6 +178,7 @@ def print_rows(rows):
 
 def main(argv=None):
     p = argparse.ArgumentParser(
+        allow_abbrev=False,
         prog="python -m experiments.gym_targets",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,

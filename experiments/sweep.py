@@ -37,7 +37,7 @@ import os
 import re
 import sys
 
-from cimppo_jax import analysis
+from cimppo_jax import analysis, compat
 from cimppo_jax.config import PENALTIES, PenaltyConfig
 from cimppo_jax.configio import config_to_dict, dict_diff, field_docs, traced_fields
 from cimppo_jax.gym.envs import (
@@ -90,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m experiments.sweep",
         description="Train PPO variants (clip, kl, cim) over tasks and seeds.",
+        allow_abbrev=False,  # a prefix is an error, not another flag (--device is not --devices)
     )
     p.add_argument(
         "--env",
@@ -280,6 +281,8 @@ def make_cells(args):
             raise ValueError(f"unknown kernel {k!r}; valid choices are {list(KERNELS)}")
     if args.seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
+    if args.total_steps is not None and args.total_steps < 1:
+        raise ValueError(f"--total-steps must be >= 1, got {args.total_steps}")
     cells = []
     for kind, env in envs:
         if args.kernel:
@@ -514,8 +517,26 @@ def plan(args):
         for cell, config in zip(cells, configs, strict=True):
             if cell[0] == "brax":
                 parallel.check_divides(args.placement, rows, config.num_envs, num_devices)
+                build_brax_envs(config)
     records = [cell_record(args, c, cfg) for c, cfg in zip(cells, configs, strict=True)]
     return cells, configs, json.loads(json.dumps(records))
+
+
+def build_brax_envs(config) -> None:
+    """Builds (and caches, for the run) the training and evaluation envs of ``config``; a
+    failure is one ``ValueError`` line, raised before ``--out`` exists."""
+    from cimppo_jax.ppo.brax_trainer import make_env, make_eval_env
+
+    for make in (make_env, make_eval_env):
+        try:
+            make(config.env, config.backend, config.episode_length, config.action_repeat)
+        except Exception as e:  # whatever Brax or MuJoCo raise: named, with the versions
+            v = compat.versions()
+            raise ValueError(
+                f"cannot build Brax env {config.env!r} on backend {config.backend!r} "
+                f"(brax {v['brax']}, mujoco {v['mujoco']}, mujoco-mjx {v['mujoco-mjx']}): "
+                f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}"
+            ) from None
 
 
 def comparable_args(args) -> dict:
@@ -575,14 +596,10 @@ def prepare_out_dir(args, records, configs) -> str:
         raise FileNotFoundError(f"--resume: nothing to resume in {out!r}")
     os.makedirs(out, exist_ok=True)
     if saved is None:
-        import jax
-
-        import cimppo_jax
-
         record = {
             "args": comparable_args(args),
             "command": "python -m experiments.sweep " + " ".join(args.argv),
-            "versions": {"cimppo_jax": cimppo_jax.__version__, "jax": jax.__version__},
+            "versions": compat.versions(),
             "created": datetime.datetime.now().isoformat(timespec="seconds"),
             "cells": records,
         }
@@ -653,8 +670,8 @@ def main(argv=None):
     try:
         cells, configs, records = plan(args)
         out_dir = prepare_out_dir(args, records, configs)
-    except (ValueError, OSError) as e:  # OSError: FileExistsError, an unwritable --out, ...
-        parser.error(str(e))
+    except (ValueError, OSError, compat.IncompatibleVersionsError) as e:
+        parser.error(str(e))  # OSError: FileExistsError, an unwritable --out, ...
     points = len(grid_points(grid_of(args)))
     grid = f" x {points} grid points" if points > 1 else ""
     print(f"sweep: {len(cells)} runs x {args.seeds} seeds{grid} -> {out_dir}")

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from cimppo_jax import PenaltyConfig
+from cimppo_jax.compat import training_jit
 from cimppo_jax.networks import NetworkConfig
 from cimppo_jax.ppo.brax_trainer import (
     TrainConfig,
@@ -42,7 +43,7 @@ def trained(request):
     """Seeds [0, 1, 0] of each penalty trained in one vmapped, jitted program."""
     config = small_config(request.param, total_steps=128 * 16 * 50)
     keys = jnp.stack([jax.random.PRNGKey(s) for s in (0, 1, 0)])
-    state, metrics = jax.jit(jax.vmap(train, in_axes=(None, 0)))(config, keys)
+    state, metrics = training_jit(jax.vmap(train, in_axes=(None, 0)))(config, keys)
     return request.param, config, state, jax.tree.map(np.asarray, metrics)
 
 
@@ -144,18 +145,3 @@ def test_importing_the_trainer_prints_nothing():
     )
     assert out.returncode == 0, out.stderr
     assert "warp" not in out.stdout.lower() and out.stdout == ""
-
-
-def test_the_cpu_scheduler_workaround_is_set_before_any_compile():
-    """XLA_FLAGS gets the scheduler flag that avoids jax 0.10's CPU hang; a user's wins."""
-    import os
-    import subprocess
-    import sys
-
-    code = "import os, cimppo_jax; print(os.environ['XLA_FLAGS'])"
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
-    assert out.stdout.strip() == "--xla_cpu_enable_concurrency_optimized_scheduler=false"
-    env["XLA_FLAGS"] = "--xla_cpu_enable_concurrency_optimized_scheduler=true"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
-    assert out.stdout.strip() == env["XLA_FLAGS"]

@@ -10,6 +10,7 @@ import json
 
 import pytest
 
+from cimppo_jax import compat
 from cimppo_jax.configio import config_from_dict
 from cimppo_jax.gym.trainer import GymTrainConfig
 from experiments import evaluate, evaluate_gym, sweep
@@ -94,6 +95,10 @@ def test_config_json_holds_the_resolved_config_of_the_run(swept):
     args = sweep.build_parser().parse_args(ARGV)
     assert config == sweep.cell_config(args, ("gym", "Pendulum-v1", "clip", "triangular"))
     assert config.num_eval_episodes == 1 and config.hparams.gamma == 0.9
+    assert record["versions"] == compat.versions()
+    assert {"jax", "jaxlib", "flax", "optax", "brax", "mujoco", "mujoco-mjx"} <= set(
+        record["versions"]
+    ) and {"gymnasium", "orbax-checkpoint"} <= set(record["versions"])
 
 
 def test_gym_sweep_rejects_bad_flags(capsys):

@@ -14,6 +14,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 import pytest
 
+from cimppo_jax import compat
 from cimppo_jax.runs import (
     Checkpointer,
     CSVLogger,
@@ -226,6 +227,7 @@ def test_meta_is_strict_json(tmp_path):
     text = pathlib.Path(path).read_text()
     saved = json.loads(text, parse_constant=lambda c: pytest.fail(f"bare {c} in {text}"))
     assert saved["lr"] is None and saved["clip"] is None and saved["widths"] == [32, 32]
+    assert saved["versions"] == compat.versions()  # what wrote it: jax, brax, mujoco, ...
     # the same settings (NaN and all) resume
     result = run_loop(
         CounterBackend(meta=meta), out_dir=tmp_path, resume=True, options=RunOptions(**OPTS)

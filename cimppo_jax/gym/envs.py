@@ -149,9 +149,25 @@ def _make_args(name: str, max_episode_steps: int | None = None, **kwargs):
 
 
 def make_env(name: str, max_episode_steps: int | None = None, **kwargs) -> gym.Env:
-    """``gymnasium.make`` for a task name (the paper's kwargs added), one env."""
+    """``gymnasium.make`` for a task name (the paper's kwargs added), one env.
+
+    An env whose optional dependencies are missing (Gymnasium's MuJoCo tasks need
+    ``gymnasium[mujoco]``) is a one-line ``ValueError`` naming the missing module.
+    """
     gym_id, kwargs = _make_args(name, max_episode_steps, **kwargs)
-    return gym.make(gym_id, **kwargs)
+    try:
+        return gym.make(gym_id, **kwargs)
+    except (ImportError, gym.error.DependencyNotInstalled) as e:
+        missing = getattr(e, "name", None) or str(e).strip().splitlines()[0]
+        entry = gym.envs.registry[gym_id].entry_point
+        parts = entry.split(":")[0].split(".") if isinstance(entry, str) else []
+        fix = (
+            f"pip install 'gymnasium[{parts[2]}]'"
+            if parts[:2] == ["gymnasium", "envs"] and len(parts) > 2
+            else "install the package that provides it"
+        )
+        msg = f"env {name!r} cannot be made: {missing!r} is not installed; {fix}"
+        raise ValueError(msg) from None
 
 
 @dataclasses.dataclass(frozen=True)

@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from cimppo_jax.compat import training_jit
 from cimppo_jax.config import check_choice, check_positive_int
 from cimppo_jax.gym.envs import (
     VECTOR_BACKENDS,
@@ -151,7 +152,7 @@ def _compiled(ppo: PPOConfig, action_dim: int, low: tuple, high: tuple, stacked:
         )
         return env_action(action).reshape((-1, action.shape[-1]))
 
-    @jax.jit
+    @training_jit
     def train_update(state: GymTrainState, batch: Transition, episodes, hparams: Hyperparams):
         num_seeds = state.act_key.shape[0]
 
@@ -164,7 +165,7 @@ def _compiled(ppo: PPOConfig, action_dim: int, low: tuple, high: tuple, stacked:
         act_key = jax.vmap(lambda k: jax.random.split(k)[0])(state.act_key)
         return GymTrainState(learner, act_key, state.episodes + episodes), metrics
 
-    @functools.partial(jax.jit, static_argnums=(2, 3, 4))
+    @functools.partial(training_jit, static_argnums=(2, 3, 4))
     def init(hparams, keys, obs_size, num_envs, num_updates):
         def one(key, hparams):
             learner_key, act_key = jax.random.split(key)

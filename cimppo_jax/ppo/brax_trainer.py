@@ -25,6 +25,7 @@ with contextlib.redirect_stdout(io.StringIO()):
     from brax.envs.base import Wrapper
     from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
 
+from cimppo_jax.compat import check_brax_backend
 from cimppo_jax.config import check_choice, check_positive_int
 from cimppo_jax.ppo import parallel
 from cimppo_jax.ppo.agent import act, make_network, sample_action
@@ -101,6 +102,7 @@ class TrainConfig(RolloutConfig):
     def __post_init__(self):
         check_choice("env", self.env, brax_env_names())
         check_choice("backend", self.backend, BACKENDS)
+        check_brax_backend(self.backend)  # a known break of the installed versions, said first
         check_positive_int("action_repeat", self.action_repeat)
         super().__post_init__()
 

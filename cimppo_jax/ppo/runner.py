@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cimppo_jax.compat import training_jit
 from cimppo_jax.configio import config_to_dict
 from cimppo_jax.ppo import parallel
 from cimppo_jax.ppo.brax_trainer import (
@@ -108,19 +109,20 @@ def _build_programs(config, num_seeds, mesh, placement, stacked):
         jax.eval_shape(init, keys, hp_shapes), mesh, placement
     )
     per_seed = parallel.seed_sharding(mesh, placement)
-    init = jax.jit(init, out_shardings=state_sharding)
+    init = training_jit(init, out_shardings=state_sharding)
     chunk = make_chunk(config)
     hp_sharding = per_seed if stacked else parallel.replicated(mesh)
 
     @functools.cache
     def chunk_of(length):
-        return jax.jit(
+        return training_jit(
             jax.vmap(functools.partial(chunk, length=length), in_axes=(0, hp_axis)),
             in_shardings=(state_sharding, hp_sharding),
             out_shardings=(state_sharding, per_seed),
         )
 
-    return init, chunk_of, jax.jit(jax.vmap(make_evaluate(config)), out_shardings=per_seed)
+    evaluate = training_jit(jax.vmap(make_evaluate(config)), out_shardings=per_seed)
+    return init, chunk_of, evaluate
 
 
 class BraxBackend:

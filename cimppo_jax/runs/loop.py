@@ -18,6 +18,7 @@ import time
 import numpy as np
 from tqdm.auto import tqdm
 
+from cimppo_jax import compat
 from cimppo_jax.configio import dict_diff
 from cimppo_jax.runs.backend import Backend
 from cimppo_jax.runs.checkpoint import Checkpointer
@@ -244,6 +245,7 @@ def _drive(
     backend, ckpt, ids, seeds, num_updates, guarded, name, resume, options, loggers, signals
 ) -> RunResult:
     meta = to_json(dict(backend.meta, chunk_updates=options.chunk_updates, seeds=seeds))
+    versions = compat.versions()
     init_state = backend.init_state()
     state, done, wall_offset, saved_step = init_state, 0, 0.0, None
     if ckpt.latest_step() is not None:
@@ -289,7 +291,10 @@ def _drive(
             return  # never twice: orbax refuses an existing step
         with signals.held():  # a signal now is raised once the checkpoint is complete
             ckpt.save(
-                update, state, dict(meta, update=update, wall_time=time.perf_counter() - start)
+                update,
+                state,
+                # versions: what wrote this step (a resume may run on others: not compared)
+                dict(meta, update=update, wall_time=time.perf_counter() - start, versions=versions),
             )
             saved_step = update
 

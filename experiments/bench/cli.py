@@ -50,7 +50,9 @@ def render_markdown(results: dict) -> str:
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(prog="python -m experiments.bench", description=DESCRIPTION)
+    p = argparse.ArgumentParser(
+        prog="python -m experiments.bench", description=DESCRIPTION, allow_abbrev=False
+    )
     size = p.add_mutually_exclusive_group()
     size.add_argument("--quick", action="store_true", help="sizes for a 2-core CPU (< 10 min)")
     size.add_argument("--full", action="store_true", help="published sizes, for a GPU")

@@ -1,0 +1,132 @@
+"""Versions recorded, a known break said in one line, and no process-wide side effects."""
+
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import pytest
+
+from cimppo_jax import compat
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+STALL = os.path.join(ROOT, "tests", "scripts", "scheduler_stall.py")
+
+
+def _python(code, env=None, timeout=300):
+    return subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=timeout
+    )
+
+
+def test_import_changes_no_environment_variable():
+    code = (
+        "import json, os; before = dict(os.environ); import cimppo_jax; "
+        "from cimppo_jax import policy_cim, gae; import cimppo_jax.ppo.runner; "
+        "import cimppo_jax.gym.runner; "
+        "print(json.dumps({k: [before.get(k), os.environ.get(k)] "
+        "for k in set(before) | set(os.environ) if before.get(k) != os.environ.get(k)}))"
+    )
+    out = _python(code)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == {}
+
+
+def test_versions_names_every_package():
+    v = compat.versions()
+    assert set(v) == set(compat.PACKAGES)
+    assert v["jax"] == jax.__version__
+    assert v["brax"] and v["mujoco"] and v["gymnasium"]
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [("0.10.2", (0, 10, 2)), ("0.11.0rc1", (0, 11, 0)), ("1.2.dev3", (1, 2)), ("", ())],
+)
+def test_version_tuple(text, expected):
+    assert compat.version_tuple(text) == expected
+
+
+def test_scheduler_option_only_on_cpu_and_on_affected_jax(monkeypatch):
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    affected = compat.version_tuple(jax.__version__) >= compat.SCHEDULER_STALL_SINCE
+    assert compat.scheduler_workaround_applies("gpu") is False
+    assert compat.scheduler_workaround_applies("tpu") is False
+    assert compat.scheduler_workaround_applies("cpu") is affected
+    assert compat.training_compiler_options("gpu") is None
+    monkeypatch.setattr(jax, "__version__", "0.9.2")
+    assert compat.scheduler_workaround_applies("cpu") is False
+    monkeypatch.setattr(jax, "__version__", "0.10.0")
+    assert compat.training_compiler_options("cpu") == {compat.SCHEDULER_OPTION: False}
+    # a user's own XLA_FLAGS setting of the option wins
+    monkeypatch.setenv("XLA_FLAGS", f"--{compat.SCHEDULER_OPTION}=true")
+    assert compat.scheduler_workaround_applies("cpu") is False
+
+
+def test_training_jit_is_jit_with_the_option():
+    f = compat.training_jit(lambda x: x * 2.0)
+    assert float(f(3.0)) == 6.0
+    lowered = f.lower(1.0)  # the option reaches the compiler: an unknown one is refused
+    lowered.compile()
+    bad = jax.jit(lambda x: x, compiler_options={"xla_no_such_option_here": False})
+    with pytest.raises(Exception, match="xla_no_such_option_here"):
+        bad.lower(1.0).compile()
+
+
+def test_known_break_is_one_line_before_anything_runs(monkeypatch, tmp_path):
+    """mujoco without MjModel.geom_solmix beside a brax that reads it: one line, the fix."""
+    import mujoco
+
+    from cimppo_jax.ppo.brax_trainer import TrainConfig
+
+    if not hasattr(mujoco.MjModel, "geom_solmix"):
+        pytest.skip("this install has the break itself (mujoco >= 4.1)")
+    monkeypatch.delattr(mujoco.MjModel, "geom_solmix")
+    with pytest.raises(compat.IncompatibleVersionsError) as e:
+        TrainConfig(env="inverted_pendulum", backend="generalized")
+    msg = str(e.value)
+    assert "\n" not in msg and "mujoco" in msg and "--brax-backend mjx" in msg
+    assert "constraints.txt" in msg
+    TrainConfig(env="inverted_pendulum", backend="mjx")  # mjx does not read it
+
+    from experiments import sweep
+
+    out = tmp_path / "sweep"
+    with pytest.raises(SystemExit):
+        sweep.main(["--env", "inverted_pendulum", "--out", str(out), "--total-steps", "1000"])
+    assert not out.exists()
+
+
+@pytest.mark.upstream
+def test_scheduler_stall_still_reproduces():
+    """Run by CI on the newest versions (``-m upstream``): when this fails, the jax release
+    it ran on no longer stalls with the scheduler on, and :data:`compat.SCHEDULER_STALL_SINCE`
+    can be given an upper bound.
+
+    The workaround's program must finish; the same program with the scheduler on must not
+    finish within five times as long (and at least 120 s).
+    """
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    calls = 200
+    run = lambda mode, t: subprocess.run(  # noqa: E731
+        [sys.executable, STALL, mode, str(calls)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=t,
+        cwd=ROOT,
+    )
+    fixed = run("library", 900)
+    assert fixed.returncode == 0, fixed.stderr[-2000:]
+    seconds = float(fixed.stdout.split()[-1])
+    limit = max(120.0, 5 * seconds)
+    try:
+        stalled = run("on", limit)
+    except subprocess.TimeoutExpired:
+        return  # the stall: the workaround is still needed
+    took = float(stalled.stdout.split()[-1]) if stalled.returncode == 0 else None
+    pytest.fail(
+        f"jax {jax.__version__}: {calls} calls with the scheduler on took {took} s against "
+        f"{seconds} s with it off: the stall did not reproduce"
+    )
