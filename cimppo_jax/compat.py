@@ -7,9 +7,10 @@ Three things that depend on what is installed rather than on the algorithm:
 - :func:`check_brax_backend`: a known incompatibility (MuJoCo 4.1 removed
   ``MjModel.geom_solmix``, which Brax's own pipelines read when loading a model) as one line
   naming the versions and the fix, raised before a run writes anything.
-- :func:`training_jit`: ``jax.jit`` with XLA's concurrency-optimised CPU scheduler turned
-  off for the one program it is given, on CPU and on the jax releases where that scheduler
-  was seen to stall seed-vmapped training programs. Nothing here changes ``os.environ``.
+- :func:`avoid_cpu_scheduler_stall` and :func:`training_jit`: XLA's concurrency-optimised
+  CPU scheduler turned off, for a whole process by a script's entry point or for one
+  program, on the jax releases where it stalls seed-vmapped training programs. Importing
+  the package changes no environment variable.
 """
 
 from __future__ import annotations
@@ -36,14 +37,17 @@ PACKAGES = (
     "orbax-checkpoint",
 )
 
-#: The XLA CPU option :func:`training_jit` sets, and the first jax release it is set on. On
-#: jax 0.10.2 a seed-vmapped training step (16 seeds x 64 envs, 64-wide layers) compiled
-#: with the scheduler on stalled for minutes between calls or hung for good; compiled with
-#: it off it ran every call. jax 0.9.2 ran the same programs with it on. No release is yet
-#: known to have fixed it: ``tests/test_compat.py`` reproduces the condition, so the bound
-#: can be closed when one does.
+#: The XLA CPU option this module sets, and the jax releases it is set on: ``[since, until)``.
+#: On jax 0.10.2 a seed-vmapped training step (16 seeds x 64 envs, 64-wide layers) with the
+#: scheduler on stalled for minutes between calls or hung for good (every thread idle), and
+#: the Brax runner's seed-vmapped init hung on every one of 3 tries even when compiled with
+#: the option off per program: only the process-wide flag (set before jax starts its CPU
+#: backend) ran every program. jax 0.9.2 ran them with the scheduler on. The range is closed
+#: at 0.11 because XLA aborts a process on a flag it does not know; whether a newer jax
+#: still stalls is what ``experiments/scheduler_probe.py`` tells
+#: (``pytest -m upstream tests/test_compat.py``, run by CI on the newest versions).
 SCHEDULER_OPTION = "xla_cpu_enable_concurrency_optimized_scheduler"
-SCHEDULER_STALL_SINCE = (0, 10)
+SCHEDULER_STALL_RELEASES = ((0, 10), (0, 11))
 
 
 def versions() -> dict[str, str | None]:
@@ -108,14 +112,19 @@ def check_brax_backend(backend: str) -> None:
     )
 
 
+def _affected(jax_version: str | None = None) -> bool:
+    since, until = SCHEDULER_STALL_RELEASES
+    return since <= version_tuple(jax_version or jax.__version__) < until
+
+
 def scheduler_workaround_applies(platform: str | None = None) -> bool:
-    """Whether :func:`training_jit` turns the CPU scheduler off: on CPU, on jax releases
-    from :data:`SCHEDULER_STALL_SINCE`, unless ``XLA_FLAGS`` sets the option (the user's
-    choice wins)."""
+    """Whether :func:`training_jit` turns the CPU scheduler off: on CPU, on the jax
+    releases of :data:`SCHEDULER_STALL_RELEASES`, unless ``XLA_FLAGS`` sets the option (the
+    user's choice wins)."""
     platform = platform or jax.default_backend()
     if platform != "cpu" or SCHEDULER_OPTION in os.environ.get("XLA_FLAGS", ""):
         return False
-    return version_tuple(jax.__version__) >= SCHEDULER_STALL_SINCE
+    return _affected()
 
 
 def training_compiler_options(platform: str | None = None) -> dict | None:
@@ -127,10 +136,37 @@ def training_jit(fun, **kwargs):
     """``jax.jit(fun, **kwargs)`` with :func:`training_compiler_options` for this platform.
 
     Used for the programs that vmap a training step or a PPO update over seeds or grid
-    rows (the Brax runner's chunks, the host adapter's update); the option is scoped to
-    them, so the rest of a user's process keeps XLA's defaults.
+    rows (the Brax runner's chunks, init and evaluation, the host adapter's update). On
+    jax 0.10.2 the per-program option was not enough for every such program (see
+    :data:`SCHEDULER_STALL_RELEASES`): a script that trains should also call
+    :func:`avoid_cpu_scheduler_stall` first, as every ``experiments`` script does.
     """
     options = training_compiler_options()
     if options:
         kwargs["compiler_options"] = {**options, **kwargs.get("compiler_options", {})}
     return jax.jit(fun, **kwargs)
+
+
+def avoid_cpu_scheduler_stall() -> bool:
+    """Turns XLA's concurrency-optimised CPU scheduler off for this process, if it can and
+    should; returns whether it did.
+
+    For a script's entry point (the ``experiments`` scripts, the test suite and the
+    notebooks call it; importing :mod:`cimppo_jax` never does): it appends
+    ``--xla_cpu_enable_concurrency_optimized_scheduler=false`` to ``XLA_FLAGS``, which child
+    processes inherit, only on the jax releases of :data:`SCHEDULER_STALL_RELEASES`, only if
+    ``XLA_FLAGS`` does not set the option already (the user's choice wins), and only before
+    jax has started a backend (after that XLA no longer reads the variable). The option
+    affects CPU compiles only, so it is harmless where the programs run on a GPU.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if SCHEDULER_OPTION in flags or not _affected() or _backend_started():
+        return False
+    os.environ["XLA_FLAGS"] = f"{flags} --{SCHEDULER_OPTION}=false".strip()
+    return True
+
+
+def _backend_started() -> bool:
+    from jax._src import xla_bridge  # no public way to ask without starting one
+
+    return bool(getattr(xla_bridge, "_backends", None))

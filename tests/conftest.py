@@ -11,13 +11,17 @@ the last file a worker takes is then a short one and the workers finish together
 """
 
 import os
-import tempfile
 
 import jax
 import pytest
 
+from cimppo_jax.compat import avoid_cpu_scheduler_stall
+
+# The suite is an entry point that trains (and its subprocesses inherit the variable).
+avoid_cpu_scheduler_stall()
+# In the checkout, not the system's temp folder: a fresh clone starts cold, as CI does.
 _CACHE = os.environ.get("CIMPPO_TEST_JAX_CACHE") or os.path.join(
-    tempfile.gettempdir(), "cimppo-jax-test-cache"
+    os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".jax-test-cache"
 )
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
@@ -26,23 +30,29 @@ jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 #: The slowest files, slowest first (compile-bound: subprocesses, notebooks, training).
 SLOW_FILES = (
+    # the end-to-end group (-m slow) first: it runs on its own
     "test_notebooks.py",
     "test_parallel.py",
     "test_distributed.py",
-    "test_brax_runner.py",
     "test_faults.py",
-    "test_brax_trainer.py",
-    "test_grid.py",
-    "test_sweep_brax.py",
-    "test_gym_trainer.py",
-    "test_sweep_grid.py",
-    "test_gym_grid.py",
     "test_fair_comparison.py",
     "test_bench.py",
-    "test_gym_sweep.py",
-    "test_numpy_policy.py",
-    "test_update.py",
+    "test_grid.py",
+    "test_sweep_brax.py",
+    # the default run, slowest first
+    "test_brax_runner.py",
+    "test_brax_trainer.py",
     "test_checkpoint.py",
+    "test_gym_sweep.py",
+    "test_gym_learning.py",
+    "test_numpy_policy.py",
+    "test_sweep_grid.py",
+    "test_gym_trainer.py",
+    "test_update.py",
+    "test_gym_grid.py",
+    "test_compat.py",
+    "test_gym_runner.py",
+    "test_gym_envs.py",
 )
 
 

@@ -19,6 +19,9 @@ from experiments.bench.flops import matmul_flops
 from experiments.bench.settings import Setting, Sizes
 from experiments.bench.stats import compare, finite_positive, median, pair_ratios, penalty_cost
 
+# End to end (subprocesses, whole runs): CI runs them with `pytest -m slow`.
+pytestmark = pytest.mark.slow
+
 # Tiny but complete: a real Brax run beside ours on Brax's trivial test env "fast"
 # (compiles in seconds), one epoch of 2 minibatches. The scaling section's one num_envs
 # (8 envs x 2 steps x 1 call = scaling_steps) is this same Setting, so it reuses the

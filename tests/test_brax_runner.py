@@ -112,6 +112,7 @@ run_brax(tiny_config(400), [0, 1], out_dir=sys.argv[1],
 # comes from the compilation cache instead of compiling again.
 
 
+@pytest.mark.slow  # a real process and real signals: the fault suite's family
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_signal_stops_a_real_run_with_one_checkpoint_and_one_hint(tmp_path, signum):
     out = tmp_path / "run"

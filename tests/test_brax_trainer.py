@@ -38,7 +38,15 @@ def small_config(penalty="clip", **kw):
     return TrainConfig(**base)
 
 
-@pytest.fixture(scope="module", params=["clip", "kl", "cim"])
+# CIM (the project's subject) in the default run; Clip and KL in the end-to-end group.
+@pytest.fixture(
+    scope="module",
+    params=[
+        "cim",
+        pytest.param("clip", marks=pytest.mark.slow),
+        pytest.param("kl", marks=pytest.mark.slow),
+    ],
+)
 def trained(request):
     """Seeds [0, 1, 0] of each penalty trained in one vmapped, jitted program."""
     config = small_config(request.param, total_steps=128 * 16 * 50)

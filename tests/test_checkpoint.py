@@ -72,7 +72,7 @@ def test_a_zero_size_template_leaf_does_not_restore_a_saved_array(tmp_path):
     ckpt.close()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="module", params=[pytest.param("mjx", marks=pytest.mark.slow)])
 def mjx_runs(tmp_path_factory):
     pytest.importorskip("mujoco.mjx", reason="mujoco's mjx is not installed")
     from cimppo_jax.networks import NetworkConfig

@@ -11,7 +11,6 @@ import pytest
 from cimppo_jax import compat
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-STALL = os.path.join(ROOT, "tests", "scripts", "scheduler_stall.py")
 
 
 def _python(code, env=None, timeout=300):
@@ -28,9 +27,28 @@ def test_import_changes_no_environment_variable():
         "print(json.dumps({k: [before.get(k), os.environ.get(k)] "
         "for k in set(before) | set(os.environ) if before.get(k) != os.environ.get(k)}))"
     )
-    out = _python(code)
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    out = _python(code, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     assert json.loads(out.stdout.strip().splitlines()[-1]) == {}
+
+
+def test_the_entry_point_switch_sets_the_flag_once_and_only_before_jax_starts():
+    code = (
+        "import os; from cimppo_jax import compat; a = compat.avoid_cpu_scheduler_stall(); "
+        "b = compat.avoid_cpu_scheduler_stall(); print(a, b, os.environ.get('XLA_FLAGS'))"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    out = _python(code, env=env)
+    affected = compat._affected()
+    flag = f"--{compat.SCHEDULER_OPTION}=false" if affected else "None"
+    assert out.stdout.split() == [str(affected), "False", flag], out.stderr[-2000:]
+    # the user's setting wins; after jax has started a backend nothing is changed
+    user = f"--{compat.SCHEDULER_OPTION}=true"
+    out = _python(code, env=dict(env, XLA_FLAGS=user))
+    assert out.stdout.split() == ["False", "False", user]
+    late = "import jax, os; jax.numpy.ones(1); " + code.split("; ", 1)[1]
+    assert _python(late, env=env).stdout.split() == ["False", "False", "None"]
 
 
 def test_versions_names_every_package():
@@ -50,12 +68,15 @@ def test_version_tuple(text, expected):
 
 def test_scheduler_option_only_on_cpu_and_on_affected_jax(monkeypatch):
     monkeypatch.delenv("XLA_FLAGS", raising=False)
-    affected = compat.version_tuple(jax.__version__) >= compat.SCHEDULER_STALL_SINCE
+    since, until = compat.SCHEDULER_STALL_RELEASES
+    affected = since <= compat.version_tuple(jax.__version__) < until
     assert compat.scheduler_workaround_applies("gpu") is False
     assert compat.scheduler_workaround_applies("tpu") is False
     assert compat.scheduler_workaround_applies("cpu") is affected
     assert compat.training_compiler_options("gpu") is None
     monkeypatch.setattr(jax, "__version__", "0.9.2")
+    assert compat.scheduler_workaround_applies("cpu") is False
+    monkeypatch.setattr(jax, "__version__", "0.11.0")  # not seen; XLA may not know the flag
     assert compat.scheduler_workaround_applies("cpu") is False
     monkeypatch.setattr(jax, "__version__", "0.10.0")
     assert compat.training_compiler_options("cpu") == {compat.SCHEDULER_OPTION: False}
@@ -101,21 +122,17 @@ def test_known_break_is_one_line_before_anything_runs(monkeypatch, tmp_path):
 @pytest.mark.upstream
 def test_scheduler_stall_still_reproduces():
     """Run by CI on the newest versions (``-m upstream``): when this fails, the jax release
-    it ran on no longer stalls with the scheduler on, and :data:`compat.SCHEDULER_STALL_SINCE`
-    can be given an upper bound.
+    it ran on no longer stalls with the scheduler on (or :data:`compat.SCHEDULER_STALL_RELEASES`
+    does not cover it and the stall is back): update the range.
 
     The workaround's program must finish; the same program with the scheduler on must not
     finish within five times as long (and at least 120 s).
     """
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     calls = 200
+    probe = [sys.executable, "-m", "experiments.scheduler_probe", "--calls", str(calls)]
     run = lambda mode, t: subprocess.run(  # noqa: E731
-        [sys.executable, STALL, mode, str(calls)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=t,
-        cwd=ROOT,
+        [*probe, "--mode", mode], capture_output=True, text=True, env=env, timeout=t, cwd=ROOT
     )
     fixed = run("library", 900)
     assert fixed.returncode == 0, fixed.stderr[-2000:]

@@ -12,6 +12,9 @@ import pytest
 from cimppo_jax.analysis.stats import t_interval
 from experiments import fair_comparison as fc
 
+# End to end (subprocesses, whole runs): CI runs them with `pytest -m slow`.
+pytestmark = pytest.mark.slow
+
 TINY = [
     "--task",
     "inverted_pendulum",

@@ -28,6 +28,9 @@ from cimppo_jax.runs import (
 )
 from experiments import faults
 
+# End to end (subprocesses, whole runs): CI runs them with `pytest -m slow`.
+pytestmark = pytest.mark.slow
+
 RUN = os.path.join("checkpoints", "count_a")
 
 

@@ -47,6 +47,7 @@ def test_grid_points_and_stacking():
         stack_hparams(CONFIG.hparams, grid_points({"alpha": [-1.0]}))
 
 
+@pytest.mark.slow  # four Brax programs; the Gymnasium grid checks the same in the default run
 def test_a_three_point_grid_compiles_once_and_matches_separate_runs():
     grid = BraxBackend(CONFIG, [0, 1], grid={"alpha": ALPHAS})
     assert grid.seeds == [0, 1] * 3
@@ -68,6 +69,7 @@ def test_a_three_point_grid_compiles_once_and_matches_separate_runs():
     assert len(set(np.round(losses, 8))) > 1
 
 
+@pytest.mark.slow
 def test_a_grid_run_writes_a_column_per_swept_field(tmp_path):
     # The same rows (3 points x seeds 0, 1) and chunk as above: the compiled program is reused.
     run_brax(

@@ -19,6 +19,9 @@ from pathlib import Path
 
 import pytest
 
+# End to end (subprocesses, whole runs): CI runs them with `pytest -m slow`.
+pytestmark = pytest.mark.slow
+
 try:
     import resource  # Unix: CPU time of the kernel process
 except ImportError:  # pragma: no cover - Windows

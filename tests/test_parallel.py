@@ -9,6 +9,9 @@ import sys
 
 import pytest
 
+# End to end (subprocesses, whole runs): CI runs them with `pytest -m slow`.
+pytestmark = pytest.mark.slow
+
 SCRIPT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scripts", "multi_device.py")
 TOL = 2e-4  # float summation order differs between partitions; nothing else may
 

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from cimppo_jax.configio import config_from_dict
 from cimppo_jax.ppo.brax_trainer import TrainConfig
 from experiments import evaluate, sweep
 
 
+@pytest.mark.slow  # the whole CLI on Brax, then evaluate: end to end
 def test_brax_sweep_records_its_config_and_evaluates_from_it(tmp_path, capsys):
     out = tmp_path / "brax"
     argv = [

@@ -108,6 +108,7 @@ def test_a_bad_grid_value_is_one_line_before_out_exists(tmp_path, capsys, flags,
     assert not out.exists()
 
 
+@pytest.mark.slow  # the whole CLI on Brax; the Gymnasium grid sweep below runs by default
 def test_a_brax_grid_sweep_has_rows_and_summary_entries_per_point(tmp_path, capsys):
     out = tmp_path / "brax"
     before = set(runner._PROGRAMS)

@@ -15,14 +15,16 @@ import sys
 import jax
 import numpy as np
 
-import cimppo_jax  # noqa: F401  (its XLA flags, before jax computes anything)
 from cimppo_jax import PenaltyConfig
+from cimppo_jax.compat import avoid_cpu_scheduler_stall
 from cimppo_jax.networks import NetworkConfig
 from cimppo_jax.ppo import parallel
 from cimppo_jax.ppo.brax_trainer import TrainConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 from cimppo_jax.ppo.runner import run_brax
 from cimppo_jax.runs import RunOptions
+
+avoid_cpu_scheduler_stall()  # before jax computes anything (imports start no backend)
 
 if os.environ.get("CIMPPO_TEST_JAX_CACHE"):
     jax.config.update("jax_compilation_cache_dir", os.environ["CIMPPO_TEST_JAX_CACHE"])
