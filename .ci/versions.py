@@ -29,18 +29,34 @@ def main(argv=None) -> int:
     print(f"{args.label}: " + ", ".join(f"{k} {v}" for k, v in compat.versions().items()))
     if args.check is None:
         return 0
-    wrong = []
-    for name, want in pins(args.check).items():
-        try:
-            have = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            have = None
-        if have != want:
-            wrong.append(f"{name} {have} (pinned {want})")
-    if wrong:
-        print(f"{args.check}: {len(wrong)} installed versions differ: " + "; ".join(wrong))
+    want = pins(args.check)
+    installed = {
+        re.sub(r"[-_.]+", "-", d.metadata["Name"]).lower(): d.version
+        for d in importlib.metadata.distributions()
+    }
+    # Every installed distribution that is pinned must be at its pin, and the packages a
+    # run records must all be pinned; pins of packages nothing here needs are only counted.
+    wrong = [
+        f"{n} {v} (pinned {want[n]})"
+        for n, v in sorted(installed.items())
+        if n in want and v != want[n]
+    ]
+    unpinned = [n for n in compat.PACKAGES if n != "cimppo-jax" and n not in want]
+    if wrong or unpinned:
+        print(
+            f"{args.check}: installed versions differ: {'; '.join(wrong) or 'none'}; "
+            f"not pinned: {', '.join(unpinned) or 'none'}"
+        )
         return 1
-    print(f"{args.check}: all {len(pins(args.check))} pins installed")
+    absent = sorted(set(want) - set(installed))
+    print(
+        f"{args.check}: {len(want) - len(absent)} pins installed as pinned"
+        + (
+            f" ({len(absent)} pinned packages not needed here: {', '.join(absent)})"
+            if absent
+            else ""
+        )
+    )
     return 0
 
 

@@ -12,6 +12,9 @@ from cimppo_jax.networks import NetworkConfig
 from cimppo_jax.ppo.brax_trainer import TrainConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 
+#: The physics pipeline of a preset that names none.
+DEFAULT_BACKEND = "generalized"
+
 _DEFAULT = dict(
     num_envs=2048,
     unroll_length=16,
@@ -22,6 +25,9 @@ _DEFAULT = dict(
 
 PRESETS = {
     "inverted_pendulum": dict(
+        # mjx: 1.21x generalized's steps/s here and the same final return on 3 seeds at 1M
+        # steps (docs/BENCHMARKS.md); it also loads on MuJoCo 4.1, which generalized does not.
+        backend="mjx",
         num_envs=512,
         unroll_length=16,
         total_steps=2_000_000,
@@ -35,10 +41,9 @@ PRESETS = {
         ppo=PPOConfig(num_minibatches=16, num_epochs=4),
         hparams=dict(gamma=0.97, gae_lambda=0.95, actor_lr=3e-4, critic_lr=3e-4),
     ),
-    # Backend: the default ("generalized") is kept. On a 2-core CPU, mjx runs ant's fused
-    # update (this network, 128 envs x 16, 4 x 4 minibatch steps) 1.9-2.5x faster, and
-    # compiles slower (45 s vs 20-32 s); but its physics differ and learning on ant with it
-    # was not checked, which a change of default needs first.
+    # Backend: generalized is kept for inverted_double_pendulum and ant. mjx steps their
+    # presets 1.47x and 2.0x faster on a 2-core CPU (docs/BENCHMARKS.md), but its physics
+    # differ and their learning on it was not checked, which a change of default needs.
     "ant": dict(
         num_envs=2048,
         unroll_length=16,
@@ -67,10 +72,13 @@ def brax_config(
     penalty: PenaltyConfig,
     *,
     total_steps: int | None = None,
-    backend: str = "generalized",
+    backend: str | None = None,
     num_eval_episodes: int = 128,
 ) -> TrainConfig:
     """The preset :class:`TrainConfig` of ``env`` with ``penalty``.
+
+    ``backend`` replaces the preset's physics pipeline (``None``: the preset's, else
+    :data:`DEFAULT_BACKEND`; docs/BENCHMARKS.md has the measurements each choice rests on).
 
     ``total_steps`` replaces the preset's budget (at least one update, as the Gymnasium
     presets do). The sweep's other flags are applied to the result by
@@ -78,6 +86,8 @@ def brax_config(
     """
     preset = dict(PRESETS.get(env, _DEFAULT))
     hp = Hyperparams(penalty=penalty, **preset.pop("hparams"))
+    preset_backend = preset.pop("backend", DEFAULT_BACKEND)
+    backend = preset_backend if backend is None else backend
     if total_steps is not None:
         preset["total_steps"] = max(int(total_steps), preset["num_envs"] * preset["unroll_length"])
     return TrainConfig(

@@ -143,6 +143,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--task", default=None, help="a Brax env or a Gymnasium task (one)")
     p.add_argument(
+        "--brax-backend",
+        default=None,
+        choices=list(sweep.BACKENDS),
+        help="Brax physics backend (default: the preset's; the inverted_pendulum runs in "
+        "docs/RESULTS.md used generalized)",
+    )
+    p.add_argument(
         "--total-steps",
         type=int,
         default=None,
@@ -236,8 +243,9 @@ def _sweep_args(task, penalty, variant, args):
         "num_minibatches",
         "num_eval_envs",
         "eval_episodes",
+        "brax_backend",
     ):
-        value = getattr(args, flag)
+        value = getattr(args, flag, None)
         if value is not None:
             argv += ["--" + flag.replace("_", "-"), str(value)]
     return sweep.build_parser().parse_args(argv)

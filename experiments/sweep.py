@@ -151,7 +151,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="override the preset's minibatches per epoch",
     )
     p.add_argument(
-        "--brax-backend", default="generalized", choices=list(BACKENDS), help="Brax physics backend"
+        "--brax-backend",
+        default=None,
+        choices=list(BACKENDS),
+        help="Brax physics backend (default: the preset's, experiments/brax_presets.py)",
     )
     p.add_argument(
         "--cim-variant",

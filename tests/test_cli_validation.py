@@ -90,7 +90,7 @@ def test_a_brax_env_that_cannot_load_stops_the_sweep_before_out(tmp_path, capsys
 
     monkeypatch.setattr(brax_trainer, "make_env", broken)
     out = tmp_path / "run"
-    argv = ["--env", "inverted_pendulum", "--total-steps", "1000", "--out", str(out)]
+    argv = ["--env", "inverted_pendulum", "--brax-backend", "generalized", "--out", str(out)]
     line = _refused(sweep.main, argv, capsys)
     assert "cannot build Brax env 'inverted_pendulum' on backend 'generalized'" in line
     assert "mujoco" in line and "geom_solmix" in line

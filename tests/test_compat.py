@@ -115,7 +115,9 @@ def test_known_break_is_one_line_before_anything_runs(monkeypatch, tmp_path):
 
     out = tmp_path / "sweep"
     with pytest.raises(SystemExit):
-        sweep.main(["--env", "inverted_pendulum", "--out", str(out), "--total-steps", "1000"])
+        sweep.main(
+            ["--env", "inverted_pendulum", "--brax-backend", "generalized", "--out", str(out)]
+        )
     assert not out.exists()
 
 

@@ -258,7 +258,7 @@ def test_interrupt_after_a_saved_chunk_saves_nothing_twice(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
-def test_signal_during_a_save_waits_for_it(tmp_path, monkeypatch, capsys, signum):
+def test_signal_during_a_save_waits_for_it(tmp_path, monkeypatch, capsys, request, signum):
     # The signal comes once orbax has written step 2 but before the save has returned: the
     # loop must know that step 2 is saved (or it saves it again, which orbax refuses).
     original = ocp.CheckpointManager.wait_until_finished
@@ -271,6 +271,10 @@ def test_signal_during_a_save_waits_for_it(tmp_path, monkeypatch, capsys, signum
             os.kill(os.getpid(), signum)
 
     monkeypatch.setattr(ocp.CheckpointManager, "wait_until_finished", wait_until_finished)
+    # Python's own SIGINT handler, as in a terminal: an earlier test in this worker (wandb,
+    # a notebook kernel client) may have left another one, which the loop does not replace.
+    outer = signal.signal(signal.SIGINT, signal.default_int_handler)
+    request.addfinalizer(lambda: signal.signal(signal.SIGINT, outer))
     before = signal.getsignal(signum)
     with pytest.raises(KeyboardInterrupt):
         run_loop(CounterBackend(), out_dir=tmp_path, options=RunOptions(**OPTS))
