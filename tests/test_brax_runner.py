@@ -99,7 +99,8 @@ def test_brax_backend_settings():
 # A run of 400 updates, one per chunk, each checkpointed: it is still running when the
 # signal comes. conftest sets the tests' compilation cache.
 CHILD = """
-import sys
+import signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)  # a terminal's, whoever started us
 sys.path.insert(0, sys.argv[2])
 import conftest
 from test_brax_runner import tiny_config
