@@ -157,6 +157,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="Brax physics backend (default: the preset's, experiments/brax_presets.py)",
     )
     p.add_argument(
+        "--env-block",
+        type=int,
+        default=None,
+        help="Brax: the most env rows one physics call steps, seeds included (default: the "
+        "measured size for the platform, cimppo_jax/ppo/blocking.py; 0: unblocked)",
+    )
+    p.add_argument(
         "--cim-variant",
         default="paper",
         choices=list(CIM_VARIANTS),
@@ -390,6 +397,8 @@ def cell_config(args, cell):
             backend=args.brax_backend,
             num_eval_episodes=args.num_eval_envs,
         )
+        if args.env_block is not None:
+            config = dataclasses.replace(config, env_block=args.env_block)
     else:
         config = make_config(
             args.preset,
@@ -528,11 +537,11 @@ def plan(args):
 def build_brax_envs(config) -> None:
     """Builds (and caches, for the run) the training and evaluation envs of ``config``; a
     failure is one ``ValueError`` line, raised before ``--out`` exists."""
-    from cimppo_jax.ppo.brax_trainer import make_env, make_eval_env
+    from cimppo_jax.ppo.brax_trainer import env_args, make_env, make_eval_env
 
     for make in (make_env, make_eval_env):
         try:
-            make(config.env, config.backend, config.episode_length, config.action_repeat)
+            make(*env_args(config))
         except Exception as e:  # whatever Brax or MuJoCo raise: named, with the versions
             v = compat.versions()
             raise ValueError(

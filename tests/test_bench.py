@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from experiments.bench import backends, cli, devices, fused, host, limits, report, scaling
+from experiments.bench import backends, cli, cliff, devices, fused, host, limits, report, scaling
 from experiments.bench import table as t
 from experiments.bench.brax_reference import device_put_replicated_shim
 from experiments.bench.flops import matmul_flops
@@ -59,6 +59,9 @@ def tiny_sizes(**changes):
         device_counts=(1, 2),
         device_setting=("fast", 8, 2, 2),
         device_repeats=2,
+        cliff_envs=(("fast", "generalized", 8, 2),),
+        cliff_blocks=(2, 4),
+        cliff_repeats=2,
     )
     return dataclasses.replace(sizes, **changes)
 
@@ -153,7 +156,7 @@ def test_generated_section_keeps_hand_written_text(tmp_path):
 def test_parse_args_validates_sections():
     args = cli.parse_args(["--quick", "--sections", "fused,host", "--out", "x"])
     assert args.sections == ["fused", "host"] and args.quick
-    assert cli.SECTIONS == ("fused", "limits", "scaling", "host", "backends", "devices")
+    assert cli.SECTIONS == ("cliff", "fused", "limits", "scaling", "host", "backends", "devices")
     with pytest.raises(SystemExit):
         cli.parse_args(["--sections", "fused,nope"])
     with pytest.raises(SystemExit):
@@ -195,13 +198,14 @@ def test_run_writes_json_and_doc_and_from_json_renders_the_same(bench_run, tmp_p
     assert set(back["section_times"]) == {"matmul_peak", *cli.SECTIONS}
     assert back["fused"][TINY.label]["comparisons"]["ours_vs_brax"]["ratio_vs_brax"] > 0
     names = {row["target"].split(" (")[0] for row in back["targets"]}
-    assert names >= {"fused >= 1.25x Brax", "training >= 0.5x rollout-only"}
+    assert names >= {"fused >= 3x Brax", "training >= 0.85x rollout-only"}
     for row in back["targets"]:
         assert row["value"] is None or math.isfinite(row["value"])
     text = bench_run["doc"].read_text()
     assert text.startswith("# Benchmarks\n\nHand-written intro.\n")
     for heading in (
         "### Targets",
+        "### 0. The batch-size cliff",
         "### 1. Fused",
         "### 2. Limits",
         "### 3. Scaling",
@@ -237,7 +241,7 @@ def test_fused_section_compares_ours_with_brax(bench_run):
     # Brax's trainer ran on this jax; its stand-in for device_put_replicated is gone again
     assert hasattr(jax, "device_put_replicated") == HAD_DEVICE_PUT_REPLICATED
     assert [row["target"] for row in fused.targets(bench_run["results"]["fused"])] == [
-        f"fused >= 1.25x Brax ({TINY.label})"
+        f"fused >= 3x Brax ({TINY.label})"
     ]
 
 
@@ -270,6 +274,28 @@ def test_scaling_section_compares_vmapped_with_sequential_seeds(bench_run):
     assert two["ratio_vs_sequential"] == pytest.approx(median(pairs))
     md = "\n".join(t.render(scaling.report(r, bench_run["results"])))
     assert "| 1 x 8 | (one program) |" in md and "| 2 x 8 | " in md
+
+
+def test_cliff_section_times_every_block_and_picks_one(bench_run):
+    r = bench_run["results"]["cliff"]["fast/generalized"]
+    assert r["rows"] == 8 and set(r["runs"]) == {"2", "4", "8"}  # 8: one unblocked call
+    for run in r["runs"].values():
+        assert len(run["steps_per_s_repeats"]) == 2 and finite_positive(run["steps_per_s"])
+    assert r["runs"]["8"]["ratio_vs_unblocked"] == 1.0
+    assert r["chosen"] in (2, 4, 8)
+    (row,) = cliff.targets(bench_run["results"]["cliff"])
+    assert row["met"] == cliff.agrees(r["table"], r["chosen"], 8)
+    md = "\n".join(t.render(cliff.report(bench_run["results"]["cliff"], {})))
+    assert "| fast/generalized | 8 x 2 | 2: " in md and "all 8: " in md
+
+
+def test_pick_block_takes_the_largest_block_before_the_cliff():
+    rates = {128: 50.0, 256: 52.0, 512: 55.0, 1024: 51.0, 2048: 11.0, 4096: 10.0}
+    assert cliff.pick_block(rates) == 1024  # 51 >= 0.9 x 55
+    assert cliff.pick_block({512: 30.0, 1024: 33.0, 2048: 32.0}) == 2048  # no cliff
+    assert cliff.agrees(1024, 1024, 4096) and not cliff.agrees(512, 1024, 4096)
+    assert cliff.agrees(0, 2048, 2048) and cliff.agrees(4096, 2048, 2048)
+    assert not cliff.agrees(1024, 2048, 2048)
 
 
 def test_host_section_measures_or_says_why_not(bench_run):

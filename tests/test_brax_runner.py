@@ -29,9 +29,14 @@ TESTS = os.path.dirname(os.path.abspath(__file__))
 
 
 def tiny_config(num_updates=6, penalty="cim"):
-    """16 envs x 8 steps per update on inverted_pendulum: compiles and runs in seconds."""
+    """16 envs x 8 steps per update on inverted_pendulum: compiles and runs in seconds.
+
+    Stepped in blocks of 8 rows (2 seeds: 4 envs of each per physics call), so the exact
+    resume below holds for the blocked program.
+    """
     return TrainConfig(
         env="inverted_pendulum",
+        env_block=8,
         num_envs=16,
         unroll_length=8,
         total_steps=16 * 8 * num_updates,

@@ -23,12 +23,13 @@ from flax import struct
 with contextlib.redirect_stdout(io.StringIO()):
     from brax import envs
     from brax.envs.base import Wrapper
-    from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
+    from brax.envs.wrappers.training import EpisodeWrapper
 
 from cimppo_jax.compat import check_brax_backend
 from cimppo_jax.config import check_choice, check_positive_int
 from cimppo_jax.ppo import parallel
 from cimppo_jax.ppo.agent import act, make_network, sample_action
+from cimppo_jax.ppo.blocking import blocked_vmap, default_env_block
 from cimppo_jax.ppo.config import Hyperparams, RolloutConfig
 from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
 
@@ -38,6 +39,26 @@ BACKENDS = ("generalized", "positional", "spring", "mjx")
 def brax_env_names():
     """Names ``brax.envs.get_environment`` accepts."""
     return sorted(envs._envs)  # brax keeps its registry private; there is no public list
+
+
+class BlockedVmapWrapper(Wrapper):
+    """Brax's ``VmapWrapper`` stepping its batch in blocks of at most ``rows`` rows.
+
+    See :mod:`cimppo_jax.ppo.blocking`: seeds or grid points vmapped around the trainer
+    count toward a block's rows; ``rows == 0`` is ``VmapWrapper`` itself.
+    """
+
+    def __init__(self, env, rows: int):
+        super().__init__(env)
+        self.rows = rows
+        self._reset = blocked_vmap(env.reset, rows)
+        self._step = blocked_vmap(env.step, rows)
+
+    def reset(self, rng):
+        return self._reset(rng)
+
+    def step(self, state, action):
+        return self._step(state, action)
 
 
 class AutoResetKeepFinalObs(Wrapper):
@@ -91,11 +112,17 @@ class TrainConfig(RolloutConfig):
       env: a Brax environment name (see :func:`brax_env_names`).
       backend: Brax physics backend.
       action_repeat: env steps per policy step (``steps_per_update`` counts env steps).
+      env_block: the most env rows one vmapped physics call steps (seeds and grid points
+        vmapped around the trainer included; :mod:`cimppo_jax.ppo.blocking`). ``None``:
+        the measured size for the platform, env and backend
+        (:func:`~cimppo_jax.ppo.blocking.default_env_block`); ``0``: never blocked. The
+        numbers do not depend on it beyond float rounding.
     """
 
     env: str = struct.field(pytree_node=False, default="inverted_pendulum")
     backend: str = struct.field(pytree_node=False, default="generalized")
     action_repeat: int = struct.field(pytree_node=False, default=1)
+    env_block: int | None = struct.field(pytree_node=False, default=None)
 
     _steps_per_update_text = "num_envs x unroll_length x action_repeat"
 
@@ -104,6 +131,15 @@ class TrainConfig(RolloutConfig):
         check_choice("backend", self.backend, BACKENDS)
         check_brax_backend(self.backend)  # a known break of the installed versions, said first
         check_positive_int("action_repeat", self.action_repeat)
+        if self.env_block is not None and (
+            not isinstance(self.env_block, int)
+            or isinstance(self.env_block, bool)
+            or self.env_block < 0
+        ):
+            raise ValueError(
+                f"invalid env_block {self.env_block!r}; valid choices are None (the measured "
+                "default), 0 (unblocked) or a positive number of rows"
+            )
         super().__post_init__()
 
     @property
@@ -114,6 +150,13 @@ class TrainConfig(RolloutConfig):
     @property
     def steps_per_update(self) -> int:
         return self.num_envs * self.unroll_length * self.action_repeat
+
+    @property
+    def env_block_rows(self) -> int:
+        """``env_block`` resolved: rows per physics call on this platform (0: unblocked)."""
+        if self.env_block is None:
+            return default_env_block(self.env, self.backend)
+        return self.env_block
 
 
 @struct.dataclass
@@ -136,21 +179,37 @@ def _load_env(name: str, backend: str):
 
 
 @functools.cache
-def make_env(name: str, backend: str, episode_length: int, action_repeat: int):
-    """The training env: vmapped, with time limit and auto-reset keeping the final obs."""
+def make_env(name: str, backend: str, episode_length: int, action_repeat: int, env_block: int = 0):
+    """The training env: vmapped (in blocks of ``env_block`` rows), with time limit and
+    auto-reset keeping the final obs."""
     env = _load_env(name, backend)
-    return AutoResetKeepFinalObs(EpisodeWrapper(VmapWrapper(env), episode_length, action_repeat))
+    vmapped = BlockedVmapWrapper(env, env_block)
+    return AutoResetKeepFinalObs(EpisodeWrapper(vmapped, episode_length, action_repeat))
 
 
 @functools.cache
-def make_eval_env(name: str, backend: str, episode_length: int, action_repeat: int):
-    """The evaluation env: vmapped, with time limit, no auto-reset."""
+def make_eval_env(
+    name: str, backend: str, episode_length: int, action_repeat: int, env_block: int = 0
+):
+    """The evaluation env: vmapped (in blocks of ``env_block`` rows), with time limit, no
+    auto-reset."""
     env = _load_env(name, backend)
-    return EpisodeWrapper(VmapWrapper(env), episode_length, action_repeat)
+    return EpisodeWrapper(BlockedVmapWrapper(env, env_block), episode_length, action_repeat)
+
+
+def env_args(config: TrainConfig) -> tuple:
+    """The arguments of :func:`make_env` and :func:`make_eval_env` for ``config``."""
+    return (
+        config.env,
+        config.backend,
+        config.episode_length,
+        config.action_repeat,
+        config.env_block_rows,
+    )
 
 
 def _network(config: TrainConfig):
-    env = make_env(config.env, config.backend, config.episode_length, config.action_repeat)
+    env = make_env(*env_args(config))
     return env, make_network(config.ppo, env.action_size)
 
 
@@ -278,7 +337,7 @@ def make_evaluate(config: TrainConfig):
     Runs ``num_eval_episodes`` episodes (one env each) to their end (or the time limit)
     with the mean action.
     """
-    env = make_eval_env(config.env, config.backend, config.episode_length, config.action_repeat)
+    env = make_eval_env(*env_args(config))
     network = make_network(config.ppo, env.action_size)
     norm = config.ppo.normalize_obs
     num_steps = -(-config.episode_length // config.action_repeat)

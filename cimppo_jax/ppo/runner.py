@@ -18,6 +18,7 @@ from cimppo_jax.configio import config_to_dict
 from cimppo_jax.ppo import parallel
 from cimppo_jax.ppo.brax_trainer import (
     TrainConfig,
+    env_args,
     init_train_state,
     make_env,
     make_eval_env,
@@ -91,8 +92,8 @@ def _programs(config: TrainConfig, num_seeds: int, mesh, placement: str, stacked
 def _build_programs(config, num_seeds, mesh, placement, stacked):
     # Build (and cache) the envs outside any trace, so their arrays are plain host-local
     # constants, never arrays placed on a multi-process mesh.
-    make_env(config.env, config.backend, config.episode_length, config.action_repeat)
-    make_eval_env(config.env, config.backend, config.episode_length, config.action_repeat)
+    make_env(*env_args(config))
+    make_eval_env(*env_args(config))
     # ``stacked``: the hyper-parameters have a row axis too (a grid, see ppo/grid.py).
     hp_axis = 0 if stacked else None
 

@@ -41,13 +41,25 @@ def preset_num_envs(env: str) -> int:
 
 
 class EnvSteps(Program):
-    """``steps`` random-action steps of ``num_envs`` training envs of one backend per call."""
+    """``steps`` random-action steps of ``num_envs`` training envs of one backend per call,
+    in blocks of ``env_block`` rows (``None``: the trainer's default; 0: unblocked)."""
 
-    def __init__(self, env_name: str, backend: str, num_envs: int, steps: int, seed: int = 0):
+    def __init__(
+        self,
+        env_name: str,
+        backend: str,
+        num_envs: int,
+        steps: int,
+        seed: int = 0,
+        env_block: int | None = None,
+    ):
         super().__init__()
+        from cimppo_jax.ppo.blocking import default_env_block
         from cimppo_jax.ppo.brax_trainer import make_env
 
-        env = make_env(env_name, backend, 1000, 1)
+        if env_block is None:  # stepped as the trainer steps it
+            env_block = default_env_block(env_name, backend)
+        env = make_env(env_name, backend, 1000, 1, env_block)
         size = env.action_size
 
         def chunk(state, key):

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import jax
 
-from experiments.bench import backends, devices, fused, host, limits, report, scaling
+from experiments.bench import backends, cliff, devices, fused, host, limits, report, scaling
 from experiments.bench.machine import machine_info, to_jsonable
 from experiments.bench.memory import max_rss_bytes
 from experiments.bench.section import Context, Section
@@ -23,6 +23,7 @@ from experiments.bench.timing import log
 
 # In run order; a section with ``part_of`` runs when that one is selected.
 REGISTRY: tuple[Section, ...] = (
+    cliff.SECTION,
     limits.PEAK,
     fused.SECTION,
     limits.SECTION,
@@ -34,7 +35,8 @@ REGISTRY: tuple[Section, ...] = (
 SECTIONS = tuple(s.name for s in REGISTRY if s.part_of is None)
 DEFAULT_DOC = Path(__file__).resolve().parents[2] / "docs" / "BENCHMARKS.md"
 DESCRIPTION = (
-    "Throughput benchmark: the fused trainer against Brax's PPO, its limits, its scaling, "
+    "Throughput benchmark: Brax's batch-size cliff, the fused trainer against Brax's PPO, "
+    "its limits, its scaling, "
     "the host adapter, Brax's physics backends, forced host devices."
 )
 

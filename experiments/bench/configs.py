@@ -11,7 +11,7 @@ import dataclasses
 
 from cimppo_jax.config import PenaltyConfig
 from cimppo_jax.networks import NetworkConfig
-from cimppo_jax.ppo.brax_trainer import TrainConfig, make_env
+from cimppo_jax.ppo.brax_trainer import TrainConfig, env_args, make_env
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 from experiments.bench.settings import NETS, PUBLISHED, Setting
 
@@ -63,7 +63,7 @@ def train_config(s: Setting, penalty: str = "clip", total_steps: int | None = No
 
 def brax_env(config: TrainConfig):
     """The wrapped Brax env our trainer steps for ``config``."""
-    return make_env(config.env, config.backend, config.episode_length, config.action_repeat)
+    return make_env(*env_args(config))
 
 
 def host_config(name: str, unroll_length: int | None = None):

@@ -41,6 +41,12 @@ class SeedRuns:
         return time.perf_counter() - t0
 
 
+#: Steps/s at the largest num_envs over steps/s at ``Sizes.scaling_reference`` envs.
+TARGET_VS_REFERENCE = 0.9
+#: 16 (the most) vmapped seeds over as many sequential runs of the one-seed program.
+TARGET_VS_SEQUENTIAL = 1.1
+
+
 def _setting(sizes: Sizes, num_envs: int, train_steps: int) -> Setting:
     return Setting(
         sizes.scaling_env,
@@ -71,11 +77,19 @@ def _num_envs(sizes: Sizes, ctx: Context) -> list[dict]:
         progs[n] = (s, cached(ctx.cache, ("train", s, "clip"), lambda s=s: FusedTrain(s, "clip")))
         log(f"  num_envs={n}: compile {progs[n][1].compile_s:.1f} s")
     sps = interleaved({n: p.run for n, (_, p) in progs.items()}, sizes.repeats)
-    base = sizes.scaling_num_envs[0]
+    base, ref = sizes.scaling_num_envs[0], sizes.scaling_reference
+    largest = max(sizes.scaling_num_envs)
     rows = []
     for n, (s, p) in progs.items():
         row = {"num_envs": n, "train_steps_per_call": s.train_steps, **summary(sps[n], p)}
         row["ratio_vs_smallest"] = median(pair_ratios(sps[n], sps[base]))
+        if ref in sps and n == largest and n != ref:  # no cliff left: big batches keep pace
+            row["ratio_vs_reference"] = median(pair_ratios(sps[n], sps[ref]))
+            cpu = pair_ratios(p.cpu_rates(sizes.repeats), progs[ref][1].cpu_rates(sizes.repeats))
+            row["cpu_ratio_vs_reference"] = median(cpu)
+            row["target"] = f"steps/s at {n} envs >= {TARGET_VS_REFERENCE:g}x at {ref} envs"
+            row["met"] = bool(row["ratio_vs_reference"] >= TARGET_VS_REFERENCE)
+            row["met_cpu_time"] = bool(row["cpu_ratio_vs_reference"] >= TARGET_VS_REFERENCE)
         rows.append(row)
         log(f"  num_envs={n}: {row['steps_per_s']:.0f} steps/s")
     return rows
@@ -131,9 +145,11 @@ def _seeds(sizes: Sizes) -> list[dict]:
             },
         )
         if num == max(sizes.seeds):
-            row["target"] = f"{num} vmapped seeds take less time than {num} sequential runs"
-            row["met"] = bool(row["ratio_vs_sequential"] > 1.0)
-            row["met_cpu_time"] = bool(row["cpu_ratio"] > 1.0)
+            row["target"] = (
+                f"{num} vmapped seeds >= {TARGET_VS_SEQUENTIAL:g}x {num} sequential runs"
+            )
+            row["met"] = bool(row["ratio_vs_sequential"] >= TARGET_VS_SEQUENTIAL)
+            row["met_cpu_time"] = bool(row["cpu_ratio"] >= TARGET_VS_SEQUENTIAL)
         rows.append(row)
         log(
             f"  {num} seeds: vmapped {row['vmapped']['seconds']:.2f} s, sequential "
@@ -149,7 +165,18 @@ def measure(sizes: Sizes, ctx: Context) -> dict:
 
 
 def targets(data: dict) -> list[dict]:
-    return [
+    envs = [
+        {
+            "target": row["target"],
+            "value": row["ratio_vs_reference"],
+            "met": row["met"],
+            "value_cpu_time": row["cpu_ratio_vs_reference"],
+            "met_cpu_time": row["met_cpu_time"],
+        }
+        for row in data["num_envs"]
+        if "target" in row
+    ]
+    seeds = [
         {
             "target": row["target"],
             "value": row["ratio_vs_sequential"],
@@ -160,6 +187,7 @@ def targets(data: dict) -> list[dict]:
         for row in data["seeds"]
         if "target" in row
     ]
+    return envs + seeds
 
 
 def _program(row) -> str:

@@ -115,6 +115,7 @@ class Sizes:
     host_envs: tuple
     host_repeats: int
     host_unroll: dict  # env -> shorter unroll than the preset's (quick sizes), or absent
+    scaling_reference: int = 1024  # the largest num_envs is compared with this one
     scaling_minibatches: int = 32
     scaling_epochs: int = 4
     penalties: tuple = PENALTIES  # ours, each against clip (clip is always run)
@@ -128,6 +129,15 @@ class Sizes:
     # env, num_envs, unroll_length, num_minibatches of the devices section's train step
     device_setting: tuple = ("inverted_pendulum", 256, 5, 32)
     device_repeats: int = 3
+    # env, physics backend, rows, steps per call of the cliff section (a preset env each)
+    cliff_envs: tuple = (
+        ("inverted_pendulum", "generalized", 4096, 10),
+        ("inverted_pendulum", "mjx", 4096, 10),
+        ("inverted_double_pendulum", "generalized", 4096, 10),
+        ("ant", "generalized", 2048, 4),
+    )
+    cliff_blocks: tuple = (128, 256, 512, 1024, 2048)  # below rows; rows itself is "all"
+    cliff_repeats: int = 3
 
 
 def quick_sizes() -> Sizes:
@@ -184,4 +194,12 @@ def full_sizes() -> Sizes:
         backend_repeats=5,
         device_setting=("inverted_pendulum", 2048, 5, 32),
         device_repeats=5,
+        cliff_envs=(
+            ("inverted_pendulum", "generalized", 16384, 20),
+            ("inverted_pendulum", "mjx", 16384, 20),
+            ("inverted_double_pendulum", "generalized", 16384, 20),
+            ("ant", "generalized", 8192, 10),
+        ),
+        cliff_blocks=(512, 1024, 2048, 4096, 8192),
+        cliff_repeats=5,
     )
