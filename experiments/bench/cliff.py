@@ -80,10 +80,10 @@ def measure(sizes: Sizes, ctx: Context | None = None) -> dict:
 def targets(data: dict) -> list[dict]:
     return [
         {
-            "target": f"the trainer's block is the measured one ({label})",
-            "value": r["chosen"],
+            "target": f"the trainer's block is the measured pick ({label}: table "
+            f"{r['table']}, pick {r['chosen']} of {r['rows']} rows)",
+            "value": None,
             "met": agrees(r["table"], r["chosen"], r["rows"]),
-            "note": f"table {r['table']}; the largest block within 10% of the fastest",
         }
         for label, r in data.items()
     ]

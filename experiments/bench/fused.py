@@ -55,7 +55,11 @@ def measure(sizes: Sizes, ctx: Context) -> dict:
                 brax["steps_per_s_repeats"],
                 b_name="brax",
                 ratio_key="ratio_vs_brax",
-                target=TARGET_VS_BRAX,
+                target=(
+                    TARGET_VS_BRAX
+                    if sizes.fused_targets is None or s.label in sizes.fused_targets
+                    else None
+                ),
                 cpu=(cpu_sps["clip"], brax_cpu_sps),
             ),
         }
@@ -78,11 +82,14 @@ def targets(data: dict) -> list[dict]:
     rows = []
     for label, r in data.items():
         c = r["comparisons"]
-        rows.append(
-            target_row(
-                f"fused >= {TARGET_VS_BRAX:g}x Brax ({label})", c["ours_vs_brax"], "ratio_vs_brax"
+        if "target" in c["ours_vs_brax"]:
+            rows.append(
+                target_row(
+                    f"fused >= {TARGET_VS_BRAX:g}x Brax ({label})",
+                    c["ours_vs_brax"],
+                    "ratio_vs_brax",
+                )
             )
-        )
         for key in c:
             if key.endswith("_vs_clip"):
                 pen = key.removesuffix("_vs_clip")

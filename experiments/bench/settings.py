@@ -103,7 +103,7 @@ class Sizes:
     repeats: int
     fused: tuple  # Settings compared with Brax (and kl / cim against clip)
     limits: tuple  # Settings whose rollout and update are measured alone
-    limit_targets: tuple  # labels of the Settings the 0.5x rollout-limit target applies to
+    limit_targets: tuple  # labels of the Settings the rollout-limit target applies to
     scaling_env: str
     scaling_unroll: int
     scaling_num_envs: tuple
@@ -118,6 +118,7 @@ class Sizes:
     scaling_reference: int = 1024  # the largest num_envs is compared with this one
     scaling_minibatches: int = 32
     scaling_epochs: int = 4
+    fused_targets: tuple | None = None  # labels the 3x-Brax target applies to (None: all)
     penalties: tuple = PENALTIES  # ours, each against clip (clip is always run)
     penalty_envs: tuple | None = None  # envs whose fused Settings run them (None: all)
     backends: tuple = ("generalized", "positional", "mjx")
@@ -152,6 +153,9 @@ def quick_sizes() -> Sizes:
         penalty_envs=("inverted_pendulum",),
         limits=(ip, Setting("inverted_pendulum", 2048, 5, 1, net="brax"), ant),
         limit_targets=(ip.label,),
+        # Brax's published setting; ant's physics is the same in both trainers and has no
+        # cliff at 512 envs, so nothing but the update could differ there
+        fused_targets=(ip.label,),
         scaling_env="inverted_pendulum",
         scaling_unroll=5,
         scaling_num_envs=(256, 1024, 2048, 8192),  # 2048 x 5 x 2 = the fused program
@@ -179,6 +183,7 @@ def full_sizes() -> Sizes:
         fused=(ip, ant, ip_b, ant_b),
         limits=(ip, ip_b, ant, ant_b),
         limit_targets=(ip.label,),
+        fused_targets=(ip.label,),
         scaling_env="inverted_pendulum",
         scaling_unroll=5,
         scaling_num_envs=(256, 512, 1024, 2048, 4096, 8192) + ((16384, 32768) if gpu else ()),

@@ -23,6 +23,9 @@ avoid_cpu_scheduler_stall()  # before jax computes anything (imports start no ba
 out_dir = sys.argv[1]
 config = TrainConfig(
     env="inverted_pendulum",
+    # blocks of 8 rows (4 envs of each seed): with envs split over 4 devices, every device
+    # steps its own share of each block
+    env_block=8,
     num_envs=16,
     unroll_length=8,
     total_steps=16 * 8 * 4,
