@@ -20,17 +20,23 @@ def _python(code, env=None, timeout=300):
 
 
 def test_import_changes_no_environment_variable():
-    code = (
-        "import json, os; before = dict(os.environ); import cimppo_jax; "
-        "from cimppo_jax import policy_cim, gae; import cimppo_jax.ppo.runner; "
-        "import cimppo_jax.gym.runner; "
+    changed = (
         "print(json.dumps({k: [before.get(k), os.environ.get(k)] "
         "for k in set(before) | set(os.environ) if before.get(k) != os.environ.get(k)}))"
     )
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    code = (
+        "import json, os; before = dict(os.environ); import cimppo_jax; "
+        "from cimppo_jax import policy_cim, gae, PenaltyConfig; import cimppo_jax.ppo.runner; "
+        f"{changed}; import cimppo_jax.gym.runner; {changed}"
+    )
+    pygame = "PYGAME_HIDE_SUPPORT_PROMPT"
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", pygame)}
     out = _python(code, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == {}
+    ours, with_gym = (json.loads(line) for line in out.stdout.strip().splitlines()[-2:])
+    assert ours == {}
+    # gymnasium's own import sets this one (gymnasium/__init__.py); nothing else may change
+    assert with_gym == {pygame: [None, "hide"]}
 
 
 def test_the_entry_point_switch_sets_the_flag_once_and_only_before_jax_starts():
