@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cimppo_jax.config import check_bool, check_choice, check_number
+from cimppo_jax.validation import check_bool, check_choice, check_number
 
 ACTIVATIONS = {
     "tanh": nn.tanh,

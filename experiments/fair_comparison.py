@@ -554,14 +554,13 @@ def _train(kind, config, seeds, grid, run_dir, ids, options) -> None:
 
 
 def _record_divergence(run_dir, field, value, error) -> dict:
-    # ``update``: the first non-finite one (from NonFiniteError's message); ``updates_done``:
-    # the last one logged, where its rows (and its last checkpoint) stop.
-    found = re.search(r"at update (\d+)", str(error))
+    # ``update``: the first non-finite one (NonFiniteError.update); ``updates_done``: the
+    # last one logged, where its rows (and its last checkpoint) stop.
     done = [int(r["update"]) for r in analysis.read_rows(run_dir)]
     record = {
         "field": field,
         "value": value,
-        "update": int(found.group(1)) if found else None,
+        "update": getattr(error, "update", None),
         "updates_done": max(done, default=0),
         "message": str(error),
     }

@@ -37,3 +37,16 @@ def test_an_unknown_name_is_an_attribute_error():
         cimppo_jax.polcy_cim  # noqa: B018
     with pytest.raises(ImportError):
         exec("from cimppo_jax import polcy_cim", {})
+
+
+def test_checking_a_network_or_gym_string_loads_no_penalty_table():
+    code = (
+        "import sys; import cimppo_jax.networks, cimppo_jax.validation; "
+        "print('cimppo_jax.penalties' in sys.modules, 'cimppo_jax.config' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split()[-2:] == ["False", "False"]
+    from cimppo_jax import config, validation
+
+    assert config.check_choice is validation.check_choice  # the old path keeps working

@@ -191,8 +191,9 @@ def test_resume_checks_the_settings(tmp_path):
 
 
 def test_non_finite_guarded_metric_names_the_update(tmp_path):
-    with pytest.raises(NonFiniteError, match=r"non-finite loss at update 3; .*count_a @ 2"):
+    with pytest.raises(NonFiniteError, match=r"non-finite loss at update 3; .*count_a @ 2") as info:
         run_loop(CounterBackend(nan_at=3), out_dir=tmp_path, options=RunOptions(**OPTS))
+    assert info.value.update == 3 and info.value.names == ("loss",)  # no message parsing
     assert Checkpointer(tmp_path / "checkpoints" / "count_a").latest_step() == 2
     # NaN in an unguarded metric (score on odd updates) does not stop a run
     assert run_loop(CounterBackend(), out_dir=tmp_path / "ok", options=RunOptions(**OPTS)).complete

@@ -24,7 +24,7 @@ from types import MappingProxyType
 import gymnasium as gym
 import numpy as np
 
-from cimppo_jax.config import check_choice
+from cimppo_jax.validation import check_choice
 
 AUTORESET = gym.vector.AutoresetMode.SAME_STEP
 

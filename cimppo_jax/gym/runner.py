@@ -21,17 +21,8 @@ import numpy as np
 
 from cimppo_jax.configio import config_to_dict
 from cimppo_jax.gym.trainer import GymTrainConfig, GymTrainer
+from cimppo_jax.ppo.rows import GUARDED_METRICS, PROGRESS_METRIC, default_ids
 from cimppo_jax.runs.loop import RunOptions, RunResult, run_loop
-
-# As in cimppo_jax.ppo.runner (not imported from there: that would load Brax).
-GUARDED_METRICS = ("policy_loss", "value_loss", "entropy", "approx_kl")
-PROGRESS_METRIC = "episode_return"
-
-
-def default_ids(config) -> dict:
-    """A run's identifying columns: its env, penalty and kernel (the checkpoint's name)."""
-    pen = config.hparams.penalty
-    return {"env": config.env, "penalty": pen.penalty, "kernel": pen.kernel}
 
 
 def make_advance(trainer: GymTrainer):

@@ -37,7 +37,6 @@ import numpy as np
 from flax import struct
 
 from cimppo_jax.compat import training_jit
-from cimppo_jax.config import check_choice, check_positive_int
 from cimppo_jax.gym.envs import (
     VECTOR_BACKENDS,
     check_autoreset,
@@ -51,8 +50,9 @@ from cimppo_jax.gym.envs import (
 from cimppo_jax.numpy_policy import actor_forward, gaussian_log_prob, host_actor
 from cimppo_jax.ppo.agent import act, apply_agent, make_network
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig, RolloutConfig
-from cimppo_jax.ppo.grid import grid_points, stack_hparams
+from cimppo_jax.ppo.rows import grid_rows, seed_keys  # seed_keys: re-exported
 from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
+from cimppo_jax.validation import check_choice, check_positive_int
 
 TRAIN_STREAM, EVAL_STREAM, VIDEO_STREAM = 0, 1, 2
 HOST_POLICIES = ("numpy", "jax")
@@ -185,11 +185,6 @@ def _compiled(ppo: PPOConfig, action_dim: int, low: tuple, high: tuple, stacked:
     return network, policy, mean_policy, train_update, init, rollout_noise
 
 
-def seed_keys(seeds):
-    """One PRNG key per seed, stacked: ``[S, 2]``."""
-    return jnp.stack([jax.random.PRNGKey(int(s)) for s in seeds])
-
-
 class GymTrainer:
     """Trains ``len(seeds)`` seeds of one :class:`GymTrainConfig` in this process.
 
@@ -234,21 +229,11 @@ class GymTrainer:
             raise ValueError(f"config must be a GymTrainConfig, got {type(config).__name__}")
         check_choice("host_policy", host_policy, HOST_POLICIES)
         self.host_policy = host_policy
-        seeds = [int(s) for s in seeds]
-        if not seeds:
-            raise ValueError("need at least one seed")
         self.config = config
-        # Validated here (names, then values), before any env or program is built.
-        self.points = grid_points(grid) if grid else [{}]
-        self.seeds = seeds * len(self.points)
-        self.grid_columns = {
-            n: np.asarray([p[n] for p in self.points for _ in seeds]) for n in self.points[0]
-        }
-        self._hparams = (
-            stack_hparams(config.hparams, [p for p in self.points for _ in seeds])
-            if grid
-            else config.hparams
-        )
+        # Validated here (seeds, grid names, then values), before any env or program is built.
+        rows = grid_rows(config.hparams, seeds, grid)
+        self.points, self.seeds, self.grid_columns = rows.points, rows.seeds, rows.columns
+        self._hparams = rows.hparams
         self.spec = env_spec(config.env, config.max_episode_steps)
         self._make_envs = make_envs or functools.partial(
             make_vector_env,

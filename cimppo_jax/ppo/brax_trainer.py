@@ -26,12 +26,12 @@ with contextlib.redirect_stdout(io.StringIO()):
     from brax.envs.wrappers.training import EpisodeWrapper
 
 from cimppo_jax.compat import check_brax_backend
-from cimppo_jax.config import check_choice, check_positive_int
 from cimppo_jax.ppo import parallel
 from cimppo_jax.ppo.agent import act, make_network, sample_action
 from cimppo_jax.ppo.blocking import blocked_vmap, default_env_block
 from cimppo_jax.ppo.config import Hyperparams, RolloutConfig
 from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
+from cimppo_jax.validation import check_choice, check_positive_int
 
 BACKENDS = ("generalized", "positional", "spring", "mjx")
 

@@ -14,14 +14,9 @@ import dataclasses
 
 from flax import struct
 
-from cimppo_jax.config import (
-    PenaltyConfig,
-    check_bool,
-    check_choice,
-    check_number,
-    check_positive_int,
-)
+from cimppo_jax.config import PenaltyConfig
 from cimppo_jax.networks import NetworkConfig
+from cimppo_jax.validation import check_bool, check_choice, check_number, check_positive_int
 
 #: How ``max_grad_norm`` is applied: to the actor's and the critic's gradients each on its
 #: own (so a large policy-penalty gradient cannot shrink the critic's step), or to all

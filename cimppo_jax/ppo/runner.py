@@ -25,30 +25,18 @@ from cimppo_jax.ppo.brax_trainer import (
     make_evaluate,
     make_train_step,
 )
-from cimppo_jax.ppo.grid import grid_points, stack_hparams
+from cimppo_jax.ppo.rows import (  # re-exported: these names were defined here first
+    GUARDED_METRICS,
+    PROGRESS_METRIC,
+    default_ids,
+    grid_rows,
+    seed_keys,
+)
 from cimppo_jax.runs.loop import RunOptions, RunResult, run_loop
 
 EVAL_KEY_SALT = 0x0E7A1
 
-#: The PPO losses that must stay finite (episode statistics may legitimately be NaN: no
-#: episode ended during the rollout).
-GUARDED_METRICS = ("policy_loss", "value_loss", "entropy", "approx_kl")
-#: Shown on the progress bar: the mean return of the episodes that ended.
-PROGRESS_METRIC = "episode_return"
-
-
-def seed_keys(seeds):
-    """One PRNG key per seed, stacked: ``[S, 2]``."""
-    return jnp.stack([jax.random.PRNGKey(int(s)) for s in seeds])
-
-
 _fold = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)))
-
-
-def default_ids(config) -> dict:
-    """A run's identifying columns: its env, penalty and kernel (the checkpoint's name)."""
-    pen = config.hparams.penalty
-    return {"env": config.env, "penalty": pen.penalty, "kernel": pen.kernel}
 
 
 def make_chunk(config: TrainConfig):
@@ -156,19 +144,9 @@ class BraxBackend:
         if not isinstance(config, TrainConfig):
             raise ValueError(f"config must be a TrainConfig, got {type(config).__name__}")
         self.config = config
-        seeds = [int(s) for s in seeds]
-        if not seeds:
-            raise ValueError("need at least one seed")
-        points = grid_points(grid) if grid else [{}]
-        self.grid_columns = {
-            n: np.asarray([p[n] for p in points for _ in seeds]) for n in points[0]
-        }
-        self.seeds = seeds * len(points)
-        self._hparams = (
-            stack_hparams(config.hparams, [p for p in points for _ in seeds])
-            if grid
-            else config.hparams
-        )
+        rows = grid_rows(config.hparams, seeds, grid)
+        self.grid_columns, self.seeds, self._hparams = rows.columns, rows.seeds, rows.hparams
+        points = rows.points
         self.ids = dict(ids) if ids else default_ids(config)
         self.num_updates = config.num_updates
         self.steps_per_update = config.steps_per_update
@@ -179,7 +157,7 @@ class BraxBackend:
         # Host (NumPy) keys: the same in every process of a multi-process job.
         self._keys = np.asarray(seed_keys(self.seeds))
         self.writes_logs = jax.process_index() == 0
-        programs = _programs(config, len(self.seeds), self.mesh, placement, bool(grid))
+        programs = _programs(config, len(self.seeds), self.mesh, placement, rows.stacked)
         self._init, self._chunk_of, self._evaluate = programs
 
     def init_state(self):

@@ -10,7 +10,18 @@ import numpy as np
 
 
 class NonFiniteError(FloatingPointError):
-    """A guarded metric (a loss) or a parameter became NaN or infinite."""
+    """A guarded metric (a loss) or a parameter became NaN or infinite.
+
+    Attributes:
+      update: the first update (1-based) whose guarded metrics or parameters are not
+        finite; ``None`` when raised without one.
+      names: the guarded metrics that were not finite (empty: the parameters).
+    """
+
+    def __init__(self, message: str, update: int | None = None, names: Sequence[str] = ()):
+        super().__init__(message)
+        self.update = update
+        self.names = tuple(names)
 
 
 def check_finite(
@@ -35,7 +46,10 @@ def check_finite(
     if bad.any() or not params_ok:
         idx = int(np.argmax(bad)) if bad.any() else len(bad) - 1
         what = ", ".join(found) if found else "parameters"
+        update = first_update + idx + 1
         raise NonFiniteError(
-            f"non-finite {what} at update {first_update + idx + 1}; stopping. "
-            f"The last good checkpoint is kept: {last_good}"
+            f"non-finite {what} at update {update}; stopping. "
+            f"The last good checkpoint is kept: {last_good}",
+            update=update,
+            names=found,
         )

@@ -1,0 +1,72 @@
+"""The rows of a run, shared by both runners: seeds x grid points, their keys and ids.
+
+A run trains ``len(points) x len(seeds)`` rows in one program, point-major: row
+``p * S + s`` is grid point ``p`` with seed ``s``, and its PRNG key is its seed's (common
+random numbers across points). Nothing here imports Brax or Gymnasium.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cimppo_jax.ppo.config import Hyperparams
+from cimppo_jax.ppo.grid import grid_points, stack_hparams
+
+#: The PPO losses that must stay finite (episode statistics may legitimately be NaN: no
+#: episode ended during the rollout).
+GUARDED_METRICS = ("policy_loss", "value_loss", "entropy", "approx_kl")
+#: Shown on the progress bar: the mean return of the episodes that ended.
+PROGRESS_METRIC = "episode_return"
+
+
+def seed_keys(seeds: Sequence[int]) -> jax.Array:
+    """One PRNG key per seed, stacked: ``[S, 2]``."""
+    return jnp.stack([jax.random.PRNGKey(int(s)) for s in seeds])
+
+
+def default_ids(config) -> dict:
+    """A run's identifying columns: its env, penalty and kernel (the checkpoint's name)."""
+    pen = config.hparams.penalty
+    return {"env": config.env, "penalty": pen.penalty, "kernel": pen.kernel}
+
+
+@dataclasses.dataclass(frozen=True)
+class GridRows:
+    """The rows of ``seeds`` x ``grid`` (see :func:`grid_rows`).
+
+    Attributes:
+      points: the grid points, ``[{}]`` without a grid.
+      seeds: each row's seed, point-major (``seeds * len(points)``).
+      columns: a value per row for each swept field (``{}`` without a grid).
+      hparams: the rows' hyper-parameters: stacked over rows with a grid, else unchanged.
+      stacked: whether ``hparams`` has a row axis.
+    """
+
+    points: list[dict[str, float]]
+    seeds: list[int]
+    columns: dict[str, np.ndarray]
+    hparams: Hyperparams
+    stacked: bool
+
+
+def grid_rows(
+    hparams: Hyperparams, seeds: Sequence[int], grid: Mapping[str, Sequence[float]] | None = None
+) -> GridRows:
+    """Every grid point x seed as a row; validates the seeds and the grid first."""
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("need at least one seed")
+    points = grid_points(grid) if grid else [{}]
+    per_row = [p for p in points for _ in seeds]
+    return GridRows(
+        points=points,
+        seeds=seeds * len(points),
+        columns={n: np.asarray([p[n] for p in per_row]) for n in points[0]},
+        hparams=stack_hparams(hparams, per_row) if grid else hparams,
+        stacked=bool(grid),
+    )
