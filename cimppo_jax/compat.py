@@ -50,10 +50,11 @@ SCHEDULER_OPTION = "xla_cpu_enable_concurrency_optimized_scheduler"
 SCHEDULER_STALL_RELEASES = ((0, 10), (0, 11))
 
 
-def versions() -> dict[str, str | None]:
-    """``{distribution: version}`` of :data:`PACKAGES` (``None``: not installed)."""
+def versions(names=PACKAGES) -> dict[str, str | None]:
+    """``{distribution: version}`` of ``names`` (default :data:`PACKAGES`; ``None``: not
+    installed)."""
     out = {}
-    for name in PACKAGES:
+    for name in names:
         try:
             out[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:

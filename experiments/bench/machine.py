@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import datetime
-import importlib.metadata
 import math
 import os
 import platform
@@ -13,6 +12,8 @@ from pathlib import Path
 
 import jax
 import numpy as np
+
+from cimppo_jax import compat
 
 PACKAGES = ("jax", "jaxlib", "flax", "optax", "brax", "mujoco", "numpy", "gymnasium")
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -57,12 +58,7 @@ def usable_cores() -> int | None:
 
 def machine_info(argv: Sequence[str]) -> dict:
     """The machine, the versions and the command of a benchmark run."""
-    versions = {}
-    for name in PACKAGES:
-        try:
-            versions[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            versions[name] = None
+    versions = compat.versions(PACKAGES)
     dirty = _git("status", "--porcelain")
     return {
         "command": " ".join(["python", "-m", "experiments.bench", *argv]),
