@@ -242,7 +242,9 @@ class GymTrainer:
             max_episode_steps=config.max_episode_steps,
         )
         spec = self.spec
-        fns = _compiled(config.ppo, spec.action_dim, spec.action_low, spec.action_high, bool(grid))
+        fns = _compiled(
+            config.ppo, spec.action_dim, spec.action_low, spec.action_high, rows.stacked
+        )
         self.network, self._policy, self._mean_policy, self._update, self._init, self._noise = fns
         self.envs = None
         self._envs_at = None  # the update count at which the envs were (re)started
