@@ -16,9 +16,9 @@ import traceback
 
 def _brax(backend: str, out: str) -> None:
     from cimppo_jax import PenaltyConfig
-    from cimppo_jax.ppo.brax_trainer import TrainConfig
+    from cimppo_jax.brax.runner import run_brax
+    from cimppo_jax.brax.trainer import TrainConfig
     from cimppo_jax.ppo.config import Hyperparams, PPOConfig
-    from cimppo_jax.ppo.runner import run_brax
     from cimppo_jax.runs.loop import RunOptions
 
     config = TrainConfig(

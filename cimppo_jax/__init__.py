@@ -6,76 +6,74 @@ The losses are pure functions you can import into your own JAX code::
 
 Every public name below is importable from ``cimppo_jax``; each is loaded from its module on
 first use (PEP 562), so importing a loss loads jax and chex, not flax, distrax or scipy.
+
+Layout: ``divergences/`` (kernels, CIM, KL: pure math), ``penalties/`` (the table of PPO
+surrogates), ``ppo/`` (the shared core: configs, networks, GAE, losses, the update),
+``brax/`` (the fused trainer), ``gym/`` (the host adapter), ``runs/`` (the loop, logs,
+checkpoints), ``analysis/`` (results of run directories).
 """
 
 from __future__ import annotations
 
-import importlib
+from cimppo_jax import _moved
+from cimppo_jax._lazy import lazy_exports
 
-# ``cim`` and ``gae`` name both a function and its module: bound here, after the module
-# loads, the package attribute is the function (both modules need only jax and chex).
-from cimppo_jax.cim import cim as cim
-from cimppo_jax.gae import gae as gae
+_moved.install()
+# ``cim`` and ``gae`` name both a function and an old module path: the package attribute is
+# the function, and the old path is bound now so that importing it cannot replace it.
+from cimppo_jax.divergences.cim import cim as cim  # noqa: E402
+from cimppo_jax.ppo.gae import gae as gae  # noqa: E402
+
+_moved.alias("cimppo_jax.cim")
+_moved.alias("cimppo_jax.gae")
 
 __version__ = "0.1.0"
 
 #: The public API: name -> the module that defines it.
 _EXPORTS = {
-    "ESTIMATORS": "cimppo_jax.cim",
-    "cim": "cimppo_jax.cim",
-    "cim_squared": "cimppo_jax.cim",
-    "correntropy": "cimppo_jax.cim",
-    "policy_cim": "cimppo_jax.cim",
-    "PENALTIES": "cimppo_jax.config",
-    "PenaltyConfig": "cimppo_jax.config",
-    "gae": "cimppo_jax.gae",
-    "KERNEL_GAPS": "cimppo_jax.kernels",
-    "KERNELS": "cimppo_jax.kernels",
-    "POSITIVE_DEFINITE_KERNELS": "cimppo_jax.kernels",
-    "SIGMA_RULES": "cimppo_jax.kernels",
-    "component_sigma": "cimppo_jax.kernels",
-    "get_kernel": "cimppo_jax.kernels",
-    "kernel_at_zero": "cimppo_jax.kernels",
-    "kernel_gap": "cimppo_jax.kernels",
-    "kernel_sigma": "cimppo_jax.kernels",
-    "silverman_sigma": "cimppo_jax.kernels",
-    "gaussian_kl": "cimppo_jax.kl",
-    "kl_asymmetry": "cimppo_jax.kl",
-    "theorem1_term": "cimppo_jax.kl",
-    "gaussian_entropy": "cimppo_jax.losses",
-    "kernel_size": "cimppo_jax.losses",
-    "policy_loss": "cimppo_jax.losses",
-    "value_loss": "cimppo_jax.losses",
-    "ActorCritic": "cimppo_jax.networks",
-    "NetworkConfig": "cimppo_jax.networks",
-    "policy_distribution": "cimppo_jax.networks",
-    "RunningStats": "cimppo_jax.normalizer",
-    "init_running_stats": "cimppo_jax.normalizer",
-    "normalize": "cimppo_jax.normalizer",
-    "update_running_stats": "cimppo_jax.normalizer",
-    "adapt_kl_beta": "cimppo_jax.objectives",
-    "cim_objective": "cimppo_jax.objectives",
-    "clip_objective": "cimppo_jax.objectives",
-    "kl_objective": "cimppo_jax.objectives",
+    "ESTIMATORS": "cimppo_jax.divergences.cim",
+    "cim": "cimppo_jax.divergences.cim",
+    "cim_squared": "cimppo_jax.divergences.cim",
+    "correntropy": "cimppo_jax.divergences.cim",
+    "policy_cim": "cimppo_jax.divergences.cim",
+    "PENALTIES": "cimppo_jax.penalties",
+    "PenaltyConfig": "cimppo_jax.penalties.config",
+    "gae": "cimppo_jax.ppo.gae",
+    "KERNEL_GAPS": "cimppo_jax.divergences.kernels",
+    "KERNELS": "cimppo_jax.divergences.kernels",
+    "POSITIVE_DEFINITE_KERNELS": "cimppo_jax.divergences.kernels",
+    "SIGMA_RULES": "cimppo_jax.divergences.kernels",
+    "component_sigma": "cimppo_jax.divergences.kernels",
+    "get_kernel": "cimppo_jax.divergences.kernels",
+    "kernel_at_zero": "cimppo_jax.divergences.kernels",
+    "kernel_gap": "cimppo_jax.divergences.kernels",
+    "kernel_sigma": "cimppo_jax.divergences.kernels",
+    "silverman_sigma": "cimppo_jax.divergences.kernels",
+    "gaussian_kl": "cimppo_jax.divergences.kl",
+    "kl_asymmetry": "cimppo_jax.divergences.kl",
+    "theorem1_term": "cimppo_jax.divergences.kl",
+    "gaussian_entropy": "cimppo_jax.ppo.losses",
+    "kernel_size": "cimppo_jax.ppo.losses",
+    "policy_loss": "cimppo_jax.ppo.losses",
+    "value_loss": "cimppo_jax.ppo.losses",
+    "ActorCritic": "cimppo_jax.ppo.networks",
+    "NetworkConfig": "cimppo_jax.ppo.networks",
+    "policy_distribution": "cimppo_jax.ppo.networks",
+    "RunningStats": "cimppo_jax.ppo.normalizer",
+    "init_running_stats": "cimppo_jax.ppo.normalizer",
+    "normalize": "cimppo_jax.ppo.normalizer",
+    "update_running_stats": "cimppo_jax.ppo.normalizer",
+    "adapt_kl_beta": "cimppo_jax.penalties",
+    "cim_objective": "cimppo_jax.penalties",
+    "clip_objective": "cimppo_jax.penalties",
+    "kl_objective": "cimppo_jax.penalties",
     "Penalty": "cimppo_jax.penalties",
     "PolicyTerms": "cimppo_jax.penalties",
     "get_penalty": "cimppo_jax.penalties",
     "register_penalty": "cimppo_jax.penalties",
-    "CIM_VARIANTS": "cimppo_jax.variants",
-    "cim_variant": "cimppo_jax.variants",
+    "CIM_VARIANTS": "cimppo_jax.penalties.cim",
+    "cim_variant": "cimppo_jax.penalties.cim",
 }
 
 __all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str):
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'cimppo_jax' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value  # later lookups skip this function
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

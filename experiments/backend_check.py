@@ -27,7 +27,7 @@ BACKENDS = ("generalized", "mjx")
 
 
 def _preset_envs():
-    from experiments.brax_presets import PRESETS
+    from cimppo_jax.brax.presets import PRESETS
 
     return list(PRESETS)
 
@@ -37,9 +37,9 @@ def speed(env: str, calls: int) -> dict:
     import numpy as np
 
     from cimppo_jax import PenaltyConfig
-    from cimppo_jax.ppo import parallel
-    from cimppo_jax.ppo.runner import _programs
-    from experiments.brax_presets import brax_config
+    from cimppo_jax.brax import mesh as parallel
+    from cimppo_jax.brax.presets import brax_config
+    from cimppo_jax.brax.runner import _programs
 
     programs, compile_s = {}, {}
     for backend in BACKENDS:

@@ -18,10 +18,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from cimppo_jax import PenaltyConfig
+from cimppo_jax.brax.trainer import TrainConfig, train
 from cimppo_jax.compat import training_jit
-from cimppo_jax.networks import NetworkConfig
-from cimppo_jax.ppo.brax_trainer import TrainConfig, train
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.networks import NetworkConfig
 
 VARIANTS = {
     "clip": PenaltyConfig(penalty="clip"),

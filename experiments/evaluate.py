@@ -33,7 +33,7 @@ import numpy as np
 
 from cimppo_jax import analysis
 from cimppo_jax.compat import training_jit
-from cimppo_jax.configio import config_from_dict
+from cimppo_jax.runs.configio import config_from_dict
 
 #: Offset of the evaluation rounds here from the sweep's (which use the update number).
 EVAL_ROUND = 10**6
@@ -41,8 +41,8 @@ EVAL_ROUND = 10**6
 
 def config_classes() -> dict:
     """``{kind: config class}`` of the recorded runs."""
+    from cimppo_jax.brax.trainer import TrainConfig
     from cimppo_jax.gym.trainer import GymTrainConfig
-    from cimppo_jax.ppo.brax_trainer import TrainConfig
 
     return {"brax": TrainConfig, "gym": GymTrainConfig}
 
@@ -61,13 +61,13 @@ def evaluate_brax(config, seeds, ckpt, episodes, grid=None):
     """``(update, returns [R])``: mean deterministic return of ``episodes`` episodes per row.
 
     A row per seed, or with ``grid`` (``{name: values}``) per grid point x seed, point-major,
-    as :class:`cimppo_jax.ppo.runner.BraxBackend` trained them.
+    as :class:`cimppo_jax.brax.runner.BraxBackend` trained them.
     """
     import jax
 
-    from cimppo_jax.ppo.brax_trainer import init_train_state, make_evaluate
+    from cimppo_jax.brax.runner import EVAL_KEY_SALT, seed_keys
+    from cimppo_jax.brax.trainer import init_train_state, make_evaluate
     from cimppo_jax.ppo.grid import grid_points, stack_hparams
-    from cimppo_jax.ppo.runner import EVAL_KEY_SALT, seed_keys
 
     points = grid_points(grid) if grid else [{}]
     rows = [s for _ in points for s in seeds]

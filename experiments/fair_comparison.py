@@ -14,12 +14,12 @@ budget instead: five points of its own coefficient (:data:`GRIDS`), everything e
 task's preset (:func:`experiments.sweep.cell_config`), identical across entries.
 
 Entries (:data:`ENTRIES`): ``clip`` (epsilon), ``kl`` (the KL target ``d_targ``),
-``cim_paper`` and ``cim_authors`` (alpha; the :mod:`cimppo_jax.variants` of those names).
+``cim_paper`` and ``cim_authors`` (alpha; the :mod:`cimppo_jax.penalties.cim` of those names).
 
 Stages:
 
 1. ``grid``: every point of every entry on the grid seeds (default 0, 1, 2). One entry's
-   grid is one program on either backend (:func:`cimppo_jax.ppo.runner.run_brax` or
+   grid is one program on either backend (:func:`cimppo_jax.brax.runner.run_brax` or
    :func:`cimppo_jax.gym.runner.run_gym` with ``grid=``, :func:`_run_entry`).
    Each entry's best point is the one with the highest mean final deterministic evaluation
    return over the grid seeds (the ``eval_return`` of the last evaluation), ties broken by
@@ -71,8 +71,8 @@ from cimppo_jax import analysis, compat
 from cimppo_jax.analysis.aggregate import TASK_BOUNDS
 from cimppo_jax.analysis.plots import plot_curves, sensitivity_plot
 from cimppo_jax.analysis.stats import TIE_TOLERANCE, difference, t_interval
-from cimppo_jax.configio import config_to_dict, dict_diff
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
+from cimppo_jax.runs.configio import config_to_dict, dict_diff
 from cimppo_jax.runs.loop import RunOptions
 from experiments import sweep
 
@@ -304,7 +304,7 @@ def make_plan(args) -> Plan:
 
         env_spec(env, entries[0].config.max_episode_steps)  # a bounded Box action space
     else:
-        from cimppo_jax.ppo import parallel
+        from cimppo_jax.brax import mesh as parallel
 
         devices = parallel.make_mesh().size
         for e in entries:  # the runs place each row's envs over the devices
@@ -544,7 +544,7 @@ def rank(points: list[dict]) -> list[dict]:
 def _train(kind, config, seeds, grid, run_dir, ids, options) -> None:
     # One program: every point of ``grid`` x seed a row, resumed from its checkpoint.
     if kind == "brax":
-        from cimppo_jax.ppo.runner import run_brax
+        from cimppo_jax.brax.runner import run_brax
 
         run_brax(config, seeds, out_dir=run_dir, ids=ids, resume=True, options=options, grid=grid)
     else:

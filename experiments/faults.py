@@ -65,13 +65,13 @@ def set_cache(cache_dir) -> None:
 
 def make_config(runner: str):
     """The tiny config of ``runner`` (seconds to compile, well under a second an update)."""
-    from cimppo_jax.config import PenaltyConfig
-    from cimppo_jax.networks import NetworkConfig
+    from cimppo_jax.penalties.config import PenaltyConfig
     from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+    from cimppo_jax.ppo.networks import NetworkConfig
 
     n = NUM_UPDATES[runner]
     if runner == "brax":
-        from cimppo_jax.ppo.brax_trainer import TrainConfig
+        from cimppo_jax.brax.trainer import TrainConfig
 
         return TrainConfig(
             env="inverted_pendulum",
@@ -119,7 +119,7 @@ def train(runner: str, out_dir, resume=False, stop_after=None, loggers=None):
     options = RunOptions(chunk_updates=1, eval_every=4, stop_after=stop_after, progress=False)
     common = dict(out_dir=out_dir, resume=resume, options=options, loggers=loggers)
     if runner == "brax":
-        from cimppo_jax.ppo.runner import run_brax
+        from cimppo_jax.brax.runner import run_brax
 
         return run_brax(make_config(runner), SEEDS, **common)
     from cimppo_jax.gym.runner import run_gym

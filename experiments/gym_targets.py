@@ -17,7 +17,7 @@ and written to ``<root>/targets.json``.
 ``--penalty clip|kl|cim|cim_authors`` runs one penalty of a task in
 ``<root>/<task>-<penalty>``, so that they can run as processes at once (a host-stepped run
 keeps about one core busy). ``cim`` is the paper's CIM (the ``paper`` variant of
-:mod:`cimppo_jax.variants`); ``cim_authors`` the authors' code's (``--cim-variant authors``),
+:mod:`cimppo_jax.penalties.cim`); ``cim_authors`` the authors' code's (``--cim-variant authors``),
 which ``all`` does not run. The paper preset's Fig. 5 with the authors' variant added::
 
     for p in clip kl cim cim_authors; do

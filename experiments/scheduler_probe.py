@@ -34,13 +34,13 @@ import time
 def probe(mode: str, calls: int) -> float:
     import jax
 
+    from cimppo_jax.brax.trainer import TrainConfig, init_train_state, make_train_step
     from cimppo_jax.compat import (
         SCHEDULER_OPTION,
         IncompatibleVersionsError,
         check_brax_backend,
         training_jit,
     )
-    from cimppo_jax.ppo.brax_trainer import TrainConfig, init_train_state, make_train_step
     from cimppo_jax.ppo.config import PPOConfig
 
     try:  # the stall was seen on Brax's generalized pipeline; mjx where that cannot load

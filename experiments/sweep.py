@@ -38,8 +38,9 @@ import re
 import sys
 
 from cimppo_jax import analysis, compat
-from cimppo_jax.config import PENALTIES, PenaltyConfig
-from cimppo_jax.configio import config_to_dict, dict_diff, field_docs, traced_fields
+from cimppo_jax.brax.presets import brax_config
+from cimppo_jax.brax.trainer import BACKENDS, brax_env_names
+from cimppo_jax.divergences.kernels import KERNELS, SIGMA_RULES
 from cimppo_jax.gym.envs import (
     PAPER_ALIAS,
     PAPER_TASKS,
@@ -50,15 +51,14 @@ from cimppo_jax.gym.envs import (
 )
 from cimppo_jax.gym.envs import expand_envs as expand_gym_envs
 from cimppo_jax.gym.presets import make_config
-from cimppo_jax.kernels import KERNELS, SIGMA_RULES
 from cimppo_jax.penalties import PAPER_PENALTIES
-from cimppo_jax.ppo.brax_trainer import BACKENDS, brax_env_names
+from cimppo_jax.penalties.cim import CIM_VARIANTS, cim_variant
+from cimppo_jax.penalties.config import PENALTIES, PenaltyConfig
 from cimppo_jax.ppo.config import Hyperparams
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs import default_loggers
+from cimppo_jax.runs.configio import config_to_dict, dict_diff, field_docs, traced_fields
 from cimppo_jax.runs.loop import RunOptions
-from cimppo_jax.variants import CIM_VARIANTS, cim_variant
-from experiments.brax_presets import brax_config
 
 DEFAULT_BRAX_KERNEL = "gaussian"
 #: Flags that do not change results: a resumed run may differ in them.
@@ -154,20 +154,20 @@ def build_parser() -> argparse.ArgumentParser:
         "--brax-backend",
         default=None,
         choices=list(BACKENDS),
-        help="Brax physics backend (default: the preset's, experiments/brax_presets.py)",
+        help="Brax physics backend (default: the preset's, cimppo_jax/brax/presets.py)",
     )
     p.add_argument(
         "--env-block",
         type=int,
         default=None,
         help="Brax: the most env rows one physics call steps, seeds included (default: the "
-        "measured size for the platform, cimppo_jax/ppo/blocking.py; 0: unblocked)",
+        "measured size for the platform, cimppo_jax/brax/blocking.py; 0: unblocked)",
     )
     p.add_argument(
         "--cim-variant",
         default="paper",
         choices=list(CIM_VARIANTS),
-        help="named CIM form (cimppo_jax.variants): 'paper' (sqrt CIM, the task's kernel, "
+        help="named CIM form (cimppo_jax.penalties.cim): 'paper' (sqrt CIM, the task's kernel, "
         "alpha 1), 'authors' (their CIM-1: squared gaussian, alpha 5), 'authors2' (their "
         "CIM-2), 'samples'; --kernel, --alpha, --sigma, --squared, --estimator override it",
     )
@@ -523,7 +523,7 @@ def plan(args):
         if cell[0] == "gym":  # a Box action space, bounded: checked before --out exists
             env_spec(config.env, config.max_episode_steps)
     if any(c[0] == "brax" for c in cells):
-        from cimppo_jax.ppo import parallel
+        from cimppo_jax.brax import mesh as parallel
 
         num_devices = parallel.make_mesh(args.devices).size
         for cell, config in zip(cells, configs, strict=True):
@@ -537,7 +537,7 @@ def plan(args):
 def build_brax_envs(config) -> None:
     """Builds (and caches, for the run) the training and evaluation envs of ``config``; a
     failure is one ``ValueError`` line, raised before ``--out`` exists."""
-    from cimppo_jax.ppo.brax_trainer import env_args, make_env, make_eval_env
+    from cimppo_jax.brax.trainer import env_args, make_env, make_eval_env
 
     for make in (make_env, make_eval_env):
         try:
@@ -643,7 +643,7 @@ def run_cell(args, cell, config, out_dir):
         loggers=default_loggers(out_dir, track=track_of(args, cell)) if args.track else None,
     )
     if kind == "brax":
-        from cimppo_jax.ppo.runner import run_brax
+        from cimppo_jax.brax.runner import run_brax
 
         return run_brax(
             config, seeds_of(args), devices=args.devices, placement=args.placement, **common

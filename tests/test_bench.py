@@ -349,7 +349,7 @@ def test_backends_report_names_a_failed_backend():
 
 
 def test_preset_envs_are_brax_envs():
-    from experiments.brax_presets import PRESETS
+    from cimppo_jax.brax.presets import PRESETS
 
     envs = backends.preset_envs()
     assert set(PRESETS) <= set(envs) and "hopper" in envs

@@ -1,4 +1,4 @@
-"""Env stepping in blocks (cimppo_jax/ppo/blocking.py): the same numbers as one vmapped batch."""
+"""Env stepping in blocks (cimppo_jax/brax/blocking.py): the same numbers as one vmapped batch."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cimppo_jax.ppo.blocking import block_shape, blocked_vmap, default_env_block
+from cimppo_jax.brax.blocking import block_shape, blocked_vmap, default_env_block
 
 
 @pytest.mark.parametrize(
@@ -97,7 +97,7 @@ def test_default_block_table():
 
 
 def test_env_block_is_validated_before_anything_compiles():
-    from cimppo_jax.ppo.brax_trainer import TrainConfig
+    from cimppo_jax.brax.trainer import TrainConfig
 
     with pytest.raises(ValueError, match=r"invalid env_block -1; valid choices are None"):
         TrainConfig(env_block=-1)
@@ -113,7 +113,7 @@ def test_blocked_training_equals_the_unblocked_program():
     physics call, so 2 envs of each row per call) and unblocked give the same numbers."""
     from test_brax_runner import tiny_config
 
-    from cimppo_jax.ppo.runner import BraxBackend
+    from cimppo_jax.brax.runner import BraxBackend
 
     grid = {"alpha": [0.5, 2.0]}
     out, loops = {}, {}

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from cimppo_jax import PenaltyConfig
-from cimppo_jax.configio import config_from_dict
-from cimppo_jax.networks import NetworkConfig
-from cimppo_jax.ppo.brax_trainer import TrainConfig
+from cimppo_jax.brax.runner import BraxBackend, run_brax
+from cimppo_jax.brax.trainer import TrainConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
-from cimppo_jax.ppo.runner import BraxBackend, run_brax
+from cimppo_jax.ppo.networks import NetworkConfig
 from cimppo_jax.runs import Checkpointer, RunOptions, read_rows
+from cimppo_jax.runs.configio import config_from_dict
 
 TINY_PPO = PPOConfig(
     num_minibatches=2,
@@ -109,7 +109,7 @@ signal.signal(signal.SIGINT, signal.default_int_handler)  # a terminal's, whoeve
 sys.path.insert(0, sys.argv[2])
 import conftest
 from test_brax_runner import tiny_config
-from cimppo_jax.ppo.runner import run_brax
+from cimppo_jax.brax.runner import run_brax
 from cimppo_jax.runs import RunOptions
 run_brax(tiny_config(400), [0, 1], out_dir=sys.argv[1],
          options=RunOptions(chunk_updates=2, progress=False))

@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 
 from cimppo_jax import PenaltyConfig
-from cimppo_jax.compat import training_jit
-from cimppo_jax.networks import NetworkConfig
-from cimppo_jax.ppo.brax_trainer import (
+from cimppo_jax.brax.trainer import (
     TrainConfig,
     init_train_state,
     make_env,
     make_rollout,
     train,
 )
+from cimppo_jax.compat import training_jit
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.networks import NetworkConfig
 
 SMALL_NET = NetworkConfig(actor_widths=(32, 32), critic_widths=(32, 32))
 SMALL_PPO = PPOConfig(num_minibatches=4, num_epochs=4, network=SMALL_NET)
@@ -149,7 +149,7 @@ def test_importing_the_trainer_prints_nothing():
     import sys
 
     out = subprocess.run(
-        [sys.executable, "-c", "import cimppo_jax.ppo.runner"], capture_output=True, text=True
+        [sys.executable, "-c", "import cimppo_jax.brax.runner"], capture_output=True, text=True
     )
     assert out.returncode == 0, out.stderr
     assert "warp" not in out.stdout.lower() and out.stdout == ""

@@ -75,10 +75,10 @@ def test_a_zero_size_template_leaf_does_not_restore_a_saved_array(tmp_path):
 @pytest.fixture(scope="module", params=[pytest.param("mjx", marks=pytest.mark.slow)])
 def mjx_runs(tmp_path_factory):
     pytest.importorskip("mujoco.mjx", reason="mujoco's mjx is not installed")
-    from cimppo_jax.networks import NetworkConfig
-    from cimppo_jax.ppo.brax_trainer import TrainConfig
+    from cimppo_jax.brax.runner import BraxBackend, run_brax
+    from cimppo_jax.brax.trainer import TrainConfig
     from cimppo_jax.ppo.config import PPOConfig
-    from cimppo_jax.ppo.runner import BraxBackend, run_brax
+    from cimppo_jax.ppo.networks import NetworkConfig
     from cimppo_jax.runs import RunOptions, read_rows
 
     config = TrainConfig(

@@ -83,7 +83,7 @@ def test_report_only_on_a_sweep_directory_says_what_it_is(tmp_path, capsys):
 
 
 def test_a_brax_env_that_cannot_load_stops_the_sweep_before_out(tmp_path, capsys, monkeypatch):
-    from cimppo_jax.ppo import brax_trainer
+    from cimppo_jax.brax import trainer as brax_trainer
 
     def broken(*args):
         raise AttributeError("'MjModel' object has no attribute 'geom_solmix'")

@@ -26,7 +26,7 @@ def test_import_changes_no_environment_variable():
     )
     code = (
         "import json, os; before = dict(os.environ); import cimppo_jax; "
-        "from cimppo_jax import policy_cim, gae, PenaltyConfig; import cimppo_jax.ppo.runner; "
+        "from cimppo_jax import policy_cim, gae, PenaltyConfig; import cimppo_jax.brax.runner; "
         f"{changed}; import cimppo_jax.gym.runner; {changed}"
     )
     pygame = "PYGAME_HIDE_SUPPORT_PROMPT"
@@ -105,7 +105,7 @@ def test_known_break_is_one_line_before_anything_runs(monkeypatch, tmp_path):
     """mujoco without MjModel.geom_solmix beside a brax that reads it: one line, the fix."""
     import mujoco
 
-    from cimppo_jax.ppo.brax_trainer import TrainConfig
+    from cimppo_jax.brax.trainer import TrainConfig
 
     if not hasattr(mujoco.MjModel, "geom_solmix"):
         pytest.skip("this install has the break itself (mujoco >= 4.1)")

@@ -1,4 +1,4 @@
-"""``cimppo_jax.configio``: configs to JSON and back, field introspection."""
+"""``cimppo_jax.runs.configio``: configs to JSON and back, field introspection."""
 
 from __future__ import annotations
 
@@ -9,18 +9,18 @@ import numpy as np
 import pytest
 from flax import struct
 
-from cimppo_jax.config import PenaltyConfig
-from cimppo_jax.configio import (
+from cimppo_jax.brax.trainer import TrainConfig
+from cimppo_jax.gym.trainer import GymTrainConfig
+from cimppo_jax.penalties.config import PenaltyConfig
+from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.networks import NetworkConfig
+from cimppo_jax.runs.configio import (
     config_from_dict,
     config_to_dict,
     dict_diff,
     field_docs,
     traced_fields,
 )
-from cimppo_jax.gym.trainer import GymTrainConfig
-from cimppo_jax.networks import NetworkConfig
-from cimppo_jax.ppo.brax_trainer import TrainConfig
-from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 
 
 def _json_round_trip(config):

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from cimppo_jax import PenaltyConfig
-from cimppo_jax.networks import NetworkConfig
-from cimppo_jax.ppo.brax_trainer import TrainConfig
+from cimppo_jax.brax.runner import BraxBackend, run_brax
+from cimppo_jax.brax.trainer import TrainConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
-from cimppo_jax.ppo.runner import BraxBackend, run_brax
+from cimppo_jax.ppo.networks import NetworkConfig
 from cimppo_jax.runs import RunOptions, read_rows
 
 CONFIG = TrainConfig(

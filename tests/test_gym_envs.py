@@ -7,12 +7,12 @@ import jax
 import numpy as np
 import pytest
 
-from cimppo_jax.config import PenaltyConfig
 from cimppo_jax.gym import envs as genvs
 from cimppo_jax.gym.trainer import GymTrainConfig, GymTrainer
-from cimppo_jax.networks import NetworkConfig
+from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.ppo.agent import make_network
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.networks import NetworkConfig
 from cimppo_jax.ppo.update import Transition, make_update
 
 TIME_LIMIT = 5

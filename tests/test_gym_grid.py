@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from test_gym_runner import CONFIG as RUNNER_CONFIG
 
-from cimppo_jax.config import PenaltyConfig
 from cimppo_jax.gym.runner import GymBackend, run_gym
 from cimppo_jax.gym.trainer import GymTrainer
+from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.runs import RunOptions, read_rows
 
 # KL-PPO, swept over init_beta (which enters through the init): its dynamics are smooth, so

@@ -9,11 +9,11 @@ import signal
 import numpy as np
 import pytest
 
-from cimppo_jax.config import PenaltyConfig
 from cimppo_jax.gym.runner import GymBackend, run_gym
 from cimppo_jax.gym.trainer import GymTrainConfig, GymTrainer
-from cimppo_jax.networks import NetworkConfig
+from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.networks import NetworkConfig
 from cimppo_jax.runs.loop import RunOptions, run_loop
 
 # The same static settings as test_gym_trainer's fixture, so the compiled programs are shared.

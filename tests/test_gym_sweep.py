@@ -11,8 +11,8 @@ import json
 import pytest
 
 from cimppo_jax import compat
-from cimppo_jax.configio import config_from_dict
 from cimppo_jax.gym.trainer import GymTrainConfig
+from cimppo_jax.runs.configio import config_from_dict
 from experiments import evaluate, evaluate_gym, sweep
 
 ARGV = [

@@ -8,10 +8,10 @@ import jax
 import numpy as np
 import pytest
 
-from cimppo_jax.config import PenaltyConfig
 from cimppo_jax.gym.trainer import GymTrainConfig, GymTrainer
-from cimppo_jax.networks import NetworkConfig
+from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.networks import NetworkConfig
 from cimppo_jax.ppo.update import lr_fraction
 
 NET = NetworkConfig(actor_widths=(16,), critic_widths=(16,))

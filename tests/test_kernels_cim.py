@@ -23,7 +23,7 @@ from cimppo_jax import (
     policy_cim,
     silverman_sigma,
 )
-from cimppo_jax.kernels import (
+from cimppo_jax.divergences.kernels import (
     KERNEL_GAPS,
     SIGMA_RULES,
     component_sigma,

@@ -16,7 +16,7 @@ from cimppo_jax import (
     policy_distribution,
     update_running_stats,
 )
-from cimppo_jax.networks import NetworkConfig, is_critic_param, param_labels
+from cimppo_jax.ppo.networks import NetworkConfig, is_critic_param, param_labels
 
 # XLA's CPU backend optimisation dominates the compile time of these tiny programs.
 fast_jit = functools.partial(jax.jit, compiler_options={"xla_backend_optimization_level": 0})

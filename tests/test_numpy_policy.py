@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 import cimppo_jax  # noqa: F401 - sets the XLA flags before the first computation
-from cimppo_jax.networks import ACTIVATIONS, NetworkConfig, policy_distribution
-from cimppo_jax.normalizer import update_running_stats
-from cimppo_jax.numpy_policy import actor_forward, gaussian_log_prob, host_actor
+from cimppo_jax.gym.numpy_policy import actor_forward, gaussian_log_prob, host_actor
 from cimppo_jax.ppo.agent import apply_agent, init_agent
+from cimppo_jax.ppo.networks import ACTIVATIONS, NetworkConfig, policy_distribution
+from cimppo_jax.ppo.normalizer import update_running_stats
 
 OBS, ACT = 5, 3
 

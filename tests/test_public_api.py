@@ -41,8 +41,8 @@ def test_an_unknown_name_is_an_attribute_error():
 
 def test_checking_a_network_or_gym_string_loads_no_penalty_table():
     code = (
-        "import sys; import cimppo_jax.networks, cimppo_jax.validation; "
-        "print('cimppo_jax.penalties' in sys.modules, 'cimppo_jax.config' in sys.modules)"
+        "import sys; import cimppo_jax.ppo.networks, cimppo_jax.validation; "
+        "print('cimppo_jax.penalties' in sys.modules, 'cimppo_jax.penalties.config' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]

@@ -28,10 +28,10 @@ def test_without_a_grid_the_rows_are_the_seeds():
 
 
 def test_both_runners_use_the_same_rows_helpers():
+    from cimppo_jax.brax import runner as brax_runner
     from cimppo_jax.gym import runner as gym_runner
     from cimppo_jax.gym import trainer as gym_trainer
     from cimppo_jax.ppo import rows
-    from cimppo_jax.ppo import runner as brax_runner
 
     assert brax_runner.seed_keys is gym_trainer.seed_keys is rows.seed_keys
     assert brax_runner.default_ids is gym_runner.default_ids is rows.default_ids

@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from cimppo_jax.configio import config_from_dict
-from cimppo_jax.ppo.brax_trainer import TrainConfig
+from cimppo_jax.brax.trainer import TrainConfig
+from cimppo_jax.runs.configio import config_from_dict
 from experiments import evaluate, sweep
 
 

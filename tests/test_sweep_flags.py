@@ -8,14 +8,14 @@ import json
 import pytest
 from flax import struct
 
-from cimppo_jax.config import PenaltyConfig
-from cimppo_jax.configio import config_from_dict, traced_fields
+from cimppo_jax.brax.presets import brax_config
+from cimppo_jax.brax.trainer import TrainConfig
 from cimppo_jax.gym.presets import make_config
 from cimppo_jax.gym.trainer import GymTrainConfig
-from cimppo_jax.ppo.brax_trainer import TrainConfig
+from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.ppo.config import Hyperparams
+from cimppo_jax.runs.configio import config_from_dict, traced_fields
 from experiments import sweep
-from experiments.brax_presets import brax_config
 
 TRACED = [(n, Hyperparams) for n in traced_fields(Hyperparams)] + [
     (n, PenaltyConfig) for n in traced_fields(PenaltyConfig)

@@ -10,7 +10,7 @@ import json
 import pytest
 
 from cimppo_jax.analysis import read_rows
-from cimppo_jax.ppo import runner
+from cimppo_jax.brax import runner
 from experiments import evaluate, sweep
 
 ALPHAS = [0.1, 1.0, 10.0]

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from cimppo_jax import PENALTIES, PenaltyConfig, get_penalty, policy_loss
-from cimppo_jax.networks import NetworkConfig, policy_distribution
-from cimppo_jax.normalizer import init_running_stats, update_running_stats
 from cimppo_jax.penalties import Penalty, PolicyTerms, register_penalty, unregister_penalty
 from cimppo_jax.ppo.agent import apply_agent, make_network
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.networks import NetworkConfig, policy_distribution
+from cimppo_jax.ppo.normalizer import init_running_stats, update_running_stats
 from cimppo_jax.ppo.update import Transition, init_learner, lr_fraction, make_update
 
 OBS, ACT, T, N = 3, 2, 4, 8
@@ -183,7 +183,7 @@ def test_reward_normalisation_in_the_shared_update():
 
 
 def test_brax_trainer_state_carries_the_reward_normaliser():
-    from cimppo_jax.ppo.brax_trainer import TrainConfig, init_train_state
+    from cimppo_jax.brax.trainer import TrainConfig, init_train_state
 
     ppo = dataclasses.replace(PPO, normalize_reward=True, anneal_lr=True)
     config = TrainConfig(num_envs=4, unroll_length=8, total_steps=4 * 8 * 3, ppo=ppo)

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from cimppo_jax import CIM_VARIANTS, cim_variant, policy_cim, policy_loss
+from cimppo_jax.penalties.cim import variant_of
 from cimppo_jax.penalties.cim_taylor import taylor2_gaussian_cim
-from cimppo_jax.variants import variant_of
 
 
 def policies(scale, key=0):

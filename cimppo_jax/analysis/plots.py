@@ -148,7 +148,7 @@ EXTRA_COLORS = ("tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive"
 
 
 def _label(pen, kern):
-    if pen.startswith("cim_"):  # a CIM variant's runs (cimppo_jax.variants)
+    if pen.startswith("cim_"):  # a CIM variant's runs (cimppo_jax.penalties.cim)
         return f"CIM-PPO, {pen[4:]} variant ({kern})"
     if pen not in COLORS:  # an entry's own name, as it is
         return pen

@@ -1,6 +1,6 @@
 """Results of a run directory: ``metrics.csv`` rows, final returns, comparisons, summary.
 
-A run directory (what :func:`cimppo_jax.ppo.runner.run_brax` and
+A run directory (what :func:`cimppo_jax.brax.runner.run_brax` and
 :func:`cimppo_jax.gym.runner.run_gym` write to) holds one ``metrics.csv`` row per seed per
 update, identified by ``env``, ``penalty``, ``kernel`` and ``seed``. Here it becomes:
 

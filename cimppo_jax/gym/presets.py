@@ -30,11 +30,11 @@ from __future__ import annotations
 
 import dataclasses
 
-from cimppo_jax.config import PenaltyConfig, check_choice
 from cimppo_jax.gym.envs import TASKS, paper_kernel, resolve_env
 from cimppo_jax.gym.trainer import GymTrainConfig
-from cimppo_jax.networks import NetworkConfig
+from cimppo_jax.penalties.config import PenaltyConfig, check_choice
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.networks import NetworkConfig
 
 PRESETS = ("paper", "tuned")
 

@@ -3,7 +3,7 @@
 :class:`GymBackend` hands :class:`~cimppo_jax.gym.trainer.GymTrainer` to the host loop
 (progress, rows, periodic evaluation, atomic checkpoints after every chunk, exact resume,
 Ctrl-C, the stop on a non-finite loss or parameter) of
-:func:`cimppo_jax.runs.loop.run_loop`, the one :func:`~cimppo_jax.ppo.runner.run_brax` uses:
+:func:`cimppo_jax.runs.loop.run_loop`, the one :func:`~cimppo_jax.brax.runner.run_brax` uses:
 its ``advance`` is ``k`` host rollouts and shared updates, its ``evaluate`` deterministic
 mean-action episodes.
 
@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from cimppo_jax.configio import config_to_dict
 from cimppo_jax.gym.trainer import GymTrainConfig, GymTrainer
 from cimppo_jax.ppo.rows import GUARDED_METRICS, PROGRESS_METRIC, default_ids
+from cimppo_jax.runs.configio import config_to_dict
 from cimppo_jax.runs.loop import RunOptions, RunResult, run_loop
 
 
@@ -56,7 +56,7 @@ class GymBackend:
     ``.mp4``) of one deterministic episode of the first seed (of the first grid point).
 
     ``grid`` (optional, ``{name: values}`` over traced hyper-parameters): every grid point
-    x seed is one more row, as in :class:`~cimppo_jax.ppo.runner.BraxBackend` (rows
+    x seed is one more row, as in :class:`~cimppo_jax.brax.runner.BraxBackend` (rows
     point-major, a row's envs and keys are its seed's, a column per swept field); the
     points are in ``meta["grid"]``, so a resume under another grid is refused.
     """
@@ -112,7 +112,7 @@ def run_gym(
 ) -> RunResult:
     """Trains ``len(seeds)`` seeds of ``config`` in this process, logging to ``out_dir``.
 
-    Same interface and files as :func:`cimppo_jax.ppo.runner.run_brax`: rows go to
+    Same interface and files as :func:`cimppo_jax.brax.runner.run_brax`: rows go to
     ``loggers`` (default ``out_dir/metrics.csv`` and ``metrics.jsonl``), checkpoints to
     ``out_dir/checkpoints/<env>_<penalty>_<kernel>``. ``video_path`` and ``grid``
     (``{name: values}``, every point x seed a row of one program): see :class:`GymBackend`.

@@ -13,7 +13,7 @@ points train in the same compiled program as the seeds.
 
 Acting (``host_policy``): with ``"numpy"`` (the default) the rollout's Gaussian noise
 ``[T, S x E, d]`` is drawn in one jitted call from the act key, the parameters are copied
-to the host once, and the actor runs in NumPy (:mod:`cimppo_jax.numpy_policy`) at every env
+to the host once, and the actor runs in NumPy (:mod:`cimppo_jax.gym.numpy_policy`) at every env
 step; the batch then carries the old policy's ``log_prob``, ``mean`` and ``std``, so the
 update does not recompute them. A JAX dispatch costs more than stepping a few cheap envs,
 so this keeps the loop on the host. With ``"jax"`` one jitted, seed-vmapped policy call
@@ -47,7 +47,7 @@ from cimppo_jax.gym.envs import (
     sub_env_seeds,
     true_next_obs,
 )
-from cimppo_jax.numpy_policy import actor_forward, gaussian_log_prob, host_actor
+from cimppo_jax.gym.numpy_policy import actor_forward, gaussian_log_prob, host_actor
 from cimppo_jax.ppo.agent import act, apply_agent, make_network
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig, RolloutConfig
 from cimppo_jax.ppo.rows import grid_rows, seed_keys  # seed_keys: re-exported
@@ -211,7 +211,7 @@ class GymTrainer:
 
     ``grid`` (optional, ``{name: values}`` over traced hyper-parameters, e.g.
     ``{"alpha": [0.1, 1, 10]}``) trains every grid point x seed as one more row, as
-    :class:`~cimppo_jax.ppo.runner.BraxBackend` does: ``seeds`` becomes the rows' seeds,
+    :class:`~cimppo_jax.brax.runner.BraxBackend` does: ``seeds`` becomes the rows' seeds,
     point-major (``seeds * len(points)``); a row's envs and keys are its seed's (common
     random numbers across points), and every row's metrics carry the point's values as
     columns (:attr:`grid_columns`). ``points`` holds the grid points (``[{}]`` without one).

@@ -1,10 +1,14 @@
 """PPO surrogates as a table: ``name -> Penalty`` (see :mod:`cimppo_jax.penalties.registry`).
 
-Importing this package registers the built-in penalties, in this order. To add one, write a
-module that calls :func:`register_penalty` and import it below.
+Each module owns one surrogate: its objective (the paper's equation), its registration and,
+for CIM, its named variants. Importing this package registers the built-in penalties, in
+this order; a new one is a module that calls :func:`register_penalty`, imported below.
 """
 
 from cimppo_jax.penalties import clip, kl, cim, cim_taylor  # noqa: F401, I001  (registration order)
+from cimppo_jax.penalties.cim import CIM_VARIANTS, cim_objective, cim_variant, variant_of
+from cimppo_jax.penalties.clip import clip_objective
+from cimppo_jax.penalties.kl import adapt_kl_beta, kl_objective
 from cimppo_jax.penalties.registry import (
     PENALTIES,
     Penalty,
@@ -18,11 +22,18 @@ from cimppo_jax.penalties.registry import (
 PAPER_PENALTIES = ("clip", "kl", "cim")
 
 __all__ = [
+    "CIM_VARIANTS",
     "PAPER_PENALTIES",
     "PENALTIES",
     "Penalty",
     "PolicyTerms",
+    "adapt_kl_beta",
+    "cim_objective",
+    "cim_variant",
+    "clip_objective",
     "get_penalty",
+    "kl_objective",
     "register_penalty",
     "unregister_penalty",
+    "variant_of",
 ]

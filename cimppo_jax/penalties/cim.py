@@ -1,9 +1,49 @@
-"""CIM-PPO's surrogate (Section IV.B, Algorithm 2) as a registered penalty."""
+"""CIM-PPO's surrogate (Section IV.B, Algorithm 2) as a registered penalty, and its named
+variants: the paper's form and the forms of the authors' public code.
+
+=========  ====================================================================  =====
+name       penalty                                                               alpha
+=========  ====================================================================  =====
+paper      ``sqrt`` CIM (eq. 36) of the task's kernel, ``params`` estimator        1
+authors    the authors' ``CIM-1``: squared gaussian CIM, ``params``               5
+           (``mean(D^2 / 2)`` to first order)
+authors2   the authors' ``CIM-2``: the second-order Taylor form                   5
+           (:mod:`cimppo_jax.penalties.cim_taylor`)
+samples    squared gaussian CIM of paired reparameterised samples                 5
+=========  ====================================================================  =====
+
+``sigma = 1`` in all of them (Algorithm 2; the authors' code). The authors' code also has a
+third, "no approximation" branch that adds ``+alpha * kappa``; that pushes the two policies
+apart (a sign error), documented in docs/PAPER.md, section 11, and not reproduced.
+"""
 
 from __future__ import annotations
 
-from cimppo_jax.objectives import cim_objective
-from cimppo_jax.penalties.registry import Penalty, PolicyTerms, register_penalty
+from typing import TYPE_CHECKING
+
+import jax.numpy as jnp
+
+from cimppo_jax.penalties.registry import Penalty, PolicyTerms, check_batch, register_penalty
+from cimppo_jax.validation import check_choice
+
+if TYPE_CHECKING:
+    from cimppo_jax.penalties.config import PenaltyConfig
+
+
+def cim_objective(ratio, advantages, cim_values, alpha):
+    """CIM-PPO surrogate (Section IV.B, before Algorithm 2; CIM of eq. 36).
+
+    ``E[r A - alpha CIM(pi_old(.|s), pi_new(.|s))]``, with ``alpha`` fixed (Table III: 1).
+    ``ratio``, ``advantages`` and ``cim_values`` are per-sample arrays of one shape;
+    ``alpha`` a scalar.
+    """
+    check_batch(
+        "cim_objective",
+        (ratio, advantages, cim_values),
+        ("ratio", "advantages", "cim_values"),
+        {"alpha": alpha},
+    )
+    return jnp.mean(ratio * advantages - alpha * cim_values)
 
 
 def cim_surrogate(config, terms: PolicyTerms):
@@ -28,3 +68,36 @@ CIM = register_penalty(
         summary="CIM-PPO: E[r A - alpha CIM(old, new)] (Section IV.B, Algorithm 2)",
     )
 )
+
+#: ``name -> PenaltyConfig fields`` (``kernel`` of ``paper`` is the task's, given by the caller).
+CIM_VARIANTS = {
+    "paper": dict(penalty="cim", squared=False, estimator="params", alpha=1.0, sigma=1.0),
+    "authors": dict(
+        penalty="cim", kernel="gaussian", squared=True, estimator="params", alpha=5.0, sigma=1.0
+    ),
+    "authors2": dict(penalty="cim_taylor", kernel="gaussian", alpha=5.0, sigma=1.0),
+    "samples": dict(
+        penalty="cim", kernel="gaussian", squared=True, estimator="samples", alpha=5.0, sigma=1.0
+    ),
+}
+
+
+def cim_variant(name: str, kernel: str = "gaussian", **overrides) -> PenaltyConfig:
+    """The :class:`~cimppo_jax.PenaltyConfig` of a named variant (see the module table).
+
+    ``kernel`` is used by variants that do not fix one (``paper``: pass the task's kernel).
+    ``overrides`` (e.g. ``alpha=0.1``) replace the variant's fields, as explicit flags do.
+    """
+    from cimppo_jax.penalties.config import PenaltyConfig  # flax loads with a config only
+
+    check_choice("cim variant", name, tuple(CIM_VARIANTS))
+    fields = {"kernel": kernel, **CIM_VARIANTS[name], **overrides}
+    return PenaltyConfig(**fields)
+
+
+def variant_of(config: PenaltyConfig) -> str | None:
+    """The name of the variant ``config`` is exactly (any kernel for ``paper``), else ``None``."""
+    for name, fields in CIM_VARIANTS.items():
+        if all(getattr(config, k) == v for k, v in fields.items()):
+            return name
+    return None

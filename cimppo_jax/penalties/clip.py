@@ -2,8 +2,21 @@
 
 from __future__ import annotations
 
-from cimppo_jax.objectives import clip_objective
-from cimppo_jax.penalties.registry import Penalty, PolicyTerms, register_penalty
+import jax.numpy as jnp
+
+from cimppo_jax.penalties.registry import Penalty, PolicyTerms, check_batch, register_penalty
+
+
+def clip_objective(ratio, advantages, epsilon):
+    """Clip-PPO surrogate (eq. 25-26): ``E[min(r A, clip(r, 1 - eps, 1 + eps) A)]``.
+
+    ``ratio`` and ``advantages`` are per-sample arrays of one shape; ``epsilon`` a scalar.
+    """
+    check_batch(
+        "clip_objective", (ratio, advantages), ("ratio", "advantages"), {"epsilon": epsilon}
+    )
+    clipped = jnp.clip(ratio, 1.0 - epsilon, 1.0 + epsilon)
+    return jnp.mean(jnp.minimum(ratio * advantages, clipped * advantages))
 
 
 def clip_surrogate(config, terms: PolicyTerms):

@@ -2,9 +2,34 @@
 
 from __future__ import annotations
 
-from cimppo_jax.kl import gaussian_kl
-from cimppo_jax.objectives import adapt_kl_beta, kl_objective
-from cimppo_jax.penalties.registry import Penalty, PolicyTerms, register_penalty
+import jax.numpy as jnp
+
+from cimppo_jax.divergences.kl import gaussian_kl
+from cimppo_jax.penalties.registry import Penalty, PolicyTerms, check_batch, register_penalty
+
+
+def kl_objective(ratio, advantages, kl, beta):
+    """KL-PPO surrogate (eq. 24, Algorithm 1): ``E[r A - beta KL(pi_old(.|s) || pi_new(.|s))]``.
+
+    ``ratio``, ``advantages`` and ``kl`` are per-sample arrays of one shape; ``beta`` a scalar.
+    """
+    check_batch(
+        "kl_objective", (ratio, advantages, kl), ("ratio", "advantages", "kl"), {"beta": beta}
+    )
+    return jnp.mean(ratio * advantages - beta * kl)
+
+
+def adapt_kl_beta(beta, kl, d_targ, beta_min=1e-4, beta_max=10.0):
+    """Algorithm 1's adaptive penalty coefficient.
+
+    Halve beta if ``d < d_targ / 1.5``, double it if ``d > 1.5 d_targ``.
+
+    ``d`` is the mean KL over the batch after the update. The result is clipped to
+    ``[beta_min, beta_max]`` (the paper leaves beta unbounded; docs/PAPER.md, section 8).
+    """
+    beta = jnp.where(kl < d_targ / 1.5, beta / 2.0, beta)
+    beta = jnp.where(kl > d_targ * 1.5, beta * 2.0, beta)
+    return jnp.clip(beta, beta_min, beta_max)
 
 
 def kl_surrogate(config, terms: PolicyTerms):

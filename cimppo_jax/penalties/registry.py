@@ -14,6 +14,7 @@ import dataclasses
 from collections.abc import Callable, Mapping
 from types import MappingProxyType
 
+import chex
 import jax
 
 
@@ -77,6 +78,18 @@ class Penalty:
             raise ValueError(f"penalty name must be an identifier, got {self.name!r}")
         if (self.adapt is None) != (self.adapt_statistic is None):
             raise ValueError(f"penalty {self.name!r}: adapt and adapt_statistic go together")
+
+
+def check_batch(name, arrays, names, scalars) -> None:
+    """Trace-time checks of a surrogate's inputs (no runtime cost): per-sample terms pair up
+    one to one (a ``[B]`` ratio against ``[B, 1]`` advantages would broadcast to ``[B, B]``)
+    and coefficients are scalars."""
+    chex.assert_equal_shape(
+        list(arrays), custom_message=f"{name}: {', '.join(names)} must have the same shape"
+    )
+    chex.assert_type(list(arrays), float, custom_message=f"{name}: per-sample terms are floats")
+    for label, value in scalars.items():
+        chex.assert_rank(value, 0, custom_message=f"{name}: {label} must be a scalar")
 
 
 _REGISTRY: dict[str, Penalty] = {}

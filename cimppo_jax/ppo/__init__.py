@@ -1,19 +1,24 @@
-"""PPO training: the shared update step, the fused Brax trainer and its runner."""
+"""The shared PPO core: configs, networks, normaliser, GAE, losses, the agent and the update.
 
-from cimppo_jax.ppo.agent import AgentParams, act, apply_agent, init_agent, make_network
-from cimppo_jax.ppo.config import Hyperparams, PPOConfig
-from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
+Every trainer (``cimppo_jax.brax``, ``cimppo_jax.gym``) runs the update of
+:func:`make_update`; nothing here imports an environment library.
+"""
 
-__all__ = [
-    "AgentParams",
-    "Hyperparams",
-    "LearnerState",
-    "PPOConfig",
-    "Transition",
-    "act",
-    "apply_agent",
-    "init_agent",
-    "init_learner",
-    "make_network",
-    "make_update",
-]
+from cimppo_jax._lazy import lazy_exports
+
+_EXPORTS = {
+    "AgentParams": "cimppo_jax.ppo.agent",
+    "act": "cimppo_jax.ppo.agent",
+    "apply_agent": "cimppo_jax.ppo.agent",
+    "init_agent": "cimppo_jax.ppo.agent",
+    "make_network": "cimppo_jax.ppo.agent",
+    "Hyperparams": "cimppo_jax.ppo.config",
+    "PPOConfig": "cimppo_jax.ppo.config",
+    "LearnerState": "cimppo_jax.ppo.update",
+    "Transition": "cimppo_jax.ppo.update",
+    "init_learner": "cimppo_jax.ppo.update",
+    "make_update": "cimppo_jax.ppo.update",
+}
+
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

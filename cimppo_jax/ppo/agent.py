@@ -9,9 +9,9 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from cimppo_jax.networks import ActorCritic, policy_distribution
-from cimppo_jax.normalizer import RunningStats, init_running_stats, normalize
 from cimppo_jax.ppo.config import PPOConfig
+from cimppo_jax.ppo.networks import ActorCritic, policy_distribution
+from cimppo_jax.ppo.normalizer import RunningStats, init_running_stats, normalize
 
 
 @struct.dataclass

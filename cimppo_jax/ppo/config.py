@@ -4,7 +4,7 @@
 is a pytree of numbers (rates, discount, the penalty's alpha/sigma/epsilon...), so
 ``jax.vmap`` can sweep over it inside one compiled program. :class:`RolloutConfig` is the
 rollout shape and budget that both trainers share (the fused Brax trainer's
-:class:`~cimppo_jax.ppo.brax_trainer.TrainConfig` and the Gymnasium adapter's
+:class:`~cimppo_jax.brax.trainer.TrainConfig` and the Gymnasium adapter's
 :class:`~cimppo_jax.gym.trainer.GymTrainConfig` extend it), validated in one place.
 """
 
@@ -14,8 +14,8 @@ import dataclasses
 
 from flax import struct
 
-from cimppo_jax.config import PenaltyConfig
-from cimppo_jax.networks import NetworkConfig
+from cimppo_jax.penalties.config import PenaltyConfig
+from cimppo_jax.ppo.networks import NetworkConfig
 from cimppo_jax.validation import check_bool, check_choice, check_number, check_positive_int
 
 #: How ``max_grad_norm`` is applied: to the actor's and the critic's gradients each on its
@@ -31,7 +31,7 @@ class PPOConfig:
     Attributes:
       num_epochs: passes over each rollout batch.
       num_minibatches: minibatches per epoch; must divide the batch size.
-      network: the actor-critic (:class:`cimppo_jax.networks.NetworkConfig`).
+      network: the actor-critic (:class:`cimppo_jax.ppo.networks.NetworkConfig`).
       normalize_obs: running observation normalisation, stored with the parameters.
       normalize_advantages: standardise advantages per minibatch.
       normalize_reward: divide rewards by a running std of the discounted return (per env,

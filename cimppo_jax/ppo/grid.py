@@ -4,7 +4,7 @@ Every traced hyper-parameter (a number field of :class:`~cimppo_jax.ppo.config.H
 or of :class:`~cimppo_jax.PenaltyConfig`: learning rates, gamma, ..., alpha, sigma,
 epsilon, d_targ, ...) is a pytree leaf, so a grid over them is a ``Hyperparams`` whose
 leaves have a leading axis, and ``jax.vmap`` trains every point (times every seed) in one
-compiled program. :class:`~cimppo_jax.ppo.runner.BraxBackend` takes ``grid={name: values}``.
+compiled program. :class:`~cimppo_jax.brax.runner.BraxBackend` takes ``grid={name: values}``.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from collections.abc import Mapping, Sequence
 import jax
 import numpy as np
 
-from cimppo_jax.config import PenaltyConfig
-from cimppo_jax.configio import traced_fields
+from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.ppo.config import Hyperparams
+from cimppo_jax.runs.configio import traced_fields
 
 
 def grid_names() -> list[str]:

@@ -20,13 +20,13 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from cimppo_jax.gae import gae
-from cimppo_jax.losses import gaussian_entropy, policy_loss, value_loss
-from cimppo_jax.networks import param_labels, policy_distribution
-from cimppo_jax.normalizer import RunningStats, init_running_stats, update_running_stats
 from cimppo_jax.penalties import get_penalty
 from cimppo_jax.ppo.agent import AgentParams, apply_agent, init_agent
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.gae import gae
+from cimppo_jax.ppo.losses import gaussian_entropy, policy_loss, value_loss
+from cimppo_jax.ppo.networks import param_labels, policy_distribution
+from cimppo_jax.ppo.normalizer import RunningStats, init_running_stats, update_running_stats
 
 
 @struct.dataclass

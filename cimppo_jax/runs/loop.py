@@ -19,9 +19,9 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from cimppo_jax import compat
-from cimppo_jax.configio import dict_diff
 from cimppo_jax.runs.backend import Backend
 from cimppo_jax.runs.checkpoint import Checkpointer
+from cimppo_jax.runs.configio import dict_diff
 from cimppo_jax.runs.guard import check_finite
 from cimppo_jax.runs.loggers import Logger, TensorBoardLogger, default_loggers
 from cimppo_jax.runs.metrics import ROW_KEYS, rows_from_chunk, run_name, to_json

@@ -12,7 +12,7 @@ and the generated tables of ``docs/BENCHMARKS.md`` (between its markers; ``--no-
 skips it). Sections, one module each:
 
 ``fused`` (:mod:`.fused`)
-    Our fused trainer (:func:`cimppo_jax.ppo.brax_trainer.make_train_step`) against Brax's
+    Our fused trainer (:func:`cimppo_jax.brax.trainer.make_train_step`) against Brax's
     ``brax.training.agents.ppo.train`` at identical settings, with the clip penalty; then
     our kl and cim penalties against our clip. Brax's trainer runs through
     :mod:`.brax_reference`, which holds the shims it needs on current jax.

@@ -1,7 +1,7 @@
 """Section ``backends``: Brax's physics backends, env stepping timed per preset env.
 
-For every env of the Brax presets (``experiments/brax_presets.py``, plus ``hopper``), the
-training env (:func:`cimppo_jax.ppo.brax_trainer.make_env`: vmapped, time limit, auto-reset)
+For every env of the Brax presets (``cimppo_jax/brax/presets.py``, plus ``hopper``), the
+training env (:func:`cimppo_jax.brax.trainer.make_env`: vmapped, time limit, auto-reset)
 is stepped with uniform random actions in ``[-1, 1]`` on each backend of
 :data:`BACKENDS`, ``steps`` steps of ``num_envs`` envs per call (a ``lax.scan``, the state
 donated), the backends interleaved. Env stepping is what the backend changes; the policy
@@ -26,16 +26,16 @@ EXTRA_ENVS = ("hopper",)  # not a preset, but a common locomotion benchmark
 
 
 def preset_envs() -> tuple:
-    """The envs of ``experiments/brax_presets.py`` and :data:`EXTRA_ENVS` that Brax has."""
-    from cimppo_jax.ppo.brax_trainer import brax_env_names
-    from experiments.brax_presets import PRESETS
+    """The envs of ``cimppo_jax/brax/presets.py`` and :data:`EXTRA_ENVS` that Brax has."""
+    from cimppo_jax.brax.presets import PRESETS
+    from cimppo_jax.brax.trainer import brax_env_names
 
     have = set(brax_env_names())
     return tuple(e for e in (*PRESETS, *EXTRA_ENVS) if e in have)
 
 
 def preset_num_envs(env: str) -> int:
-    from experiments.brax_presets import _DEFAULT, PRESETS
+    from cimppo_jax.brax.presets import _DEFAULT, PRESETS
 
     return PRESETS.get(env, _DEFAULT)["num_envs"]
 
@@ -54,8 +54,8 @@ class EnvSteps(Program):
         env_block: int | None = None,
     ):
         super().__init__()
-        from cimppo_jax.ppo.blocking import default_env_block
-        from cimppo_jax.ppo.brax_trainer import make_env
+        from cimppo_jax.brax.blocking import default_env_block
+        from cimppo_jax.brax.trainer import make_env
 
         if env_block is None:  # stepped as the trainer steps it
             env_block = default_env_block(env_name, backend)

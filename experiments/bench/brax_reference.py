@@ -24,7 +24,7 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
-from cimppo_jax.networks import ACTIVATIONS
+from cimppo_jax.ppo.networks import ACTIVATIONS
 from experiments.bench.memory import memory_stats
 from experiments.bench.settings import NETS, PUBLISHED, Setting
 from experiments.bench.stats import median

@@ -2,16 +2,16 @@
 
 For each Brax preset env on its physics backend, ``rows`` training envs (the trainer's
 wrappers) are stepped with random actions, ``steps`` steps per call, as one vmapped batch
-and in blocks of 128, 256, ... rows (:mod:`cimppo_jax.ppo.blocking`), all interleaved. On a
+and in blocks of 128, 256, ... rows (:mod:`cimppo_jax.brax.blocking`), all interleaved. On a
 CPU the rate per env falls 3-5x once a call passes a size (docs/BENCHMARKS.md, "The
 batch-size cliff"); the section picks the largest block within :data:`NEAR_BEST` of the
 fastest (the whole batch when there is no cliff) and reports it beside the trainer's table
-(:data:`cimppo_jax.ppo.blocking.ENV_BLOCKS`).
+(:data:`cimppo_jax.brax.blocking.ENV_BLOCKS`).
 """
 
 from __future__ import annotations
 
-from cimppo_jax.ppo.blocking import default_env_block
+from cimppo_jax.brax.blocking import default_env_block
 from experiments.bench import table as t
 from experiments.bench.backends import EnvSteps
 from experiments.bench.section import Context, Section
@@ -111,7 +111,7 @@ def report(data: dict, results: dict) -> list:
         "The same batch of training envs stepped as one vmapped call ('all') and in blocks "
         "of fewer rows; pick: the largest block within 10% of the fastest (all rows: no "
         "cliff up to the size measured); "
-        "table: `cimppo_jax.ppo.blocking.ENV_BLOCKS`, what the trainer uses.",
+        "table: `cimppo_jax.brax.blocking.ENV_BLOCKS`, what the trainer uses.",
         t.Table(columns, t.labelled(data)),
     ]
 

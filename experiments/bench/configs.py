@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 
-from cimppo_jax.config import PenaltyConfig
-from cimppo_jax.networks import NetworkConfig
-from cimppo_jax.ppo.brax_trainer import TrainConfig, env_args, make_env
+from cimppo_jax.brax.trainer import TrainConfig, env_args, make_env
+from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.networks import NetworkConfig
 from experiments.bench.settings import NETS, PUBLISHED, Setting
 
 HOST_PRESET = "tuned"

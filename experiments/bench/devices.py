@@ -2,7 +2,7 @@
 
 Each device count runs in its own subprocess (the device count is fixed when JAX starts):
 ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` and
-``cimppo_jax.ppo.runner.BraxBackend(config, seeds=(0,), devices=N)``, which splits the
+``cimppo_jax.brax.runner.BraxBackend(config, seeds=(0,), devices=N)``, which splits the
 seed's envs over an ``N``-device mesh (``placement="envs"``). One timed call is one
 training step (``backend.advance(state, 1)``); the first call, which compiles, is timed
 apart. On a CPU the forced devices share the same cores, so this measures what sharding
@@ -39,7 +39,7 @@ def child(
     """Runs in the subprocess: compile time and per-call steps/s of one training step."""
     import jax
 
-    from cimppo_jax.ppo.runner import BraxBackend
+    from cimppo_jax.brax.runner import BraxBackend
     from experiments.bench import configs
 
     if jax.device_count() != num_devices:

@@ -1,6 +1,6 @@
 """Section ``fused``: our fused trainer against Brax's PPO trainer at identical settings.
 
-Ours (:func:`cimppo_jax.ppo.brax_trainer.make_train_step`, clip) against
+Ours (:func:`cimppo_jax.brax.trainer.make_train_step`, clip) against
 ``brax.training.agents.ppo.train`` (clip), then our kl and cim penalties against our clip;
 all of one setting interleaved inside one Brax run (docs/BENCHMARKS.md, "Brax").
 """

@@ -12,8 +12,8 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from cimppo_jax.brax.trainer import init_train_state, make_rollout, make_train_step
 from cimppo_jax.ppo.agent import make_network
-from cimppo_jax.ppo.brax_trainer import init_train_state, make_rollout, make_train_step
 from cimppo_jax.ppo.update import make_update
 from experiments.bench import configs
 from experiments.bench.flops import matmul_flops

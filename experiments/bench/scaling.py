@@ -7,7 +7,7 @@ import time
 
 import jax
 
-from cimppo_jax.ppo.brax_trainer import TrainConfig, train
+from cimppo_jax.brax.trainer import TrainConfig, train
 from experiments.bench import configs
 from experiments.bench import table as t
 from experiments.bench.memory import memory_stats

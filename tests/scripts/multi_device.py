@@ -11,11 +11,11 @@ import jax
 import numpy as np
 
 from cimppo_jax import PenaltyConfig
+from cimppo_jax.brax.runner import BraxBackend, run_brax
+from cimppo_jax.brax.trainer import TrainConfig
 from cimppo_jax.compat import avoid_cpu_scheduler_stall
-from cimppo_jax.networks import NetworkConfig
-from cimppo_jax.ppo.brax_trainer import TrainConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
-from cimppo_jax.ppo.runner import BraxBackend, run_brax
+from cimppo_jax.ppo.networks import NetworkConfig
 from cimppo_jax.runs import RunOptions, read_rows
 
 avoid_cpu_scheduler_stall()  # before jax computes anything (imports start no backend)

@@ -7,11 +7,11 @@ import math
 import jax
 import jax.numpy as jnp
 
-from cimppo_jax.cim import policy_cim
-from cimppo_jax.config import PenaltyConfig
-from cimppo_jax.kernels import kernel_sigma
-from cimppo_jax.kl import gaussian_kl, kl_asymmetry, theorem1_term
+from cimppo_jax.divergences.cim import policy_cim
+from cimppo_jax.divergences.kernels import kernel_sigma
+from cimppo_jax.divergences.kl import gaussian_kl, kl_asymmetry, theorem1_term
 from cimppo_jax.penalties import PolicyTerms, get_penalty
+from cimppo_jax.penalties.config import PenaltyConfig
 
 
 def kernel_size(config: PenaltyConfig, mean_old, std_old):
@@ -19,7 +19,7 @@ def kernel_size(config: PenaltyConfig, mean_old, std_old):
 
     ``"fixed"``: ``config.sigma``; ``"component"``: a per-component scale from the old
     policy's std (independent of the batch layout), times ``config.sigma``; ``"silverman"``:
-    Silverman's pooled rule. See :func:`cimppo_jax.kernels.kernel_sigma`.
+    Silverman's pooled rule. See :func:`cimppo_jax.divergences.kernels.kernel_sigma`.
     """
     return kernel_sigma(
         config.sigma_rule, mean_old, std_old, scale=config.sigma, floor=config.sigma_floor

@@ -19,7 +19,7 @@ import math
 import jax
 import numpy as np
 
-from cimppo_jax.networks import ACTIVATIONS, NetworkConfig
+from cimppo_jax.ppo.networks import ACTIVATIONS, NetworkConfig
 
 _SQRT_2_OVER_PI = math.sqrt(2.0 / math.pi)
 
@@ -36,7 +36,7 @@ def _gelu(x):  # flax's nn.gelu default: the tanh approximation
     return 0.5 * x * (1.0 + np.tanh(_SQRT_2_OVER_PI * (x + 0.044715 * x**3)))
 
 
-#: NumPy versions of :data:`cimppo_jax.networks.ACTIVATIONS`, by the same names.
+#: NumPy versions of :data:`cimppo_jax.ppo.networks.ACTIVATIONS`, by the same names.
 NUMPY_ACTIVATIONS = {
     "tanh": np.tanh,
     "relu": lambda x: np.maximum(x, 0),
@@ -84,7 +84,7 @@ def host_actor(
 ) -> HostActor:
     """Copies an :class:`~cimppo_jax.ppo.agent.AgentParams`' actor to the host (once).
 
-    ``clip`` and ``eps`` are :func:`cimppo_jax.normalizer.normalize`'s defaults, the ones
+    ``clip`` and ``eps`` are :func:`cimppo_jax.ppo.normalizer.normalize`'s defaults, the ones
     :func:`~cimppo_jax.ppo.agent.apply_agent` uses.
     """
     params = jax.device_get(params)
@@ -127,8 +127,8 @@ def actor_forward(actor: HostActor, obs: np.ndarray):
     """``(mean, std)``, each ``[*B, N, d]``, of raw observations ``obs [*B, N, obs_size]``.
 
     ``clip((obs - mean) / std, -clip, clip)`` when normalising (as
-    :func:`cimppo_jax.normalizer.normalize`), the torso, the mean head and
-    ``std = exp(log_std) + min_std``: :class:`cimppo_jax.networks.ActorCritic`'s policy.
+    :func:`cimppo_jax.ppo.normalizer.normalize`), the torso, the mean head and
+    ``std = exp(log_std) + min_std``: :class:`cimppo_jax.ppo.networks.ActorCritic`'s policy.
     A free log-std gives a read-only broadcast ``std``.
     """
     x = np.asarray(obs, np.float32)

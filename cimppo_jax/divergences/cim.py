@@ -5,7 +5,7 @@ sample estimator; eq. 35 is the Gaussian kernel's Taylor series) and
 ``CIM(x, y) = sqrt(kappa(0) - V)`` (eq. 36, whose ``V_sigma(0)`` means ``kappa(0)``).
 
 ``kappa(0) - V`` is computed as ``mean_i gap(x_i - y_i)`` with the closed-form gaps of
-:data:`cimppo_jax.kernels.KERNEL_GAPS`: subtracting ``V`` from ``kappa(0)`` in float32 gives
+:data:`~cimppo_jax.KERNEL_GAPS`: subtracting ``V`` from ``kappa(0)`` in float32 gives
 exactly 0, value and gradient, for differences below about ``3e-4 sigma``, which is where
 a PPO update starts. The gaps are accurate to a few ulps for every difference.
 
@@ -21,7 +21,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from cimppo_jax.kernels import get_kernel, kernel_gap
+from cimppo_jax.divergences.kernels import get_kernel, kernel_gap
 
 ESTIMATORS = ("params", "samples")
 
@@ -56,7 +56,7 @@ def cim_squared(x, y, kernel="gaussian", sigma=1.0):
     """``CIM^2 = kappa_sigma(0) - mean_i kappa_sigma(x_i - y_i)`` over the last axis (eq. 36).
 
     Computed as ``mean_i gap_sigma(x_i - y_i)`` with the kernel's closed-form gap
-    ``kappa(0) - kappa(u)`` (:func:`cimppo_jax.kernels.kernel_gap`): no cancellation, so the
+    ``kappa(0) - kappa(u)`` (:func:`~cimppo_jax.kernel_gap`): no cancellation, so the
     value and gradient keep float precision down to the smallest differences. Non-negative,
     exactly 0 at ``x == y`` with gradient 0 there; smooth wherever the kernel is.
 
@@ -143,7 +143,7 @@ def policy_cim(
         of the same shape.
       kernel: a name from :data:`cimppo_jax.KERNELS`.
       sigma: kernel size: a scalar, or an array whose last axis is 1 or ``2d`` in the
-        ``[mean, std]`` layout (e.g. :func:`cimppo_jax.kernels.component_sigma`), with
+        ``[mean, std]`` layout (e.g. :func:`~cimppo_jax.component_sigma`), with
         leading axes broadcastable to the states. For ``"samples"`` the mean half (the
         action scale) is used, or a last axis of ``d``, repeated over the K samples.
       estimator: ``"params"`` or ``"samples"``.

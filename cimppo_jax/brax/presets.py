@@ -7,10 +7,10 @@ observations) with fewer environments and longer unrolls.
 
 from __future__ import annotations
 
-from cimppo_jax.config import PenaltyConfig
-from cimppo_jax.networks import NetworkConfig
-from cimppo_jax.ppo.brax_trainer import TrainConfig
+from cimppo_jax.brax.trainer import TrainConfig
+from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+from cimppo_jax.ppo.networks import NetworkConfig
 
 #: The physics pipeline of a preset that names none.
 DEFAULT_BACKEND = "generalized"

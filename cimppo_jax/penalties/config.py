@@ -11,9 +11,9 @@ import dataclasses
 
 from flax import struct
 
-from cimppo_jax.cim import ESTIMATORS
-from cimppo_jax.kernels import KERNELS, SIGMA_RULES
-from cimppo_jax.penalties import PENALTIES
+from cimppo_jax.divergences.cim import ESTIMATORS
+from cimppo_jax.divergences.kernels import KERNELS, SIGMA_RULES
+from cimppo_jax.penalties.registry import PENALTIES
 from cimppo_jax.validation import check_bool, check_choice, check_number, check_positive_int
 
 __all__ = [

@@ -1,6 +1,6 @@
 """Runs the fused Brax trainer from Python: seeds vmapped, in compiled chunks.
 
-The training step is :func:`cimppo_jax.ppo.brax_trainer.make_train_step`;
+The training step is :func:`cimppo_jax.brax.trainer.make_train_step`;
 :class:`BraxBackend` hands it to the host loop (progress, logging, evaluation, checkpoints,
 resume) of :func:`cimppo_jax.runs.loop.run_loop`.
 """
@@ -13,10 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cimppo_jax.compat import training_jit
-from cimppo_jax.configio import config_to_dict
-from cimppo_jax.ppo import parallel
-from cimppo_jax.ppo.brax_trainer import (
+from cimppo_jax.brax import mesh as parallel
+from cimppo_jax.brax.trainer import (
     TrainConfig,
     env_args,
     init_train_state,
@@ -25,6 +23,7 @@ from cimppo_jax.ppo.brax_trainer import (
     make_evaluate,
     make_train_step,
 )
+from cimppo_jax.compat import training_jit
 from cimppo_jax.ppo.rows import (  # re-exported: these names were defined here first
     GUARDED_METRICS,
     PROGRESS_METRIC,
@@ -32,6 +31,7 @@ from cimppo_jax.ppo.rows import (  # re-exported: these names were defined here 
     grid_rows,
     seed_keys,
 )
+from cimppo_jax.runs.configio import config_to_dict
 from cimppo_jax.runs.loop import RunOptions, RunResult, run_loop
 
 EVAL_KEY_SALT = 0x0E7A1
@@ -130,7 +130,7 @@ class BraxBackend:
 
     ``devices`` (default: every device of the process, or of the job when several
     processes run) and ``placement`` spread the program over a mesh
-    (:mod:`cimppo_jax.ppo.parallel`): ``"envs"`` splits each seed's environments,
+    (:mod:`cimppo_jax.brax.mesh`): ``"envs"`` splits each seed's environments,
     ``"seeds"`` splits the seeds. The results do not depend on either, beyond float
     summation order, so a checkpoint resumes under another device count.
     """

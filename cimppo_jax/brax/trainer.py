@@ -5,7 +5,7 @@
 in_axes=(None, 0))`` runs several seeds in one program, and because the traced
 hyper-parameters are pytree leaves of :class:`TrainConfig`, ``jax.vmap(train)`` over a
 stacked config sweeps them. :func:`make_train_step` exposes the jitted step that the
-runner (:mod:`cimppo_jax.ppo.runner`) calls in chunks.
+runner (:mod:`cimppo_jax.brax.runner`) calls in chunks.
 """
 
 from __future__ import annotations
@@ -25,10 +25,10 @@ with contextlib.redirect_stdout(io.StringIO()):
     from brax.envs.base import Wrapper
     from brax.envs.wrappers.training import EpisodeWrapper
 
+from cimppo_jax.brax import mesh as parallel
+from cimppo_jax.brax.blocking import blocked_vmap, default_env_block
 from cimppo_jax.compat import check_brax_backend
-from cimppo_jax.ppo import parallel
 from cimppo_jax.ppo.agent import act, make_network, sample_action
-from cimppo_jax.ppo.blocking import blocked_vmap, default_env_block
 from cimppo_jax.ppo.config import Hyperparams, RolloutConfig
 from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
 from cimppo_jax.validation import check_choice, check_positive_int
@@ -44,7 +44,7 @@ def brax_env_names():
 class BlockedVmapWrapper(Wrapper):
     """Brax's ``VmapWrapper`` stepping its batch in blocks of at most ``rows`` rows.
 
-    See :mod:`cimppo_jax.ppo.blocking`: seeds or grid points vmapped around the trainer
+    See :mod:`cimppo_jax.brax.blocking`: seeds or grid points vmapped around the trainer
     count toward a block's rows; ``rows == 0`` is ``VmapWrapper`` itself.
     """
 
@@ -113,9 +113,9 @@ class TrainConfig(RolloutConfig):
       backend: Brax physics backend.
       action_repeat: env steps per policy step (``steps_per_update`` counts env steps).
       env_block: the most env rows one vmapped physics call steps (seeds and grid points
-        vmapped around the trainer included; :mod:`cimppo_jax.ppo.blocking`). ``None``:
+        vmapped around the trainer included; :mod:`cimppo_jax.brax.blocking`). ``None``:
         the measured size for the platform, env and backend
-        (:func:`~cimppo_jax.ppo.blocking.default_env_block`); ``0``: never blocked. The
+        (:func:`~cimppo_jax.brax.blocking.default_env_block`); ``0``: never blocked. The
         numbers do not depend on it beyond float rounding.
     """
 
