@@ -1,4 +1,12 @@
-"""One policy loss that looks its surrogate up in the penalty table, the value loss, the entropy."""
+"""One policy loss that looks its surrogate up in the penalty table, the value loss, the entropy.
+
+Every loss takes an optional per-sample validity mask (``valid``/``weights``, 1 = real
+experience). A masked sample weighs zero: the value loss and the diagnostics are weighted
+means, and the policy loss neutralises it (advantage 0, new policy = old, so its term of
+every registered surrogate, eq. 24-26 and Algorithm 2, is 0 and carries no gradient) and
+rescales the penalty's batch mean by ``B / n_valid``: the mean over the valid samples.
+Without a mask the computation is the plain batch mean, unchanged.
+"""
 
 from __future__ import annotations
 
@@ -37,6 +45,7 @@ def policy_loss(
     std_new,
     beta=None,
     key=None,
+    valid=None,
 ):
     """Negated PPO surrogate of the configured penalty, and its diagnostics.
 
@@ -49,7 +58,8 @@ def policy_loss(
     * ``cim``: :func:`cimppo_jax.cim_objective` with ``policy_cim(old, new)`` (Algorithm 2).
 
     The old policy's parameters are treated as constants. Args are per-sample: log-probs
-    and advantages ``[B]``, Gaussian parameters ``[B, d]``.
+    and advantages ``[B]``, Gaussian parameters ``[B, d]``. ``valid`` (optional, ``[B]``,
+    0/1): the samples that count (see the module docstring); ``None``: all of them.
 
     Returns:
       ``(loss, diagnostics)``; diagnostics hold ``approx_kl`` (the ``(r - 1) - log r``
@@ -61,6 +71,23 @@ def policy_loss(
     spec = get_penalty(config.penalty)
     mean_old, std_old = jax.lax.stop_gradient(mean_old), jax.lax.stop_gradient(std_old)
     log_prob_old = jax.lax.stop_gradient(log_prob_old)
+    scale, wmean = 1.0, jnp.mean
+    if valid is not None:
+        # A masked sample becomes one whose term is 0 in every surrogate (and whose
+        # gradient `where` cuts): zero advantage, the new policy equal to the old.
+        v = valid.astype(bool)
+        advantages = jnp.where(v, advantages, 0.0)
+        log_prob_new = jnp.where(v, log_prob_new, log_prob_old)
+        mean_new = jnp.where(v[:, None], mean_new, mean_old)
+        std_new = jnp.where(v[:, None], std_new, std_old)
+        w = v.astype(log_prob_old.dtype)
+        n_valid = jnp.maximum(jnp.sum(w), 1.0)
+        scale = w.shape[0] / n_valid
+
+        def wmean(x):  # the mean over the valid samples (and any trailing axes)
+            per = jnp.mean(x.reshape(x.shape[:1] + (-1,)), axis=-1)
+            return jnp.sum(per * w) / n_valid
+
     log_ratio = log_prob_new - log_prob_old
     ratio = jnp.exp(log_ratio)
     beta = jnp.asarray(config.init_beta if beta is None else beta)
@@ -98,28 +125,33 @@ def policy_loss(
         key=key,
     )
     objective = spec.objective(config, terms)
+    if valid is not None:
+        objective = objective * scale
 
     sg = jax.lax.stop_gradient
+    per_sample = jnp.ndim(sigma) > 0 and sigma.shape[0] == ratio.shape[0]
     diagnostics = {
-        "approx_kl": jnp.mean(sg((ratio - 1.0) - log_ratio)),
-        "clip_fraction": jnp.mean(sg(jnp.abs(ratio - 1.0) > config.epsilon).astype(jnp.float32)),
-        "kl": jnp.mean(sg(kl)),
-        "cim": jnp.mean(sg(cim_values)),
-        "sigma": jnp.mean(sg(sigma)),
+        "approx_kl": wmean(sg((ratio - 1.0) - log_ratio)),
+        "clip_fraction": wmean(sg(jnp.abs(ratio - 1.0) > config.epsilon).astype(jnp.float32)),
+        "kl": wmean(sg(kl)),
+        "cim": wmean(sg(cim_values)),
+        "sigma": wmean(sg(sigma)) if per_sample else jnp.mean(sg(sigma)),
         "beta": sg(beta),
-        "kl_asymmetry": jnp.mean(sg(kl_asymmetry(mean_old, std_old, mean_new, std_new))),
-        "theorem1_term": jnp.mean(sg(theorem1_term(std_old, std_new))),
+        "kl_asymmetry": wmean(sg(kl_asymmetry(mean_old, std_old, mean_new, std_new))),
+        "theorem1_term": wmean(sg(theorem1_term(std_old, std_new))),
     }
-    if spec.diagnostics is not None:
-        diagnostics.update(jax.tree.map(sg, spec.diagnostics(config, terms)))
+    if spec.diagnostics is not None:  # batch means; a neutral sample adds 0 to them
+        extra = spec.diagnostics(config, terms)
+        diagnostics.update(jax.tree.map(lambda x: sg(x) * scale, extra))
     return -objective, diagnostics
 
 
-def value_loss(values, returns, old_values=None, clip_epsilon=None):
+def value_loss(values, returns, old_values=None, clip_epsilon=None, weights=None):
     """Critic loss ``1/2 E[(V(s) - R)^2]``, optionally clipped as in PPO implementations.
 
     With ``clip_epsilon``, ``V_clip = old + clip(V - old, -eps, eps)`` and the loss is
-    ``1/2 E[max((V - R)^2, (V_clip - R)^2)]``.
+    ``1/2 E[max((V - R)^2, (V_clip - R)^2)]``. ``weights`` (optional, 0/1 per sample):
+    the mean over the samples with weight 1.
     """
     err = (values - returns) ** 2
     if clip_epsilon is not None:
@@ -127,6 +159,8 @@ def value_loss(values, returns, old_values=None, clip_epsilon=None):
             raise ValueError("a clipped value loss needs old_values")
         clipped = old_values + jnp.clip(values - old_values, -clip_epsilon, clip_epsilon)
         err = jnp.maximum(err, (clipped - returns) ** 2)
+    if weights is not None:
+        return 0.5 * jnp.sum(weights * err) / jnp.maximum(jnp.sum(weights), 1.0)
     return 0.5 * jnp.mean(err)
 
 

@@ -11,6 +11,14 @@ caller that maps it over a named axis of batch shards (``jax.vmap``/``shard_map`
 with that axis name): gradients, metrics, advantage statistics, the penalty's adaptation
 statistic and the observation and reward normalisers are averaged over the axis, so every
 shard takes the same step and the parameters stay identical across it.
+
+Masked transitions: ``Transition.valid`` (optional, 0/1 ``[T, N]``) marks the steps that
+are experience. A rollout whose envs reset one step after an episode ends (envpool) has
+a step that is none: the reset itself. GAE cuts the trace at the episode's end, before it
+(eq. 4, 7); everything else weighs it zero: the loss (see :mod:`cimppo_jax.ppo.losses`),
+the advantage statistics, the observation and reward normalisers, the explained variance
+and the penalty's adaptation statistic. ``valid=None`` (every other rollout) computes the
+update exactly as without the field.
 """
 
 from __future__ import annotations
@@ -42,6 +50,9 @@ class Transition:
     three) are the acting policy's log-probability of ``action``, Gaussian and ``V(obs)``,
     as the rollout computed them with the parameters the update starts from; the update
     computes what is missing.
+
+    ``valid`` (optional, 0/1 ``[T, N]``): which steps are experience (module docstring);
+    ``None``: all of them.
     """
 
     obs: jax.Array
@@ -54,6 +65,7 @@ class Transition:
     mean: jax.Array | None = None
     std: jax.Array | None = None
     value: jax.Array | None = None
+    valid: jax.Array | None = None
 
 
 @struct.dataclass
@@ -121,10 +133,22 @@ def init_learner(
     )
 
 
-def explained_variance(predictions, targets):
-    """``1 - Var[targets - predictions] / Var[targets]`` (NaN-free: 0 when Var is 0)."""
-    var = jnp.var(targets)
-    return jnp.where(var > 0, 1.0 - jnp.var(targets - predictions) / jnp.where(var > 0, var, 1), 0)
+def explained_variance(predictions, targets, weights=None):
+    """``1 - Var[targets - predictions] / Var[targets]`` (NaN-free: 0 when Var is 0).
+
+    ``weights`` (optional, 0/1): the variances over the samples with weight 1.
+    """
+    if weights is None:
+        var_of = jnp.var
+    else:
+        n = jnp.maximum(jnp.sum(weights), 1.0)
+
+        def var_of(x):
+            mean = jnp.sum(weights * x) / n
+            return jnp.sum(weights * (x - mean) ** 2) / n
+
+    var = var_of(targets)
+    return jnp.where(var > 0, 1.0 - var_of(targets - predictions) / jnp.where(var > 0, var, 1), 0)
 
 
 def lr_fraction(learner: LearnerState, config: PPOConfig):
@@ -136,11 +160,12 @@ def lr_fraction(learner: LearnerState, config: PPOConfig):
     return jnp.maximum(frac, 1.0 / horizon)  # stays > 0 past the end (e.g. a longer resume)
 
 
-def scale_rewards(reward_stats, return_acc, reward, done, gamma, axis_name=None):
+def scale_rewards(reward_stats, return_acc, reward, done, gamma, axis_name=None, weights=None):
     """Gymnasium ``NormalizeReward``'s estimator over a batch ``[T, N]``.
 
     ``G_t = gamma G_{t-1} (1 - done_{t-1}) + r_t`` per env; the rewards are divided by the
-    running std of ``G`` (statistics merged after this batch). Returns
+    running std of ``G`` (statistics merged after this batch). ``weights`` (optional, 0/1
+    ``[T, N]``): the steps whose ``G`` enters the statistics. Returns
     ``(reward_stats, return_acc, scaled_reward)``.
     """
 
@@ -150,7 +175,7 @@ def scale_rewards(reward_stats, return_acc, reward, done, gamma, axis_name=None)
         return acc * (1.0 - d), acc
 
     return_acc, returns = jax.lax.scan(step, return_acc, (reward, done))
-    reward_stats = update_running_stats(reward_stats, returns, axis_name=axis_name)
+    reward_stats = update_running_stats(reward_stats, returns, weights, axis_name=axis_name)
     return reward_stats, return_acc, reward / jnp.sqrt(reward_stats.var + 1e-8)
 
 
@@ -189,9 +214,15 @@ def make_update(network, config: PPOConfig, axis_name=None):
         )
         log_prob = policy_distribution(mean, std).log_prob(mb["action"])
         adv = mb["advantages"]
-        if config.normalize_advantages:
+        w = mb.get("valid")
+        if config.normalize_advantages and w is None:
             adv_mean = pmean(adv.mean())
             adv_std = jnp.sqrt(pmean(jnp.mean((adv - adv_mean) ** 2)))
+            adv = (adv - adv_mean) / (adv_std + 1e-8)
+        elif config.normalize_advantages:  # the valid samples' statistics
+            n = jnp.maximum(pmean(jnp.sum(w)), 1e-8)
+            adv_mean = pmean(jnp.sum(w * adv)) / n
+            adv_std = jnp.sqrt(pmean(jnp.sum(w * (adv - adv_mean) ** 2)) / n)
             adv = (adv - adv_mean) / (adv_std + 1e-8)
         p_loss, diag = policy_loss(
             hparams.penalty,
@@ -204,10 +235,15 @@ def make_update(network, config: PPOConfig, axis_name=None):
             std,
             beta=beta,
             key=key,
+            valid=w,
         )
         v_clip = hparams.value_clip if config.clip_value_loss else None
-        v_loss = value_loss(values, mb["returns"], mb["values"], v_clip)
-        entropy = gaussian_entropy(std).mean()
+        v_loss = value_loss(values, mb["returns"], mb["values"], v_clip, weights=w)
+        entropy = gaussian_entropy(std)
+        if w is None:
+            entropy = entropy.mean()
+        else:
+            entropy = jnp.sum(w * entropy) / jnp.maximum(jnp.sum(w), 1.0)
         total = p_loss + hparams.vf_coef * v_loss - hparams.ent_coef * entropy
         diag.update(policy_loss=p_loss, value_loss=v_loss, entropy=entropy)
         return total, diag
@@ -220,10 +256,11 @@ def make_update(network, config: PPOConfig, axis_name=None):
         params = learner.params
         reward_stats, return_acc = learner.reward_stats, learner.return_acc
         reward = batch.reward
+        w = None if batch.valid is None else batch.valid.astype(jnp.float32)
         if config.normalize_reward:
             done = jnp.maximum(batch.terminated, batch.truncated)
             reward_stats, return_acc, reward = scale_rewards(
-                reward_stats, return_acc, reward, done, hparams.gamma, axis_name
+                reward_stats, return_acc, reward, done, hparams.gamma, axis_name, weights=w
             )
         if batch.log_prob is None or batch.value is None:
             mean_old, std_old, values = apply_agent(network, params, batch.obs, norm)
@@ -252,6 +289,8 @@ def make_update(network, config: PPOConfig, axis_name=None):
             "advantages": advantages,
             "returns": returns,
         }
+        if w is not None:
+            data["valid"] = w
         data = jax.tree.map(lambda x: x.reshape((batch_size,) + x.shape[2:]), data)
         labels = param_labels(params.network)
         frac = lr_fraction(learner, config)
@@ -287,15 +326,21 @@ def make_update(network, config: PPOConfig, axis_name=None):
         beta = learner.beta
         if penalty.adapt is not None:
             mean_new, std_new, _ = apply_agent(network, new_params, batch.obs, norm)
-            value = pmean(jnp.mean(penalty.adapt_statistic(mean_old, std_old, mean_new, std_new)))
+            stat = penalty.adapt_statistic(mean_old, std_old, mean_new, std_new)
+            if w is None:
+                value = pmean(jnp.mean(stat))
+            else:
+                value = pmean(jnp.sum(w * stat)) / jnp.maximum(pmean(jnp.sum(w)), 1e-8)
             beta = penalty.adapt(hparams.penalty, beta, value)
             metrics[penalty.adapt_metric] = value
         if norm:
             new_params = new_params.replace(
-                obs_stats=update_running_stats(params.obs_stats, batch.obs, axis_name=axis_name)
+                obs_stats=update_running_stats(params.obs_stats, batch.obs, w, axis_name=axis_name)
             )
         metrics["beta"] = beta
-        metrics["explained_variance"] = pmean(explained_variance(data["values"], data["returns"]))
+        metrics["explained_variance"] = pmean(
+            explained_variance(data["values"], data["returns"], data.get("valid"))
+        )
         learner = learner.replace(
             params=new_params,
             opt_state=opt_state,
