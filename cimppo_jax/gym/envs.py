@@ -24,6 +24,7 @@ from types import MappingProxyType
 import gymnasium as gym
 import numpy as np
 
+from cimppo_jax.ppo.rows import sub_env_seeds  # noqa: F401  (in the core: envpool uses it too)
 from cimppo_jax.validation import check_choice
 
 AUTORESET = gym.vector.AutoresetMode.SAME_STEP
@@ -195,21 +196,6 @@ def env_spec(name: str, max_episode_steps: int | None = None) -> EnvSpec:
     if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
         raise ValueError(f"env {name!r} has unbounded actions {act_space}; need finite bounds")
     return EnvSpec(obs_space.shape[0], act_space.shape[0], tuple(low), tuple(high))
-
-
-def sub_env_seeds(seeds, num_envs: int, epoch: int = 0, stream: int = 0) -> list[int]:
-    """Reset seeds of the ``len(seeds) x num_envs`` sub-envs, seed-major.
-
-    Depends on each seed's value (not its position), the sub-env index, ``epoch`` (for
-    training: the update count at which the envs were started) and ``stream`` (training,
-    evaluation, video), so equal seeds see equal envs and the streams never overlap.
-    """
-    out = []
-    for seed in seeds:
-        for i in range(num_envs):
-            ss = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, i, int(epoch), int(stream)])
-            out.append(int(ss.generate_state(1)[0]))
-    return out
 
 
 def _sync_vector_env(fns) -> gym.vector.VectorEnv:

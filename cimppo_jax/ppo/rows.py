@@ -2,7 +2,8 @@
 
 A run trains ``len(points) x len(seeds)`` rows in one program, point-major: row
 ``p * S + s`` is grid point ``p`` with seed ``s``, and its PRNG key is its seed's (common
-random numbers across points). Nothing here imports Brax or Gymnasium.
+random numbers across points); :func:`sub_env_seeds` seeds a row's envs from its seed.
+Nothing here imports Brax, Gymnasium or envpool.
 """
 
 from __future__ import annotations
@@ -27,6 +28,21 @@ PROGRESS_METRIC = "episode_return"
 def seed_keys(seeds: Sequence[int]) -> jax.Array:
     """One PRNG key per seed, stacked: ``[S, 2]``."""
     return jnp.stack([jax.random.PRNGKey(int(s)) for s in seeds])
+
+
+def sub_env_seeds(seeds, num_envs: int, epoch: int = 0, stream: int = 0) -> list[int]:
+    """Reset seeds of the ``len(seeds) x num_envs`` sub-envs, seed-major.
+
+    Depends on each seed's value (not its position), the sub-env index, ``epoch`` (for
+    training: the update count at which the envs were started) and ``stream`` (training,
+    evaluation, video), so equal seeds see equal envs and the streams never overlap.
+    """
+    out = []
+    for seed in seeds:
+        for i in range(num_envs):
+            ss = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, i, int(epoch), int(stream)])
+            out.append(int(ss.generate_state(1)[0]))
+    return out
 
 
 def default_ids(config) -> dict:
