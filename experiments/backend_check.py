@@ -84,13 +84,17 @@ def learn(env: str, seeds: int, total_steps: int | None, penalty: str, out: str)
     finals = {}
     for backend in BACKENDS:
         run_dir = os.path.join(out, f"learn-{env}-{backend}")
-        argv = ["--env", env, "--penalty", penalty, "--seeds", str(seeds), "--out", run_dir]
-        argv += ["--brax-backend", backend, "--no-progress"]
-        if total_steps:
-            argv += ["--total-steps", str(total_steps)]
-        if os.path.exists(os.path.join(run_dir, "config.json")):
-            argv.append("--resume")
-        sweep.main(argv)
+        spec = sweep.SweepSpec(
+            env=[env],
+            penalty=[penalty],
+            seeds=seeds,
+            out=run_dir,
+            brax_backend=backend,
+            no_progress=True,
+            total_steps=total_steps or None,
+            resume=os.path.exists(os.path.join(run_dir, "config.json")),
+        )
+        sweep.run_sweep(spec)
         last = {}  # seed -> the return of its last deterministic evaluation
         for r in analysis.read_rows(run_dir):
             value = r.get("eval_return")

@@ -54,28 +54,27 @@ VARIANT_PENALTIES = {"cim_authors": "authors"}
 PENALTIES = (*PAPER_PENALTIES, *VARIANT_PENALTIES)
 
 
-def sweep_argv(task, args):
-    """The ``experiments.sweep`` arguments of one task."""
+def sweep_spec(task, args):
+    """``(spec, out)``: the :class:`~experiments.sweep.SweepSpec` of one task and its output."""
+    from experiments.sweep import SweepSpec
+
     split = args.penalty != "all"
     out = os.path.join(args.root, f"{task}-{args.penalty}" if split else task)
-    if task == "paper":
-        argv = ["--env", "paper", "--preset", "paper"]
-    else:
-        argv = ["--env", TASKS[task][0], "--preset", "tuned"]
+    spec = dict(
+        env=["paper" if task == "paper" else TASKS[task][0]],
+        preset="paper" if task == "paper" else "tuned",
+        seeds=args.seeds,
+        out=out,
+        total_steps=args.total_steps or None,
+        gym_vector=args.gym_vector,
+        no_progress=args.no_progress,
+        resume=os.path.exists(os.path.join(out, "config.json")),
+    )
     if args.penalty in VARIANT_PENALTIES:
-        argv += ["--penalty", "cim", "--cim-variant", VARIANT_PENALTIES[args.penalty]]
+        spec.update(penalty=["cim"], cim_variant=VARIANT_PENALTIES[args.penalty])
     else:
-        argv += ["--penalty", args.penalty]
-    argv += ["--seeds", str(args.seeds), "--out", out]
-    if args.total_steps:
-        argv += ["--total-steps", str(args.total_steps)]
-    if args.gym_vector != "sync":
-        argv += ["--gym-vector", args.gym_vector]
-    if args.no_progress:
-        argv.append("--no-progress")
-    if os.path.exists(os.path.join(out, "config.json")):
-        argv.append("--resume")
-    return argv, out
+        spec.update(penalty=[args.penalty])
+    return SweepSpec(**spec), out
 
 
 def merge_split(root, task) -> str | None:
@@ -208,9 +207,9 @@ def main(argv=None):
         from experiments import sweep
 
         for task in tasks:
-            argv_, out = sweep_argv(task, args)
-            print(f"== {task}: python -m experiments.sweep {' '.join(argv_)}")
-            code = sweep.main(argv_)
+            spec, out = sweep_spec(task, args)
+            print(f"== {task}: python -m experiments.sweep {' '.join(spec.to_argv())}")
+            code = sweep.run_sweep(spec)
             if code:
                 return code
     rows = check(args.root)

@@ -9,8 +9,8 @@ import gymnasium as gym
 import pytest
 
 from cimppo_jax.gym import envs as gym_envs
-from experiments import fair_comparison as fc
 from experiments import sweep
+from experiments.fair import cli as fair_cli
 
 
 def _refused(main, argv, capsys) -> str:
@@ -37,7 +37,7 @@ def test_a_negative_budget_is_refused(tmp_path, capsys):
     [
         (sweep.main, ["--env", "Pendulum-v1", "--alp", "0.5"], "--alp"),
         (sweep.main, ["--env", "Pendulum-v1", "--device", "2"], "--device"),
-        (fc.main, ["--task", "Pendulum-v1", "--report-on"], "--report-on"),
+        (fair_cli.main, ["--task", "Pendulum-v1", "--report-on"], "--report-on"),
     ],
 )
 def test_a_flag_prefix_is_not_another_flag(tmp_path, capsys, main, argv, flag):
@@ -50,7 +50,7 @@ def test_every_script_parser_refuses_prefixes():
     import ast
     import pathlib
 
-    root = pathlib.Path(sweep.__file__).parent
+    root = pathlib.Path(sweep.__file__).parent.parent  # experiments/
     calls = []
     for path in sorted(root.rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text())):
@@ -78,7 +78,7 @@ def test_an_env_with_a_missing_extra_is_one_line(tmp_path, capsys, monkeypatch):
 
 def test_report_only_on_a_sweep_directory_says_what_it_is(tmp_path, capsys):
     (tmp_path / "config.json").write_text(json.dumps({"args": {}, "cells": []}))
-    line = _refused(fc.main, ["--out", str(tmp_path), "--report-only"], capsys)
+    line = _refused(fair_cli.main, ["--out", str(tmp_path), "--report-only"], capsys)
     assert "not a fair comparison's directory" in line and "a sweep's directory" in line
 
 

@@ -176,14 +176,15 @@ def test_gym_targets_split_penalty_has_its_own_out_dir(tmp_path):
         gym_vector="sync",
         no_progress=True,
     )
-    argv, out = gym_targets.sweep_argv("bipedal", args)
-    assert out == os.path.join(str(tmp_path), "bipedal-kl")
-    assert argv[argv.index("--penalty") + 1] == "kl" and "--resume" not in argv
+    spec, out = gym_targets.sweep_spec("bipedal", args)
+    assert out == spec.out == os.path.join(str(tmp_path), "bipedal-kl")
+    assert spec.penalty == ["kl"] and not spec.resume and spec.seeds == 5
     # The authors' variant is a split of its own: the sweep's cim with --cim-variant.
     args.penalty = "cim_authors"
-    argv, out = gym_targets.sweep_argv("paper", args)
+    spec, out = gym_targets.sweep_spec("paper", args)
     assert out == os.path.join(str(tmp_path), "paper-cim_authors")
-    assert argv[argv.index("--penalty") + 1] == "cim"
+    assert spec.penalty == ["cim"] and spec.cim_variant == "authors" and spec.preset == "paper"
+    argv = spec.to_argv()
     assert argv[argv.index("--cim-variant") + 1] == "authors"
 
 

@@ -92,7 +92,7 @@ def test_config_json_holds_the_resolved_config_of_the_run(swept):
     (cell,) = record["cells"]  # as run
     assert cell["name"] == "Pendulum-v1_clip_triangular" and cell["seeds"] == [0, 1]
     config = config_from_dict(GymTrainConfig, cell["config"])
-    args = sweep.build_parser().parse_args(ARGV)
+    args = sweep.parse_spec(ARGV)
     assert config == sweep.cell_config(args, ("gym", "Pendulum-v1", "clip", "triangular"))
     assert config.num_eval_episodes == 1 and config.hparams.gamma == 0.9
     assert record["versions"] == compat.versions()

@@ -3,6 +3,7 @@ validated before ``--out`` exists, and the resume check against config.json (no 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
@@ -51,7 +52,7 @@ def test_a_field_added_later_gets_its_flag(monkeypatch):
         new_rate: float = 0.5
         mode: str = struct.field(pytree_node=False, default="x")
 
-    monkeypatch.setattr(sweep, "TRACED", (*sweep.TRACED, (Extra, ("extra",))))
+    monkeypatch.setattr(sweep.spec, "TRACED", (*sweep.TRACED, (Extra, ("extra",))))
     action = _options(sweep.build_parser())["new_rate"]
     assert action.option_strings == ["--new-rate"] and "a rate that is new" in action.help
     assert "mode" not in _options(sweep.build_parser())
@@ -65,7 +66,7 @@ def test_every_flag_value_reaches_the_config_a_cell_runs_with(env, cls):
     argv = ["--env", env, "--penalty", "kl", "--sigma-rule", "silverman", "--squared"]
     for name, v in values.items():
         argv += ["--" + name.replace("_", "-"), str(v)]
-    args = sweep.build_parser().parse_args(argv)
+    args = sweep.parse_spec(argv)
     cells = sweep.make_cells(args)
     config = sweep.cell_config(args, cells[0])
     assert isinstance(config, cls)
@@ -83,7 +84,7 @@ def test_every_flag_value_reaches_the_config_a_cell_runs_with(env, cls):
 
 
 def _config(argv):
-    args = sweep.build_parser().parse_args(argv)
+    args = sweep.parse_spec(argv)
     return sweep.cell_config(args, sweep.make_cells(args)[0])
 
 
@@ -135,8 +136,7 @@ def test_user_errors_exit_2_before_out_is_created(tmp_path, capsys, flags, messa
 
 
 def _records(argv):
-    args = sweep.build_parser().parse_args(argv)
-    args.argv = argv
+    args = sweep.parse_spec(argv)
     cells, configs, records = sweep.plan(args)
     return args, configs, records
 
@@ -189,7 +189,7 @@ def test_resume_compares_resolved_configs_and_upgrades_an_older_record(tmp_path)
 
     # A record written before configs were (flags then defaulted to Table III's numbers).
     legacy = {
-        "args": {**sweep.comparable_args(args), "gamma": None, "alpha": 1.0, "epsilon": 0.2},
+        "args": {**args.comparable(), "gamma": None, "alpha": 1.0, "epsilon": 0.2},
         "command": "python -m experiments.sweep ...",
     }
     for k in ("actor_lr", "sigma_floor"):  # flags that did not exist then
@@ -218,12 +218,12 @@ def test_a_non_empty_out_needs_resume(tmp_path):
 
 
 def _plan(*argv):
-    args = sweep.build_parser().parse_args(list(argv))
+    args = sweep.parse_spec(list(argv))
     return args, sweep.plan(args)
 
 
 def test_seed_is_the_first_seed():
-    args = sweep.build_parser().parse_args(["--seed", "3", "--seeds", "2"])
+    args = sweep.parse_spec(["--seed", "3", "--seeds", "2"])
     assert sweep.seeds_of(args) == [3, 4]
 
 
@@ -312,3 +312,53 @@ def test_gym_targets_check_refuses_a_missing_root(tmp_path, capsys):
         gym_targets.main(["--check", "--root", str(root)])
     assert stop.value.code == 2 and "no such directory" in capsys.readouterr().err
     assert not root.exists()
+
+
+def test_static_ppo_flags_set_the_config_and_name_a_bad_value():
+    spec = sweep.parse_spec(
+        ["--env", "Pendulum-v1", "--penalty", "clip", "--num-epochs", "3", "--max-grad-norm",
+         "none", "--anneal-lr", "--no-normalize-advantages", "--actor-widths", "32", "16",
+         "--max-episode-steps", "100"]
+    )  # fmt: skip
+    config = sweep.cell_config(spec, sweep.make_cells(spec)[0])
+    ppo = config.ppo
+    assert (ppo.num_epochs, ppo.max_grad_norm, ppo.anneal_lr) == (3, None, True)
+    assert ppo.normalize_advantages is False and ppo.network.actor_widths == (32, 16)
+    assert config.max_episode_steps == 100
+    default = sweep.parse_spec(["--env", "Pendulum-v1", "--penalty", "clip"])
+    base = sweep.cell_config(default, sweep.make_cells(default)[0])
+    assert base.ppo.num_epochs != 3 and base.ppo.network.actor_widths != (32, 16)
+    bad = sweep.parse_spec(["--env", "Pendulum-v1", "--penalty", "clip", "--num-epochs", "0"])
+    with pytest.raises(ValueError, match=r"^--num-epochs 0: .*num_epochs"):
+        sweep.cell_config(bad, sweep.make_cells(bad)[0])
+
+
+def test_a_spec_built_in_code_round_trips_through_its_command_line():
+    spec = sweep.SweepSpec(
+        env=["Pendulum-v1"],
+        penalty=["cim"],
+        cim_variant="authors",
+        seeds=3,
+        seed_offset=7,
+        squared=False,
+        hparams={"alpha": [0.5, 5.0], "gamma": 0.9},
+        static={"num_epochs": 2, "anneal_lr": False, "actor_widths": [8, 8]},
+    )
+    again = sweep.parse_spec(spec.to_argv())
+    assert dataclasses.replace(again, argv=[]) == spec
+
+
+def test_config_reruns_a_recorded_sweep_with_flags_on_top(tmp_path):
+    out = tmp_path / "first"
+    argv = ["--env", "Pendulum-v1", "--penalty", "clip", "--gamma", "0.8", "--num-epochs", "2"]
+    spec = sweep.parse_spec([*argv, "--out", str(out)])
+    _, configs, records = sweep.plan(spec)
+    sweep.prepare_out_dir(spec, records, configs)
+    again = sweep.parse_spec(["--config", str(out / "config.json"), "--seeds", "5"])
+    assert again.hparams == {"gamma": 0.8} and again.static == {"num_epochs": 2}
+    assert again.seeds == 5 and again.out is None  # --out is never taken from the record
+    assert sweep.parse_spec(["--config", str(out), "--gamma", "0.7"]).hparams == {"gamma": 0.7}
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "config.json").write_text(json.dumps({"task": "x"}))
+    with pytest.raises(ValueError, match="not a sweep's config.json"):
+        sweep.parse_spec(["--config", str(tmp_path / "other")])

@@ -51,8 +51,7 @@ GYM = [
 
 
 def _args(argv):
-    args = sweep.build_parser().parse_args(argv)
-    args.argv = argv
+    args = sweep.parse_spec(argv)
     return args
 
 
@@ -78,7 +77,7 @@ def test_several_values_make_a_grid_recorded_in_every_cell():
     args = _args([*BRAX, "--alpha", "0.1", "1", "10", "--actor-lr", "1e-3", "--epsilon", "0.1"])
     cells, configs, records = sweep.plan(args)
     assert sweep.grid_of(args) == {"alpha": ALPHAS}
-    assert args.actor_lr == 1e-3 and args.alpha == ALPHAS  # one value: a number, as before
+    assert args.hparams["actor_lr"] == 1e-3 and args.hparams["alpha"] == ALPHAS  # one: a number
     (record,) = records
     assert record["grid"] == {"alpha": ALPHAS}
     assert record["grid_points"] == [{"alpha": a} for a in ALPHAS]

@@ -1,0 +1,297 @@
+"""The sweep's command line: flags (generated from the config fields) -> a SweepSpec -> a run."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+import types
+import typing
+from collections.abc import Sequence
+
+from cimppo_jax import analysis, compat
+from cimppo_jax.brax.trainer import BACKENDS
+from cimppo_jax.divergences.kernels import KERNELS, SIGMA_RULES
+from cimppo_jax.gym.envs import VECTOR_MODES
+from cimppo_jax.penalties import PAPER_PENALTIES
+from cimppo_jax.penalties.cim import CIM_VARIANTS
+from cimppo_jax.penalties.config import PENALTIES
+from cimppo_jax.ppo.grid import grid_points
+from cimppo_jax.runs.configio import field_docs
+from experiments.sweep.plan import DEFAULT_BRAX_KERNEL, grid_of, plan
+from experiments.sweep.run import prepare_out_dir, resume_command, run_cell
+from experiments.sweep.spec import SweepSpec, flag_name, hyperparam_flags, static_flags
+
+#: The budget of the sweep run with no flags at all (a few minutes).
+NO_FLAG_STEPS = 500_000
+
+
+def _none_or(kind):
+    # "none" stays a word: a flag's None means "not given, the preset's".
+    def parse(text: str):
+        return "none" if text.lower() == "none" else kind(text)
+
+    parse.__name__ = f"{kind.__name__} or none"
+    return parse
+
+
+def _argument_of(hint) -> dict:
+    """argparse keywords for a static field's type hint."""
+    if hint is bool:
+        return {"action": argparse.BooleanOptionalAction}
+    args = typing.get_args(hint)
+    if isinstance(hint, types.UnionType) and type(None) in args:
+        (kind,) = [a for a in args if a is not type(None)]
+        return {"type": _none_or(kind), "metavar": f"{kind.__name__.upper()}|none"}
+    if typing.get_origin(hint) in (Sequence, tuple, list):
+        return {"type": args[0], "nargs": "+", "metavar": args[0].__name__.upper()}
+    return {"type": hint, "metavar": hint.__name__.upper()}
+
+
+def _plain_text(doc: str) -> str:
+    # Sphinx roles and literals read badly in --help; argparse formats '%'.
+    doc = re.sub(r":\w+:`~?([^`]+)`", r"\1", doc).replace("``", "")
+    return doc.rstrip(".").replace("%", "%%")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m experiments.sweep",
+        description="Train PPO variants (clip, kl, cim) over tasks and seeds.",
+        allow_abbrev=False,  # a prefix is an error, not another flag (--device is not --devices)
+    )
+    p.add_argument(
+        "--env",
+        nargs="+",
+        default=["inverted_pendulum"],
+        help="Brax env names and/or Gymnasium tasks (e.g. Pendulum-v1, "
+        "LunarLanderContinuous-v2); 'paper' = the paper's four tasks",
+    )
+    p.add_argument(
+        "--penalty",
+        nargs="+",
+        default=["all"],
+        help=f"one or more of {list(PENALTIES)}, or 'all' (the paper's {list(PAPER_PENALTIES)})",
+    )
+    p.add_argument(
+        "--kernel",
+        nargs="+",
+        default=None,
+        help=f"CIM kernel(s) from {list(KERNELS)}; default: the paper's kernel "
+        f"for Box2D tasks, {DEFAULT_BRAX_KERNEL} for Brax",
+    )
+    p.add_argument("--seeds", type=int, default=2, help="number of seeds (S, S+1, ..., S+N-1)")
+    p.add_argument(
+        "--seed", "--seed-offset", dest="seed_offset", type=int, default=0, help="first seed S"
+    )
+    p.add_argument(
+        "--total-steps",
+        type=int,
+        default=None,
+        help="env steps per run, at least one update (default: the preset's; 500k for the "
+        "no-flag run)",
+    )
+    p.add_argument(
+        "--preset",
+        default="tuned",
+        choices=["tuned", "paper"],
+        help="hyper-parameter preset of the Box2D tasks",
+    )
+    p.add_argument(
+        "--config",
+        default=None,
+        metavar="PATH",
+        help="rerun a recorded sweep: its config.json (or its directory) gives every flag's "
+        "default, the flags given here go on top (--out is never taken from it)",
+    )
+    p.add_argument("--out", default=None, help="output directory (default: runs/sweep-<time>)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    size_rule = (
+        "the preset's minibatch count is kept (a full-batch preset stays full-batch) "
+        "unless --num-minibatches is given; it must divide num-envs x unroll-length"
+    )
+    p.add_argument(
+        "--num-envs", type=int, default=None, help=f"override the preset's env count; {size_rule}"
+    )
+    p.add_argument(
+        "--unroll-length",
+        type=int,
+        default=None,
+        help=f"override the preset's unroll length; {size_rule}",
+    )
+    p.add_argument(
+        "--num-minibatches",
+        type=int,
+        default=None,
+        help="override the preset's minibatches per epoch",
+    )
+    p.add_argument(
+        "--brax-backend",
+        default=None,
+        choices=list(BACKENDS),
+        help="Brax physics backend (default: the preset's, cimppo_jax/brax/presets.py)",
+    )
+    p.add_argument(
+        "--env-block",
+        type=int,
+        default=None,
+        help="Brax: the most env rows one physics call steps, seeds included (default: the "
+        "measured size for the platform, cimppo_jax/brax/blocking.py; 0: unblocked)",
+    )
+    p.add_argument(
+        "--cim-variant",
+        default="paper",
+        choices=list(CIM_VARIANTS),
+        help="named CIM form (cimppo_jax.penalties.cim): 'paper' (sqrt CIM, the task's kernel, "
+        "alpha 1), 'authors' (their CIM-1: squared gaussian, alpha 5), 'authors2' (their "
+        "CIM-2), 'samples'; --kernel, --alpha, --sigma, --squared, --estimator override it",
+    )
+    p.add_argument("--sigma-rule", default="fixed", choices=list(SIGMA_RULES))
+    p.add_argument(
+        "--estimator", default=None, choices=["params", "samples"], help="(default: the variant's)"
+    )
+    p.add_argument(
+        "--squared",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="penalise CIM^2 (default: the variant's)",
+    )
+    p.add_argument(
+        "--chunk-updates",
+        type=int,
+        default=None,
+        help="updates per compiled call / checkpoint (default: about 1%% of the run)",
+    )
+    p.add_argument(
+        "--eval-every",
+        type=int,
+        default=None,
+        help="deterministic evaluation every N updates (default: about 5 per run)",
+    )
+    p.add_argument(
+        "--num-eval-envs",
+        type=int,
+        default=16,
+        help="episodes per deterministic evaluation (Brax tasks)",
+    )
+    p.add_argument("--tensorboard", action="store_true", help="also log to TensorBoard")
+    p.add_argument(
+        "--track",
+        default=None,
+        metavar="PROJECT",
+        help="also log to this Weights & Biases project (pip install 'cimppo-jax[track]'; "
+        "WANDB_MODE=offline works without an account)",
+    )
+    p.add_argument(
+        "--devices",
+        type=int,
+        default=None,
+        help="Brax: devices of the mesh to train on (default: all local devices)",
+    )
+    p.add_argument(
+        "--placement",
+        default="envs",
+        choices=["envs", "seeds"],
+        help="Brax, several devices: split each run's envs, or the seeds, over them",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    g = p.add_argument_group("hyper-parameters (each defaults to the preset's value)")
+    for name, cls, _ in hyperparam_flags():
+        doc = field_docs(cls).get(name, f"{cls.__name__}.{name}")
+        g.add_argument(
+            flag_name(name),
+            type=float,
+            nargs="+",
+            default=None,
+            metavar="X",
+            help=f"{_plain_text(doc)} ({cls.__name__}.{name}; several values: a grid)",
+        )
+    g = p.add_argument_group("PPO settings (each defaults to the preset's value; one value each)")
+    for name, cls, _, hint in static_flags():
+        doc = field_docs(cls).get(name, f"{cls.__name__}.{name}")
+        g.add_argument(
+            flag_name(name),
+            default=None,
+            help=f"{_plain_text(doc)} ({cls.__name__}.{name})",
+            **_argument_of(hint),
+        )
+    g = p.add_argument_group("Gymnasium tasks")
+    g.add_argument(
+        "--gym-vector",
+        default="sync",
+        choices=list(VECTOR_MODES),
+        help="step the Gymnasium envs in this process (sync) or in worker processes (async)",
+    )
+    g.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=10,
+        help="deterministic episodes per evaluation and seed (Gymnasium tasks)",
+    )
+    g.add_argument(
+        "--video",
+        action="store_true",
+        help="save a GIF of one deterministic episode per run in <out>/videos/",
+    )
+    return p
+
+
+def _recorded_flags(path: str) -> dict:
+    """The flags of the sweep recorded at ``path`` (a ``config.json`` or its directory)."""
+    record = analysis.load_record(os.path.dirname(path) if path.endswith(".json") else path)
+    if "args" not in record or "cells" not in record:
+        raise ValueError(f"--config {path!r}: not a sweep's config.json (it has no 'args')")
+    return record["args"]
+
+
+def parse_spec(argv, parser: argparse.ArgumentParser | None = None) -> SweepSpec:
+    """The :class:`SweepSpec` of a command line (``--config`` read first, flags on top)."""
+    parser = parser or build_parser()
+    argv = list(argv)
+    known, _ = parser.parse_known_args(argv)
+    if known.config is not None:
+        parser.set_defaults(**_recorded_flags(known.config))
+    flat = vars(parser.parse_args(argv))
+    flat.pop("config")
+    flat["argv"] = argv
+    if not argv and flat["total_steps"] is None:
+        flat["total_steps"] = NO_FLAG_STEPS
+    return SweepSpec.from_flat(flat)
+
+
+def run_sweep(spec: SweepSpec, error=None) -> int:
+    """Plans ``spec`` (every config validated), creates its output and trains every cell;
+    ``error(message)`` reports a bad setting (default: raise it). Returns an exit code."""
+    try:
+        cells, configs, records = plan(spec)
+        out_dir = prepare_out_dir(spec, records, configs)
+    except (ValueError, OSError, compat.IncompatibleVersionsError) as e:
+        if error is None:
+            raise
+        error(str(e))  # OSError: FileExistsError, an unwritable --out, ...
+    swept = list(grid_of(spec))
+    points = len(grid_points(grid_of(spec)))
+    grid = f" x {points} grid points" if points > 1 else ""
+    print(f"sweep: {len(cells)} runs x {spec.seeds} seeds{grid} -> {out_dir}")
+    try:
+        for cell, config in zip(cells, configs, strict=True):
+            run_cell(spec, cell, config, out_dir)
+    except KeyboardInterrupt:
+        print(f"stopped; continue with: {resume_command(spec.to_argv(), out_dir)}")
+        analysis.summarize(out_dir, cells, swept=swept)
+        return 130
+    summary, comparisons = analysis.summarize(out_dir, cells, swept=swept)
+    print("\n" + analysis.format_table(summary, comparisons))
+    print(f"\nresults in {out_dir}/ (metrics.csv, summary.json, curves.png)")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        spec = parse_spec(argv, parser)
+    except (ValueError, OSError) as e:
+        parser.error(str(e))
+    return run_sweep(spec, error=parser.error)

@@ -1,0 +1,322 @@
+"""Planning a sweep: its cells, each cell's validated config, and what ``config.json`` records.
+
+Everything here reads a :class:`~experiments.sweep.spec.SweepSpec`; nothing is written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+from cimppo_jax import compat
+from cimppo_jax.brax.presets import brax_config
+from cimppo_jax.brax.trainer import brax_env_names
+from cimppo_jax.divergences.kernels import KERNELS
+from cimppo_jax.gym.envs import PAPER_ALIAS, PAPER_TASKS, env_spec, is_gym_env, paper_kernel
+from cimppo_jax.gym.envs import expand_envs as expand_gym_envs
+from cimppo_jax.gym.presets import make_config
+from cimppo_jax.penalties import PAPER_PENALTIES
+from cimppo_jax.penalties.cim import CIM_VARIANTS, cim_variant
+from cimppo_jax.penalties.config import PENALTIES, PenaltyConfig
+from cimppo_jax.ppo.grid import grid_points, stack_hparams
+from cimppo_jax.runs.configio import config_to_dict, traced_fields
+from cimppo_jax.runs.loop import RunOptions
+from experiments.sweep.spec import (
+    TRACED,
+    Cell,
+    SweepSpec,
+    flag_name,
+    hyperparam_flags,
+    static_flags,
+)
+
+DEFAULT_BRAX_KERNEL = "gaussian"
+
+
+def expand_envs(names):
+    """``[(kind, env)]`` with kind ``"brax"`` or ``"gym"``; unknown names raise ValueError.
+
+    A Gymnasium paper id is mapped to its current id with a one-line notice; ``"paper"``
+    is the paper's four tasks.
+    """
+    brax_names = brax_env_names()
+    out = []
+    for name in names:
+        if name in brax_names:
+            out.append(("brax", name))
+        elif name == PAPER_ALIAS or is_gym_env(name):
+            out.extend(("gym", g) for g in expand_gym_envs([name]))
+        else:
+            raise ValueError(
+                f"unknown env {name!r}; valid choices are Brax envs {brax_names}, "
+                f"Gymnasium tasks {list(PAPER_TASKS)} or {PAPER_ALIAS!r}"
+            )
+    return list(dict.fromkeys(out))
+
+
+def expand_penalties(names):
+    if names == ["all"] or "all" in names:
+        return list(PAPER_PENALTIES)
+    for n in names:
+        if n not in PENALTIES:
+            raise ValueError(f"unknown penalty {n!r}; valid choices are {list(PENALTIES)} or 'all'")
+    return list(dict.fromkeys(names))
+
+
+def make_cells(spec: SweepSpec) -> list[Cell]:
+    """The :class:`Cell` runs of the sweep (names checked, no config)."""
+    envs = expand_envs(spec.env)
+    penalties = expand_penalties(spec.penalty)
+    for k in spec.kernel or []:
+        if k not in KERNELS:
+            raise ValueError(f"unknown kernel {k!r}; valid choices are {list(KERNELS)}")
+    if spec.seeds < 1:
+        raise ValueError(f"--seeds must be >= 1, got {spec.seeds}")
+    if spec.total_steps is not None and spec.total_steps < 1:
+        raise ValueError(f"--total-steps must be >= 1, got {spec.total_steps}")
+    cells = []
+    for kind, env in envs:
+        if spec.kernel:
+            kernels = list(spec.kernel)
+        elif kind == "gym":
+            kernels = [paper_kernel(env)]
+        else:
+            kernels = [DEFAULT_BRAX_KERNEL]
+        for pen in penalties:
+            # The kernel only matters for CIM; the other penalties run once, labelled with
+            # the first kernel so that every row of metrics.csv has one.
+            if pen != "cim":
+                cells.append(Cell(kind, env, pen, kernels[0]))
+                continue
+            fixed = CIM_VARIANTS[spec.cim_variant].get("kernel")  # e.g. the authors' gaussian
+            for kern in spec.kernel or ([fixed] if fixed else kernels):
+                cells.append(Cell(kind, env, cim_label(spec.cim_variant), kern))
+    return cells
+
+
+def cim_label(variant: str) -> str:
+    """The penalty column of a CIM variant's runs: ``cim`` (the paper's) or ``cim_<variant>``."""
+    return "cim" if variant == "paper" else f"cim_{variant}"
+
+
+def penalty_of(spec: SweepSpec, penalty: str, kernel: str) -> PenaltyConfig:
+    """The cell's penalty: a CIM variant, or a penalty's Table III constants; the explicit
+    static flags (``--sigma-rule``, ``--estimator``, ``--squared``) applied on top."""
+    if penalty == cim_label(spec.cim_variant):
+        config = cim_variant(spec.cim_variant, kernel=kernel)
+    else:
+        config = PenaltyConfig(penalty=penalty, kernel=kernel)
+    changes = {"sigma_rule": spec.sigma_rule}
+    if spec.estimator is not None:
+        changes["estimator"] = spec.estimator
+    if spec.squared is not None:
+        changes["squared"] = spec.squared
+    return config.replace(**changes)
+
+
+def _replace_at(obj, path, changes):
+    # dataclasses.replace re-runs __post_init__: every change is validated.
+    if not path:
+        return dataclasses.replace(obj, **changes)
+    inner = _replace_at(getattr(obj, path[0]), path[1:], changes)
+    return dataclasses.replace(obj, **{path[0]: inner})
+
+
+def _get_at(obj, path):
+    for name in path:
+        obj = getattr(obj, name)
+    return obj
+
+
+def _with_static(config, static: dict):
+    """``config`` with the static settings of ``static`` (``--num-epochs``, ...) set where
+    :data:`~experiments.sweep.spec.STATIC` says they live; an invalid value names its flag."""
+    for name, _, path, _ in static_flags():
+        if name in static:
+            value = None if static[name] == "none" else static[name]
+            try:
+                config = _replace_at(config, path, {name: value})
+            except (ValueError, TypeError) as e:
+                raise ValueError(f"{flag_name(name)} {static[name]!r}: {e}") from None
+    return config
+
+
+def resize(config, num_envs=None, unroll_length=None, num_minibatches=None):
+    """``config`` with another env count, unroll length or minibatch count (either backend).
+
+    One rule for both: the preset's minibatch count is kept unless ``num_minibatches`` is
+    given, and must divide the new batch (``num_envs x unroll_length``); the budget is at
+    least one update.
+    """
+    if num_envs is None and unroll_length is None and num_minibatches is None:
+        return config
+    # `is None`, not `or`: an explicit 0 is an error, never the preset's value.
+    n = config.num_envs if num_envs is None else num_envs
+    t = config.unroll_length if unroll_length is None else unroll_length
+    m = config.ppo.num_minibatches if num_minibatches is None else num_minibatches
+    if n < 1 or t < 1 or m < 1:
+        raise ValueError(
+            f"--num-envs {n}, --unroll-length {t} and --num-minibatches {m} must be >= 1"
+        )
+    batch = n * t
+    if batch % m:
+        whose = "" if num_minibatches else " (the preset's; set --num-minibatches)"
+        raise ValueError(
+            f"--num-envs {n} x --unroll-length {t} = {batch} transitions do not "
+            f"split into {m} minibatches{whose}"
+        )
+    steps_per_update = config.steps_per_update // (config.num_envs * config.unroll_length) * batch
+    return dataclasses.replace(
+        config,
+        num_envs=n,
+        unroll_length=t,
+        total_steps=max(config.total_steps, steps_per_update),
+        ppo=dataclasses.replace(config.ppo, num_minibatches=m),
+    )
+
+
+def cell_config(spec: SweepSpec, cell: Cell):
+    """The validated config (``TrainConfig`` or ``GymTrainConfig``) of one sweep cell.
+
+    The preset of the cell's trainer, then the same flags on either: the size rule of
+    :func:`resize`, the static PPO settings given, the penalty's choices, and every
+    hyper-parameter flag that was given.
+    """
+    if not isinstance(spec, SweepSpec):  # TEMPORARY: a parsed namespace (fair_comparison)
+        spec = SweepSpec.from_flat({k: v for k, v in vars(spec).items() if k != "config"})
+    kind, env, penalty, kernel = cell
+    pen = penalty_of(spec, penalty, kernel)
+    if kind == "brax":
+        config = brax_config(
+            env,
+            pen,
+            total_steps=spec.total_steps,
+            backend=spec.brax_backend,
+            num_eval_episodes=spec.num_eval_envs,
+        )
+        if spec.env_block is not None:
+            config = dataclasses.replace(config, env_block=spec.env_block)
+    else:
+        config = make_config(
+            spec.preset,
+            env,
+            pen.penalty,
+            kernel,
+            total_steps=spec.total_steps,
+            vector=spec.gym_vector,
+            num_eval_episodes=spec.eval_episodes,
+        )
+    config = resize(config, spec.num_envs, spec.unroll_length, spec.num_minibatches)
+    if spec.total_steps is not None:  # of the resized updates, at least one
+        steps = max(spec.total_steps, config.steps_per_update)
+        config = dataclasses.replace(config, total_steps=steps)
+    config = _with_static(config, spec.static)
+    config = _replace_at(config, ("hparams",), {"penalty": pen})
+    for cls, path in TRACED:
+        given = {}
+        for n in traced_fields(cls):
+            values = spec.hparam_values(n)
+            for v in values or ():  # each value on its own, so an error names it
+                try:
+                    _replace_at(config, path, {n: v})
+                except ValueError as e:
+                    raise ValueError(f"{flag_name(n)} {v:g}: {e}") from None
+            if values is not None and len(values) == 1:
+                given[n] = values[0]
+        if given:
+            config = _replace_at(config, path, given)
+    grid = grid_of(spec)
+    if grid:  # every point as a whole (each value is valid alone, as checked above)
+        stack_hparams(config.hparams, grid_points(grid))
+    return config
+
+
+def grid_of(spec: SweepSpec) -> dict[str, list[float]]:
+    """``{field: values}`` of the hyper-parameter flags given several values, in flag order:
+    the grid every run of the sweep trains (``{}``: none). A value given twice is an error."""
+    grid = {}
+    for name, _, _ in hyperparam_flags():
+        values = spec.hparam_values(name)
+        if values is None or len(values) < 2:
+            continue
+        twice = sorted({v for v in values if values.count(v) > 1})
+        if twice:
+            raise ValueError(f"{flag_name(name)} lists {twice[0]:g} more than once")
+        grid[name] = values
+    return grid
+
+
+def seeds_of(spec: SweepSpec) -> list[int]:
+    return list(range(spec.seed_offset, spec.seed_offset + spec.seeds))
+
+
+def run_options(spec: SweepSpec, num_updates: int) -> RunOptions:
+    chunk = spec.chunk_updates or max(1, num_updates // 100)
+    # An evaluation runs whole episodes without learning: about 5 per run keeps it cheap.
+    every = spec.eval_every if spec.eval_every is not None else max(chunk, num_updates // 5)
+    return RunOptions(
+        chunk_updates=chunk,
+        eval_every=every,
+        progress=not spec.no_progress,
+        tensorboard=spec.tensorboard,
+    )
+
+
+def cell_record(spec: SweepSpec, cell: Cell, config) -> dict:
+    """What ``config.json`` holds of one run: its ids, seeds, options and resolved config."""
+    kind, env, penalty, kernel = cell
+    options = dataclasses.asdict(run_options(spec, config.num_updates))
+    for key in ("progress", "tensorboard"):  # how it is shown, not what runs
+        options.pop(key)
+    record = {
+        "name": cell.name,
+        "kind": kind,
+        "env": env,
+        "penalty": penalty,
+        "kernel": kernel,
+        "seeds": seeds_of(spec),
+        "options": options,
+        "config": config_to_dict(config),
+    }
+    grid = grid_of(spec)
+    if grid:  # the swept fields' values override the config's, point by point
+        record["grid"] = grid
+        record["grid_points"] = grid_points(grid)
+    return record
+
+
+def plan(spec: SweepSpec):
+    """``(cells, configs, records)`` of the sweep, every config built (validated)."""
+    cells = make_cells(spec)
+    configs = [cell_config(spec, c) for c in cells]
+    rows = spec.seeds * len(grid_points(grid_of(spec)))  # grid points x seeds
+    for cell, config in zip(cells, configs, strict=True):
+        if cell.kind == "gym":  # a Box action space, bounded: checked before --out exists
+            env_spec(config.env, config.max_episode_steps)
+    if any(c.kind == "brax" for c in cells):
+        from cimppo_jax.brax import mesh as parallel
+
+        num_devices = parallel.make_mesh(spec.devices).size
+        for cell, config in zip(cells, configs, strict=True):
+            if cell.kind == "brax":
+                parallel.check_divides(spec.placement, rows, config.num_envs, num_devices)
+                build_brax_envs(config)
+    records = [cell_record(spec, c, cfg) for c, cfg in zip(cells, configs, strict=True)]
+    return cells, configs, json.loads(json.dumps(records))
+
+
+def build_brax_envs(config) -> None:
+    """Builds (and caches, for the run) the training and evaluation envs of ``config``; a
+    failure is one ``ValueError`` line, raised before ``--out`` exists."""
+    from cimppo_jax.brax.trainer import env_args, make_env, make_eval_env
+
+    for make in (make_env, make_eval_env):
+        try:
+            make(*env_args(config))
+        except Exception as e:  # whatever Brax or MuJoCo raise: named, with the versions
+            v = compat.versions()
+            raise ValueError(
+                f"cannot build Brax env {config.env!r} on backend {config.backend!r} "
+                f"(brax {v['brax']}, mujoco {v['mujoco']}, mujoco-mjx {v['mujoco-mjx']}): "
+                f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}"
+            ) from None

@@ -1,0 +1,132 @@
+"""Running a planned sweep: its output directory (created once, resumed only when the same),
+each cell's training, and the command that continues it."""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+
+from cimppo_jax import analysis, compat
+from cimppo_jax.ppo.grid import grid_points
+from cimppo_jax.runs import default_loggers
+from cimppo_jax.runs.configio import dict_diff
+from experiments.sweep.plan import _get_at, grid_of, run_options, seeds_of
+from experiments.sweep.spec import Cell, SweepSpec, hyperparam_flags
+
+
+def _resume_diff(saved: dict, spec: SweepSpec, records, configs) -> list[str]:
+    """How this sweep differs from the recorded one (``[]``: it may resume)."""
+    if "cells" in saved:  # the resolved configs: compare what runs
+        was = {c["name"]: c for c in saved["cells"]}
+        now = {c["name"]: c for c in records}
+        if list(was) != list(now):
+            return [f"runs: were {list(was)}, now {list(now)}"]
+        return [
+            f"{name}.{path}: was {a!r}, now {b!r}"
+            for name in now
+            for path, a, b in dict_diff(was[name], now[name])
+        ]
+    # Recorded before the configs were: compare the arguments. A flag now left to the
+    # preset (None) stands for the value every run resolved it to.
+    old = saved.get("args", {})
+    now = json.loads(json.dumps(spec.comparable()))
+    for name, _, path in hyperparam_flags():
+        if now.get(name) is None and old.get(name) is not None:
+            values = {_get_at(cfg, (*path, name)) for cfg in configs}
+            if len(values) == 1:
+                now[name] = values.pop()
+    return [
+        f"{k}: was {old.get(k)!r}, now {now.get(k)!r}"
+        for k in sorted(now.keys() | old.keys())
+        if old.get(k) != now.get(k)
+    ]
+
+
+def prepare_out_dir(spec: SweepSpec, records, configs) -> str:
+    """Creates ``--out`` and its ``config.json`` (never reusing a non-empty one unless
+    resuming the same sweep: the same runs with the same resolved configs)."""
+    out = spec.out or os.path.join(
+        "runs", "sweep-" + datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    )
+    cfg_path = os.path.join(out, "config.json")
+    saved = None
+    if os.path.isdir(out) and os.listdir(out):
+        if not spec.resume:
+            raise FileExistsError(
+                f"output directory {out!r} exists and is not empty; pass --resume to continue "
+                "that sweep, or choose another --out"
+            )
+        if os.path.exists(cfg_path):
+            saved = analysis.load_record(out)
+            diff = _resume_diff(saved, spec, records, configs)
+            if diff:
+                raise ValueError(
+                    f"--resume with different settings than {cfg_path}: " + "; ".join(diff)
+                )
+    elif spec.resume:
+        raise FileNotFoundError(f"--resume: nothing to resume in {out!r}")
+    os.makedirs(out, exist_ok=True)
+    if saved is None:
+        record = {
+            "args": spec.comparable(),
+            "command": " ".join(["python -m experiments.sweep", *spec.to_argv()]),
+            "versions": compat.versions(),
+            "created": datetime.datetime.now().isoformat(timespec="seconds"),
+            "cells": records,
+        }
+        grid = grid_of(spec)
+        if grid:
+            record["grid"] = {"axes": grid, "points": grid_points(grid)}
+        analysis.write_json(cfg_path, record)
+    elif "cells" not in saved:  # an older record: add what runs, keep everything it held
+        analysis.write_json(cfg_path, {**saved, "cells": records})
+        print(f"{cfg_path}: recorded the resolved config of every run")
+    return out
+
+
+def track_of(spec: SweepSpec, cell: Cell) -> dict:
+    """The W&B run of a cell: project ``--track``, named after the cell."""
+    return {"project": spec.track, "name": cell.name}
+
+
+def run_cell(spec: SweepSpec, cell: Cell, config, out_dir):
+    """Trains one cell's seeds (Brax: fused; Gymnasium: host adapter) into ``out_dir``."""
+    kind, env, penalty, kernel = cell
+    common = dict(
+        grid=grid_of(spec) or None,
+        out_dir=out_dir,
+        resume=spec.resume,
+        ids={"env": env, "penalty": penalty, "kernel": kernel},
+        options=run_options(spec, config.num_updates),
+        # Built per run: the loop closes its loggers when the run ends.
+        loggers=default_loggers(out_dir, track=track_of(spec, cell)) if spec.track else None,
+    )
+    if kind == "brax":
+        from cimppo_jax.brax.runner import run_brax
+
+        return run_brax(
+            config, seeds_of(spec), devices=spec.devices, placement=spec.placement, **common
+        )
+    from cimppo_jax.gym.runner import run_gym
+
+    video = None
+    if spec.video:
+        os.makedirs(os.path.join(out_dir, "videos"), exist_ok=True)
+        video = os.path.join(out_dir, "videos", f"{cell.name}.gif")
+    return run_gym(config, seeds_of(spec), video_path=video, **common)
+
+
+def resume_command(argv, out_dir) -> str:
+    """The command that continues this sweep: its flags, ``--resume`` and ``--out`` once."""
+    kept, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == "--resume" or a.startswith("--out="):
+            pass
+        elif a == "--out":
+            skip = True
+        else:
+            kept.append(a)
+    return " ".join(["python -m experiments.sweep", *kept, "--resume", "--out", str(out_dir)])
