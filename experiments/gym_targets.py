@@ -36,15 +36,14 @@ import json
 import os
 import sys
 
-from cimppo_jax import analysis
+from cimppo_jax import analysis, tasks
 from cimppo_jax.penalties import PAPER_PENALTIES
 
+#: ``{short name: (env, target return, at steps, SB3 zoo PPO reference (return, steps))}``
 TASKS = {
-    # name: (env, target return, at steps, SB3 zoo PPO reference (return, steps))
-    "pendulum": ("Pendulum-v1", -200.0, 300_000, (-172.0, 100_000)),
-    "lunar": ("LunarLanderContinuous-v3", 200.0, 1_000_000, (271.0, 1_000_000)),
-    "bipedal": ("BipedalWalker-v3", 250.0, 5_000_000, (288.0, 5_000_000)),
-    "hardcore": ("BipedalWalkerHardcore-v3", None, None, (122.0, 100_000_000)),
+    t.short: (t.name, *(t.target or (None, None)), t.reference)
+    for t in tasks.TASKS.values()
+    if t.kind == "gym"
 }
 
 

@@ -39,17 +39,10 @@ from rliable import metrics
 from scipy import stats as st
 
 from cimppo_jax.analysis.stats import PAPER_ORDER
+from cimppo_jax.tasks import column
 
-#: ``{env: (random score, max score)}`` for the known tasks. inverted_pendulum: 1000 steps
-#: of reward 1, a random policy falls at once (about 0). LunarLanderContinuous counts as
-#: solved at 200; its max is taken as 300.
-TASK_BOUNDS = {
-    "inverted_pendulum": (0.0, 1000.0),
-    "Pendulum-v1": (-1200.0, 0.0),
-    "LunarLanderContinuous-v3": (-200.0, 300.0),
-    "BipedalWalker-v3": (-100.0, 300.0),
-    "BipedalWalkerHardcore-v3": (-100.0, 300.0),
-}
+#: ``{env: (random score, max score)}`` of the known tasks (:data:`cimppo_jax.tasks.TASKS`).
+TASK_BOUNDS = column("bounds")
 
 #: Fewer runs of a penalty on some task than this: its probabilities of improvement are not
 #: decided, whatever their bootstrap interval (see the module docstring).

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from cimppo_jax import tasks
 from cimppo_jax.gym.envs import TASKS, paper_kernel, resolve_env
 from cimppo_jax.gym.trainer import GymTrainConfig
 from cimppo_jax.penalties.config import PenaltyConfig, check_choice
@@ -38,19 +39,9 @@ from cimppo_jax.ppo.networks import NetworkConfig
 
 PRESETS = ("paper", "tuned")
 
-# Default budgets (env steps per seed); ``total_steps`` overrides them.
-PAPER_STEPS = {
-    "Pendulum-v1": 200_000,  # 1000 episodes of 200 steps
-    "LunarLanderContinuous-v3": 1_000_000,
-    "BipedalWalker-v3": 2_000_000,
-    "BipedalWalkerHardcore-v3": 2_000_000,
-}
-TUNED_STEPS = {
-    "Pendulum-v1": 300_000,
-    "LunarLanderContinuous-v3": 1_000_000,
-    "BipedalWalker-v3": 5_000_000,
-    "BipedalWalkerHardcore-v3": 10_000_000,
-}
+# Default budgets (env steps per seed) of the task table; ``total_steps`` overrides them.
+PAPER_STEPS = tasks.column("paper_steps")
+TUNED_STEPS = tasks.column("tuned_steps")
 GENERIC_STEPS = 1_000_000
 
 PAPER_PPO = PPOConfig(

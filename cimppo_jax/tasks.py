@@ -1,0 +1,108 @@
+"""What the project knows about each task, one row per task: the facts every part reads.
+
+A row holds the task's trainer kind, the scores a random and a maximal policy reach (for
+normalised scores), the range its plots show, its budgets (the paper's reading, the tuned
+preset's, the equal-budget comparison's) and the learning target the presets are held to.
+The trainer settings themselves live with each trainer (``cimppo_jax.brax.presets``,
+``cimppo_jax.gym.presets``); a new task is a row here and, to be trained, a preset row there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskInfo:
+    """One task.
+
+    Attributes:
+      name: the env id (Gymnasium's current id, or Brax's env name).
+      kind: ``"brax"`` or ``"gym"``.
+      bounds: ``(random score, max score)`` for normalised scores, or ``None``.
+        inverted_pendulum: 1000 steps of reward 1, a random policy falls at once (about 0).
+        LunarLanderContinuous counts as solved at 200; its max is taken as 300.
+      return_range: ``(low, high)`` of the return axis in plots (``-inf``: not bounded).
+      paper_steps: env steps per run in the paper's reading (Gymnasium tasks).
+      tuned_steps: env steps per run of the ``tuned`` preset (Gymnasium tasks).
+      comparison_steps: env steps per run of the equal-budget comparison.
+      target: ``(return, at steps)`` the tuned preset must reach, or ``None``.
+      reference: ``(return, steps)`` of a public PPO reference (the SB3 zoo), or ``None``.
+      short: the short name scripts use (``pendulum``), or ``None``.
+    """
+
+    name: str
+    kind: str
+    bounds: tuple[float, float] | None = None
+    return_range: tuple[float, float] | None = None
+    paper_steps: int | None = None
+    tuned_steps: int | None = None
+    comparison_steps: int | None = None
+    target: tuple[float, int] | None = None
+    reference: tuple[float, int] | None = None
+    short: str | None = None
+
+
+TASKS = {
+    t.name: t
+    for t in (
+        TaskInfo(
+            "inverted_pendulum",
+            "brax",
+            bounds=(0.0, 1000.0),
+            return_range=(0.0, 1000.0),
+            comparison_steps=1_000_000,
+        ),
+        TaskInfo("inverted_double_pendulum", "brax", comparison_steps=5_000_000),
+        TaskInfo("ant", "brax"),
+        TaskInfo(
+            "Pendulum-v1",
+            "gym",
+            bounds=(-1200.0, 0.0),
+            return_range=(-math.inf, 0.0),
+            paper_steps=200_000,  # 1000 episodes of 200 steps
+            tuned_steps=300_000,
+            comparison_steps=300_000,
+            target=(-200.0, 300_000),
+            reference=(-172.0, 100_000),
+            short="pendulum",
+        ),
+        TaskInfo(
+            "LunarLanderContinuous-v3",
+            "gym",
+            bounds=(-200.0, 300.0),
+            paper_steps=1_000_000,
+            tuned_steps=1_000_000,
+            comparison_steps=1_000_000,
+            target=(200.0, 1_000_000),
+            reference=(271.0, 1_000_000),
+            short="lunar",
+        ),
+        TaskInfo(
+            "BipedalWalker-v3",
+            "gym",
+            bounds=(-100.0, 300.0),
+            paper_steps=2_000_000,
+            tuned_steps=5_000_000,
+            comparison_steps=5_000_000,
+            target=(250.0, 5_000_000),
+            reference=(288.0, 5_000_000),
+            short="bipedal",
+        ),
+        TaskInfo(
+            "BipedalWalkerHardcore-v3",
+            "gym",
+            bounds=(-100.0, 300.0),
+            paper_steps=2_000_000,
+            tuned_steps=10_000_000,
+            reference=(122.0, 100_000_000),
+            short="hardcore",
+        ),
+    )
+}
+
+
+def column(field: str) -> dict:
+    """``{task: value}`` of one field, for the tasks that have it (not ``None``)."""
+    return {n: getattr(t, field) for n, t in TASKS.items() if getattr(t, field) is not None}
