@@ -10,8 +10,8 @@ from cimppo_jax.gym.presets import PAPER_STEPS, TUNED_STEPS
 def test_every_task_has_a_trainer_row_of_its_kind():
     for name, t in tasks.TASKS.items():
         assert t.kind in ("brax", "gym"), name
-        if t.kind == "gym":
-            assert name in gym_envs.TASKS and t.tuned_steps and t.paper_steps, name
+        if t.kind == "gym":  # any Gymnasium id; gym/envs.py lists only the paper's aliases
+            assert gym_envs.is_gym_env(name) and t.tuned_steps and t.paper_steps, name
         else:
             assert name in PRESETS, name
 

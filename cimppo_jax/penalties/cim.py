@@ -30,6 +30,10 @@ if TYPE_CHECKING:
     from cimppo_jax.penalties.config import PenaltyConfig
 
 
+#: The CIM weight an equal-budget comparison tunes: 5 points, geometric from 0.01 to 30.
+ALPHA_GRID = (0.01, 0.074, 0.55, 4.1, 30.0)
+
+
 def cim_objective(ratio, advantages, cim_values, alpha):
     """CIM-PPO surrogate (Section IV.B, before Algorithm 2; CIM of eq. 36).
 
@@ -66,6 +70,7 @@ CIM = register_penalty(
             "squared",
         ),
         summary="CIM-PPO: E[r A - alpha CIM(old, new)] (Section IV.B, Algorithm 2)",
+        tuning=("alpha", ALPHA_GRID),
     )
 )
 

@@ -30,5 +30,6 @@ CLIP = register_penalty(
         objective=clip_surrogate,
         fields=("epsilon",),
         summary="Clip-PPO: E[min(r A, clip(r, 1-eps, 1+eps) A)] (eq. 25-26)",
+        tuning=("epsilon", (0.05, 0.1, 0.2, 0.3, 0.5)),
     )
 )

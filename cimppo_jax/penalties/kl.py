@@ -48,6 +48,7 @@ KL = register_penalty(
         objective=kl_surrogate,
         fields=("d_targ", "init_beta", "beta_min", "beta_max"),
         summary="KL-PPO: E[r A - beta KL(old || new)] with Algorithm 1's adaptive beta (eq. 24)",
+        tuning=("d_targ", (0.003, 0.01, 0.03, 0.1, 0.3)),
         adapt=adapt_beta,
         adapt_statistic=gaussian_kl,
         adapt_metric="kl_after_update",

@@ -62,6 +62,8 @@ class Penalty:
       adapt_metric: the metric name under which that mean is logged.
       diagnostics: ``diagnostics(config, terms) -> {name: scalar}``, extra batch-mean metrics
         of this penalty (beside the ones every penalty reports), or ``None``.
+      tuning: ``(field, values)``: the coefficient an equal-budget comparison tunes and its
+        grid (``experiments.fair``), or ``None`` to leave the penalty out of it.
     """
 
     name: str
@@ -72,6 +74,7 @@ class Penalty:
     adapt_statistic: Callable | None = None
     adapt_metric: str = ""
     diagnostics: Callable | None = None
+    tuning: tuple[str, tuple[float, ...]] | None = None
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name.isidentifier():
