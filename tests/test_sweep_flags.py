@@ -362,3 +362,28 @@ def test_config_reruns_a_recorded_sweep_with_flags_on_top(tmp_path):
     (tmp_path / "other" / "config.json").write_text(json.dumps({"task": "x"}))
     with pytest.raises(ValueError, match="not a sweep's config.json"):
         sweep.parse_spec(["--config", str(tmp_path / "other")])
+
+
+def test_backend_envpool_trains_the_gymnasium_tasks_fused(monkeypatch):
+    pytest.importorskip("envpool")
+    from cimppo_jax.envpool import EnvpoolTrainConfig
+    from cimppo_jax.envpool import envs as envpool_envs
+
+    spec = sweep.parse_spec(["--env", "Pendulum-v1", "--backend", "envpool", "--num-epochs", "2"])
+    cells = sweep.make_cells(spec)
+    assert {c.kind for c in cells} == {"envpool"}
+    config = sweep.cell_config(spec, cells[0])
+    host = sweep.cell_config(
+        dataclasses.replace(spec, backend="auto"), cells[0]._replace(kind="gym")
+    )
+    assert isinstance(config, EnvpoolTrainConfig) and config.ppo == host.ppo
+    assert (config.num_envs, config.total_steps, config.hparams) == (
+        host.num_envs,
+        host.total_steps,
+        host.hparams,
+    )
+    with pytest.raises(ValueError, match=r"--backend envpool cannot train 'inverted_pendulum'"):
+        sweep.make_cells(sweep.parse_spec(["--env", "inverted_pendulum", "--backend", "envpool"]))
+    monkeypatch.setattr(envpool_envs, "envpool_available", lambda: False)
+    with pytest.raises(ValueError, match=r"envpool.*not installed.*\[envpool\]"):
+        sweep.cell_config(spec, cells[0])

@@ -7,9 +7,11 @@ Examples::
     python -m experiments.sweep --env paper --penalty all --preset tuned --seeds 5
     python -m experiments.sweep --env Pendulum-v1 --penalty cim --alpha 0.5 --actor-lr 3e-4
     python -m experiments.sweep --env inverted_pendulum --penalty cim --alpha 0.1 1 10 --seeds 3
+    python -m experiments.sweep --env BipedalWalker-v3 --backend envpool --penalty all --seeds 5
 
 Brax tasks run on the fused trainer (seeds vmapped in one program); Gymnasium Box2D tasks
-run on the host adapter (seeds stepped together, the update vmapped over them). Every
+run on the host adapter (seeds stepped together, the update vmapped over them), or, with
+``--backend envpool``, fused on envpool's C++ ports (rollout, GAE and update in one program). Every
 traced hyper-parameter of :class:`~cimppo_jax.ppo.config.Hyperparams` and
 :class:`~cimppo_jax.PenaltyConfig` has a flag (``--actor-lr``, ``--alpha``, ...; default:
 the preset's value), generated from the fields, for both backends.

@@ -19,6 +19,7 @@ from cimppo_jax.penalties.cim import CIM_VARIANTS
 from cimppo_jax.penalties.config import PENALTIES
 from cimppo_jax.ppo.grid import grid_points
 from cimppo_jax.runs.configio import field_docs
+from experiments.sweep.plan import BACKENDS as SWEEP_BACKENDS
 from experiments.sweep.plan import DEFAULT_BRAX_KERNEL, grid_of, plan
 from experiments.sweep.run import prepare_out_dir, resume_command, run_cell
 from experiments.sweep.spec import SweepSpec, flag_name, hyperparam_flags, static_flags
@@ -97,6 +98,14 @@ def build_parser() -> argparse.ArgumentParser:
         default="tuned",
         choices=["tuned", "paper"],
         help="hyper-parameter preset of the Box2D tasks",
+    )
+    p.add_argument(
+        "--backend",
+        default="auto",
+        choices=list(SWEEP_BACKENDS),
+        help="the trainer: auto (Brax envs fused, Gymnasium tasks on the host adapter), "
+        "brax, gym, or envpool (the Gymnasium tasks fused on envpool's C++ ports; "
+        'pip install -e ".[envpool]")',
     )
     p.add_argument(
         "--config",

@@ -21,6 +21,7 @@ from cimppo_jax.penalties.config import PENALTIES, PenaltyConfig
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs.configio import config_to_dict, traced_fields
 from cimppo_jax.runs.loop import RunOptions
+from cimppo_jax.validation import check_choice
 from experiments.sweep.spec import (
     TRACED,
     Cell,
@@ -31,6 +32,8 @@ from experiments.sweep.spec import (
 )
 
 DEFAULT_BRAX_KERNEL = "gaussian"
+#: ``--backend``: which trainer runs a task (see :func:`trainer_of`).
+BACKENDS = ("auto", "brax", "gym", "envpool")
 
 
 def expand_envs(names):
@@ -63,9 +66,28 @@ def expand_penalties(names):
     return list(dict.fromkeys(names))
 
 
+def trainer_of(kind: str, env: str, backend: str) -> str:
+    """The trainer of a task (``"brax"``, ``"gym"`` or ``"envpool"``) under ``--backend``:
+    ``auto`` trains Brax envs fused and Gymnasium tasks on the host adapter; ``envpool``
+    trains the Gymnasium tasks fused on envpool's ports."""
+    check_choice("--backend", backend, BACKENDS)
+    if backend == "auto" or backend == kind:
+        return kind
+    if backend == "envpool" and kind == "gym":
+        return "envpool"
+    raise ValueError(
+        f"--backend {backend} cannot train {env!r} (a {kind} task); "
+        f"valid choices for it are {['auto', kind] + (['envpool'] if kind == 'gym' else [])}"
+    )
+
+
 def make_cells(spec: SweepSpec) -> list[Cell]:
     """The :class:`Cell` runs of the sweep (names checked, no config)."""
-    envs = expand_envs(spec.env)
+    envs = [(trainer_of(k, e, spec.backend), e) for k, e in expand_envs(spec.env)]
+    if spec.video and any(k == "envpool" for k, _ in envs):
+        raise ValueError(
+            "--video records Gymnasium episodes on the host; not with --backend envpool"
+        )
     penalties = expand_penalties(spec.penalty)
     for k in spec.kernel or []:
         if k not in KERNELS:
@@ -78,7 +100,7 @@ def make_cells(spec: SweepSpec) -> list[Cell]:
     for kind, env in envs:
         if spec.kernel:
             kernels = list(spec.kernel)
-        elif kind == "gym":
+        elif kind in ("gym", "envpool"):
             kernels = [paper_kernel(env)]
         else:
             kernels = [DEFAULT_BRAX_KERNEL]
@@ -228,6 +250,13 @@ def cell_config(spec: SweepSpec, cell: Cell):
     grid = grid_of(spec)
     if grid:  # every point as a whole (each value is valid alone, as checked above)
         stack_hparams(config.hparams, grid_points(grid))
+    if kind == "envpool":  # the same preset, fused
+        from cimppo_jax.envpool import EnvpoolNotInstalledError, envpool_config
+
+        try:
+            config = envpool_config(config)
+        except EnvpoolNotInstalledError as e:
+            raise ValueError(str(e)) from None
     return config
 
 

@@ -102,6 +102,10 @@ def run_cell(spec: SweepSpec, cell: Cell, config, out_dir):
         # Built per run: the loop closes its loggers when the run ends.
         loggers=default_loggers(out_dir, track=track_of(spec, cell)) if spec.track else None,
     )
+    if kind == "envpool":
+        from cimppo_jax.envpool import run_envpool
+
+        return run_envpool(config, seeds_of(spec), **common)
     if kind == "brax":
         from cimppo_jax.brax.runner import run_brax
 

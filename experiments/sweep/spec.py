@@ -40,7 +40,8 @@ RUN_ONLY = ("resume", "no_progress", "tensorboard", "track", "devices", "placeme
 
 
 class Cell(NamedTuple):
-    """One run of a sweep: its trainer (``"brax"`` or ``"gym"``), task, penalty label, kernel."""
+    """One run of a sweep: its trainer (``"brax"``, ``"gym"`` or ``"envpool"``), task,
+    penalty label and kernel."""
 
     kind: str
     env: str
@@ -105,6 +106,7 @@ class SweepSpec:
     seed_offset: int = 0
     total_steps: int | None = None
     preset: str = "tuned"
+    backend: str = "auto"
     out: str | None = None
     resume: bool = False
     num_envs: int | None = None
