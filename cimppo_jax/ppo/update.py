@@ -174,7 +174,8 @@ def scale_rewards(reward_stats, return_acc, reward, done, gamma, axis_name=None,
         acc = acc * gamma + r
         return acc * (1.0 - d), acc
 
-    return_acc, returns = jax.lax.scan(step, return_acc, (reward, done))
+    masked = reward if weights is None else reward * weights  # a masked step adds nothing
+    return_acc, returns = jax.lax.scan(step, return_acc, (masked, done))
     reward_stats = update_running_stats(reward_stats, returns, weights, axis_name=axis_name)
     return reward_stats, return_acc, reward / jnp.sqrt(reward_stats.var + 1e-8)
 
