@@ -17,7 +17,7 @@ from cimppo_jax import _moved
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 PACKAGE = os.path.join(ROOT, "cimppo_jax")
-BACKENDS = ("cimppo_jax.brax", "cimppo_jax.gym")
+BACKENDS = ("cimppo_jax.brax", "cimppo_jax.gym", "cimppo_jax.envpool")
 CORE = ("cimppo_jax.divergences", "cimppo_jax.penalties", "cimppo_jax.ppo", "cimppo_jax.runs")
 
 
