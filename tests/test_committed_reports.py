@@ -11,7 +11,9 @@ import os
 import pytest
 
 from cimppo_jax.analysis import results
-from experiments import fair_comparison as fc
+from experiments.fair.markdown import report_markdown
+from experiments.fair.report import TASK_BOUNDS, TIE_TOLERANCE, versus_clip
+from experiments.fair.verdicts import verdict
 
 ROOT = os.path.join(os.path.dirname(__file__), "..", "docs", "results")
 FAIR = sorted(glob.glob(os.path.join(ROOT, "fair-*")))
@@ -28,16 +30,14 @@ def test_fair_report_regenerates(out):
         report = json.load(f)
     with open(os.path.join(out, "report.md")) as f:
         markdown = f.read()
-    assert fc.verdict(report) == report["verdict"]
-    assert fc.report_markdown(report) == markdown
-    bounds = fc.TASK_BOUNDS.get(report["task"])
+    assert verdict(report) == report["verdict"]
+    assert report_markdown(report) == markdown
+    bounds = TASK_BOUNDS.get(report["task"])
     task_max, tol = (
-        (None, 0.0)
-        if bounds is None
-        else (bounds[1], fc.TIE_TOLERANCE * abs(bounds[1] - bounds[0]))
+        (None, 0.0) if bounds is None else (bounds[1], TIE_TOLERANCE * abs(bounds[1] - bounds[0]))
     )
     names = [n for n in report["fresh"] if n != "clip"]
-    final, auc = fc.versus_clip(report["fresh"], task_max, tol, names)
+    final, auc = versus_clip(report["fresh"], task_max, tol, names)
     assert results.strict_json(final) == report["differences"]
     assert results.strict_json(auc) == report["auc_differences"]
 

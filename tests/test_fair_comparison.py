@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from cimppo_jax.analysis.stats import t_interval
-from experiments import fair_comparison as fc
+from experiments import fair
+from experiments.fair import plan as fair_plan
+from experiments.fair import stages
 
 # End to end (subprocesses, whole runs): CI runs them with `pytest -m slow`.
 pytestmark = pytest.mark.slow
@@ -41,8 +43,8 @@ def tiny(tmp_path_factory):
     argv = [*TINY, "--total-steps", "128", "--grid-seeds", "0", "--fresh-seeds", "100,101"]
     argv += ["--out", str(out)]
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(fc, "GRIDS", TINY_GRIDS)
-        assert fc.main(argv) == 0
+        mp.setattr(fair_plan, "GRIDS", TINY_GRIDS)
+        assert fair.main(argv) == 0
         yield out, argv, mp
 
 
@@ -64,7 +66,7 @@ def test_every_stage_runs_and_the_picks_come_first(tiny):
         assert {r["penalty"] for r in grid_rows} == {entry}
         ranking = picks["entries"][entry]["ranking"]
         assert [p["value"] for p in ranking] == [
-            p["value"] for p in fc.rank(report["grid"][entry]["points"])
+            p["value"] for p in fair.rank(report["grid"][entry]["points"])
         ]
         best = picks["entries"][entry]["best"]
         assert best == ranking[0]["value"] and best in TINY_GRIDS[entry]
@@ -89,7 +91,7 @@ def test_the_same_command_again_reruns_nothing(tiny, capsys):
     }  # grid and fresh rows of both entries
     assert len(before) == 4
     capsys.readouterr()
-    assert fc.main(argv) == 0  # the same command: nothing to do but the report
+    assert fair.main(argv) == 0  # the same command: nothing to do but the report
     printed = capsys.readouterr().out
     assert printed.count("finished earlier, skipped") == 4
     assert {p: p.read_bytes() for p in out.rglob("metrics.csv")} == before
@@ -99,7 +101,7 @@ def test_other_settings_in_the_same_out_are_refused(tiny, capsys):
     out, argv, _ = tiny
     config = (out / "config.json").read_text()
     with pytest.raises(SystemExit):
-        fc.main([*argv, "--grid-seeds", "0,1"])
+        fair.main([*argv, "--grid-seeds", "0,1"])
     err = capsys.readouterr().err
     assert "holds another comparison: grid_seeds" in err and "choose another --out" in err
     assert (out / "config.json").read_text() == config
@@ -121,21 +123,23 @@ def test_other_settings_in_the_same_out_are_refused(tiny, capsys):
 def test_bad_arguments_fail_before_anything_is_written(tmp_path, capsys, extra, message):
     out = tmp_path / "out"
     with pytest.raises(SystemExit):
-        fc.main([*TINY, "--out", str(out), *extra])
+        fair.main([*TINY, "--out", str(out), *extra])
     assert message in capsys.readouterr().err
     assert not out.exists()
 
 
 def test_entries_run_in_the_order_given_and_the_comparison_is_the_same(tmp_path, monkeypatch):
     ran = []
-    monkeypatch.setattr(fc, "_run_entry", lambda kind, config, seeds, field, *a: ran.append(field))
-    monkeypatch.setattr(fc, "run_complete", lambda *a: False)
+    monkeypatch.setattr(
+        stages, "_run_entry", lambda kind, config, seeds, field, *a: ran.append(field)
+    )
+    monkeypatch.setattr(stages, "run_complete", lambda *a: False)
     plans = []
     for order in ("cim_paper,clip", "clip,cim_paper"):
-        args = fc.build_parser().parse_args([*TINY, "--entries", order, "--out", str(tmp_path)])
-        plan = fc.make_plan(args)
+        args = fair.build_parser().parse_args([*TINY, "--entries", order, "--out", str(tmp_path)])
+        plan = fair.make_plan(args)
         jobs = [(e.name, e, (0.1,), [0], str(tmp_path / e.name)) for e in plan.entries]
-        fc.run_stage(plan, "grid", jobs, progress=False)
+        fair.run_stage(plan, "grid", jobs, progress=False)
         plans.append(plan)
     assert ran == ["alpha", "epsilon", "epsilon", "alpha"]
     assert plans[0].record == plans[1].record  # one comparison, whatever the order
@@ -144,7 +148,7 @@ def test_entries_run_in_the_order_given_and_the_comparison_is_the_same(tmp_path,
 def test_a_transfer_source_must_hold_picks(tmp_path, capsys):
     out = tmp_path / "out"
     with pytest.raises(SystemExit):
-        fc.main([*TINY, "--out", str(out), "--transfer-from", str(tmp_path / "none")])
+        fair.main([*TINY, "--out", str(out), "--transfer-from", str(tmp_path / "none")])
     assert "picks.json" in capsys.readouterr().err and not out.exists()
 
 
@@ -196,23 +200,23 @@ def _write_rows(path, rows):
 
 def test_report_only_rebuilds_known_numbers(tmp_path, capsys):
     out = tmp_path / "synthetic"
-    args = fc.build_parser().parse_args(
+    args = fair.build_parser().parse_args(
         [*TINY, "--total-steps", "256", "--grid-seeds", "0,1", "--out", str(out)]
     )
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(fc, "GRIDS", {"clip": (0.1, 0.3), "cim_paper": (0.1, 3.0)})
-        plan = fc.make_plan(args)
-    fc.prepare_out(plan, resume=False, argv=[])
+        mp.setattr(fair_plan, "GRIDS", {"clip": (0.1, 0.3), "cim_paper": (0.1, 3.0)})
+        plan = fair.make_plan(args)
+    fair.prepare_out(plan, resume=False, argv=[])
     _write_rows(out / "grid" / "clip", _rows("clip", "epsilon", CLIP, early={0.3: 450.0}))
     _write_rows(out / "grid" / "cim_paper", _rows("cim_paper", "alpha", CIM))
-    picks = fc.write_picks(plan)
+    picks = fair.write_picks(plan)
     # The finals of clip tie at 500: the area under the curve decides (0.3 learned sooner).
     assert picks["entries"]["clip"]["best"] == 0.3 and picks["entries"]["cim_paper"]["best"] == 3.0
     fresh_seeds = dict(zip(range(100, 105), FRESH_CLIP, strict=True))
     _write_rows(out / "fresh" / "clip", _rows("clip", "epsilon", {0.3: fresh_seeds}))
     cim_seeds = dict(zip(range(100, 105), FRESH_CIM, strict=True))
     _write_rows(out / "fresh" / "cim_paper", _rows("cim_paper", "alpha", {3.0: cim_seeds}))
-    assert fc.main(["--out", str(out), "--report-only"]) == 0
+    assert fair.main(["--out", str(out), "--report-only"]) == 0
     report = json.loads((out / "report.json").read_text())
     clip_pts = report["grid"]["clip"]["points"]
     # AUC per step over steps 128..256: (early + final) / 2.
@@ -255,30 +259,30 @@ def test_report_only_rebuilds_known_numbers(tmp_path, capsys):
     assert verdict in capsys.readouterr().out
     # The picks are written down once: rows changed afterwards do not change them.
     (out / "grid" / "clip" / "metrics.csv").unlink()
-    assert fc.write_picks(plan) == picks
+    assert fair.write_picks(plan) == picks
 
 
 def test_an_unfinished_grid_picks_nothing(tmp_path):
     out = tmp_path / "short"
-    args = fc.build_parser().parse_args([*TINY, "--total-steps", "256", "--out", str(out)])
+    args = fair.build_parser().parse_args([*TINY, "--total-steps", "256", "--out", str(out)])
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(fc, "GRIDS", {"clip": (0.1, 0.3), "cim_paper": (0.1, 3.0)})
-        plan = fc.make_plan(args)
-    fc.prepare_out(plan, resume=False, argv=[])
+        mp.setattr(fair_plan, "GRIDS", {"clip": (0.1, 0.3), "cim_paper": (0.1, 3.0)})
+        plan = fair.make_plan(args)
+    fair.prepare_out(plan, resume=False, argv=[])
     _write_rows(out / "grid" / "clip", _rows("clip", "epsilon", CLIP))
     with pytest.raises(ValueError, match=r"the grid stage of \['clip', 'cim_paper'\] is not"):
-        fc.write_picks(plan)  # clip: 2 of the 3 grid seeds; cim_paper: no rows
+        fair.write_picks(plan)  # clip: 2 of the 3 grid seeds; cim_paper: no rows
     assert not (out / "picks.json").exists()
-    report = fc.write_report(str(out))
+    report = fair.write_report(str(out))
     assert "no point has been picked yet" in report["verdict"]
 
 
 def test_eval_auc_is_a_mean_return_over_the_evaluated_steps():
-    assert fc.eval_auc([100, 200, 400], [0.0, 100.0, 100.0]) == pytest.approx(250 / 3)
-    assert fc.eval_auc([300], [7.0]) == 7.0
-    assert np.isnan(fc.eval_auc([], []))
-    assert fc.ALPHA_GRID == (0.01, 0.074, 0.55, 4.1, 30.0)
-    assert len({len(v) for v in fc.GRIDS.values()}) == 1  # the same budget for every entry
+    assert fair.eval_auc([100, 200, 400], [0.0, 100.0, 100.0]) == pytest.approx(250 / 3)
+    assert fair.eval_auc([300], [7.0]) == 7.0
+    assert np.isnan(fair.eval_auc([], []))
+    assert fair.ALPHA_GRID == (0.01, 0.074, 0.55, 4.1, 30.0)
+    assert len({len(v) for v in fair.GRIDS.values()}) == 1  # the same budget for every entry
 
 
 def test_transfer_points_are_the_sources_best_and_written_once(tmp_path):
@@ -288,33 +292,33 @@ def test_transfer_points_are_the_sources_best_and_written_once(tmp_path):
     picks = {"task": "hopper", "entries": {"clip": {"field": "epsilon", "ranking": ranking}}}
     (src / "picks.json").write_text(json.dumps(picks))
     out = tmp_path / "out"
-    args = fc.build_parser().parse_args(
+    args = fair.build_parser().parse_args(
         [*TINY, "--entries", "clip", "--total-steps", "256", "--out", str(out)]
     )
-    plan = fc.make_plan(args)
-    fc.prepare_out(plan, resume=False, argv=[])
-    transfer = fc.transfer_picks(plan, [str(src)])
+    plan = fair.make_plan(args)
+    fair.prepare_out(plan, resume=False, argv=[])
+    transfer = fair.transfer_picks(plan, [str(src)])
     assert transfer == {"hopper": {"source": str(src), "entries": {"clip": [0.3, 0.1, 0.5]}}}
-    assert fc.transfer_picks(plan, [str(src)], points=1)["hopper"]["entries"] == {"clip": [0.3]}
-    fc.write_transfer_picks(plan, transfer)
-    fc.write_transfer_picks(plan, transfer)  # the same points again: fine
+    assert fair.transfer_picks(plan, [str(src)], points=1)["hopper"]["entries"] == {"clip": [0.3]}
+    fair.write_transfer_picks(plan, transfer)
+    fair.write_transfer_picks(plan, transfer)  # the same points again: fine
     other = {"hopper": {"source": str(src), "entries": {"clip": [0.3, 0.1, 0.2]}}}
     with pytest.raises(ValueError, match="holds other transfer points: hopper.entries.clip"):
-        fc.write_transfer_picks(plan, other)
+        fair.write_transfer_picks(plan, other)
     picks["entries"]["clip"]["field"] = "d_targ"
     (src / "picks.json").write_text(json.dumps(picks))
     with pytest.raises(ValueError, match="clip swept 'd_targ', here 'epsilon'"):
-        fc.transfer_picks(plan, [str(src)])
+        fair.transfer_picks(plan, [str(src)])
 
 
 def test_a_transfer_only_comparison_reports_the_sources_best_points(tmp_path, capsys):
     out = tmp_path / "transfer-only"
-    args = fc.build_parser().parse_args([*TINY, "--total-steps", "256", "--out", str(out)])
-    plan = fc.make_plan(args)
-    fc.prepare_out(plan, resume=False, argv=[])
+    args = fair.build_parser().parse_args([*TINY, "--total-steps", "256", "--out", str(out)])
+    plan = fair.make_plan(args)
+    fair.prepare_out(plan, resume=False, argv=[])
     points = {"clip": [0.3, 0.1, 0.2], "cim_paper": [4.1, 0.55, 30.0]}
     picks = {"src-task": {"source": "elsewhere", "entries": points}}
-    fc.write_transfer_picks(plan, picks)
+    fair.write_transfer_picks(plan, picks)
     seeds = range(100, 105)
     clip = {0.3: dict(zip(seeds, FRESH_CLIP, strict=True)), 0.1: dict.fromkeys(seeds, 520.0)}
     clip[0.2] = dict.fromkeys(seeds, 100.0)
@@ -324,7 +328,7 @@ def test_a_transfer_only_comparison_reports_the_sources_best_points(tmp_path, ca
     base = out / "transfer" / "src-task"
     _write_rows(base / "clip", _rows("clip", "epsilon", clip))
     _write_rows(base / "cim_paper", _rows("cim_paper", "alpha", cim))
-    assert fc.main(["--out", str(out), "--report-only"]) == 0
+    assert fair.main(["--out", str(out), "--report-only"]) == 0
     report = json.loads((out / "report.json").read_text())
     d = report["transfer_differences"]["src-task"]["final"]["cim_paper-clip"]
     assert d["estimate"] == pytest.approx(-50.0) and d["method"] == "paired t"
@@ -346,7 +350,7 @@ def test_a_transfer_only_comparison_reports_the_sources_best_points(tmp_path, ca
     (base / "clip" / "metrics.csv").unlink()
     (base / "clip").rmdir()
     _write_rows(base / "clip", rows)
-    report = fc.write_report(str(out))
+    report = fair.write_report(str(out))
     assert "is not finished" in report["verdict"]
 
 
@@ -379,8 +383,8 @@ def test_a_gymnasium_entry_is_one_program_and_resumes_as_done(tmp_path, capsys):
     out = tmp_path / "gym"
     argv = [*GYM_TINY, "--out", str(out)]
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(fc, "GRIDS", {"clip": (0.1, 0.3)})
-        assert fc.main(argv) == 0
+        mp.setattr(fair_plan, "GRIDS", {"clip": (0.1, 0.3)})
+        assert fair.main(argv) == 0
         rows = _csv(out / "grid" / "clip" / "metrics.csv")
         # 2 points x 1 seed x 2 updates (a chunk's rows point-major), one run (checkpoint).
         assert [(r["update"], float(r["epsilon"])) for r in rows] == [
@@ -396,7 +400,7 @@ def test_a_gymnasium_entry_is_one_program_and_resumes_as_done(tmp_path, capsys):
         )
         before = {p: p.read_bytes() for p in out.rglob("metrics.csv")}
         capsys.readouterr()
-        assert fc.main(argv) == 0  # finished: nothing runs again
+        assert fair.main(argv) == 0  # finished: nothing runs again
         assert capsys.readouterr().out.count("finished earlier, skipped") == 2
         assert {p: p.read_bytes() for p in out.rglob("metrics.csv")} == before
 
@@ -413,20 +417,20 @@ def diverged(tmp_path_factory):
     argv = [*TINY, "--entries", "cim_paper", "--total-steps", "128", "--grid-seeds", "0"]
     argv += ["--fresh-seeds", "100", "--out", str(out)]
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(fc, "GRIDS", DIVERGING)
-        assert fc.main(argv) == 0
+        mp.setattr(fair_plan, "GRIDS", DIVERGING)
+        assert fair.main(argv) == 0
         yield out, argv
 
 
 def test_a_diverging_point_is_rerun_alone_recorded_and_ranked_last(diverged, capsys):
     out, argv = diverged
     entry = out / "grid" / "cim_paper"
-    split = json.loads((entry / fc.SPLIT_FILE).read_text())
+    split = json.loads((entry / fair.SPLIT_FILE).read_text())
     assert split["values"] == [0.1, 3e38] and "non-finite" in split["reason"]
     good, bad = (entry / "points" / "alpha=0.1", entry / "points" / "alpha=3e+38")
     assert {r["update"] for r in _csv(good / "metrics.csv")} == {"1", "2"}
-    assert not (good / fc.DIVERGED_FILE).exists()
-    record = json.loads((bad / fc.DIVERGED_FILE).read_text())
+    assert not (good / fair.DIVERGED_FILE).exists()
+    record = json.loads((bad / fair.DIVERGED_FILE).read_text())
     assert 1 <= record["update"] <= 2 and record["updates_done"] == record["update"] - 1
     bad_rows = _csv(bad / "metrics.csv") if (bad / "metrics.csv").exists() else []
     assert len(bad_rows) == record["updates_done"]  # its rows stop where it stopped
@@ -447,24 +451,43 @@ def test_a_diverging_point_is_rerun_alone_recorded_and_ranked_last(diverged, cap
     before = {p: p.read_bytes() for p in out.rglob("*.csv")}
     capsys.readouterr()
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(fc, "GRIDS", DIVERGING)
-        assert fc.main(argv) == 0
+        mp.setattr(fair_plan, "GRIDS", DIVERGING)
+        assert fair.main(argv) == 0
     assert capsys.readouterr().out.count("finished earlier, skipped") == 2
     assert {p: p.read_bytes() for p in out.rglob("*.csv")} == before
 
 
 def test_a_one_point_run_that_diverges_is_recorded_where_it_is(diverged, tmp_path):
     # After the module's run, so that the one-row program is compiled already.
-    args = fc.build_parser().parse_args(
+    args = fair.build_parser().parse_args(
         [*TINY, "--entries", "cim_paper", "--total-steps", "128", "--out", str(tmp_path / "x")]
     )
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(fc, "GRIDS", DIVERGING)
-        plan = fc.make_plan(args)
+        mp.setattr(fair_plan, "GRIDS", DIVERGING)
+        plan = fair.make_plan(args)
     e = plan.entry("cim_paper")
     run_dir = str(tmp_path / "fresh")
-    options = fc.run_options(e.config.num_updates)
-    fc._run_entry("brax", e.config, [100], "alpha", (3e38,), run_dir, e.ids, options)
-    assert not fc.is_split(run_dir)  # nothing to split: the point itself is recorded
-    assert fc.diverged_points(run_dir, "alpha", [3e38])[0]["update"] >= 1
-    assert fc.run_complete(run_dir, "alpha", [3e38], [100], e.config.num_updates)
+    options = fair.run_options(e.config.num_updates)
+    stages._run_entry("brax", e.config, [100], "alpha", (3e38,), run_dir, e.ids, options)
+    assert not fair.is_split(run_dir)  # nothing to split: the point itself is recorded
+    assert fair.diverged_points(run_dir, "alpha", [3e38])[0]["update"] >= 1
+    assert fair.run_complete(run_dir, "alpha", [3e38], [100], e.config.num_updates)
+
+
+def test_both_entry_points_run_the_same_command():
+    import os
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    helps = [
+        subprocess.run(
+            [sys.executable, "-m", module, "--help"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+        for module in ("experiments.fair_comparison", "experiments.fair")
+    ]
+    assert helps[0] == helps[1] and helps[0].startswith("usage: python -m experiments.fair_")

@@ -1,0 +1,237 @@
+"""The comparison's plan: its entries and grids, their configs (the sweep's presets), and
+``--out``'s ``config.json``."""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+import os
+
+import numpy as np
+
+from cimppo_jax import analysis, compat
+from cimppo_jax.ppo.grid import grid_points, stack_hparams
+from cimppo_jax.runs.configio import config_to_dict, dict_diff
+from cimppo_jax.runs.loop import RunOptions
+from experiments import sweep
+
+#: ``entry -> (sweep penalty, cim variant or None, swept field)``.
+ENTRIES = {
+    "clip": ("clip", None, "epsilon"),
+    "kl": ("kl", None, "d_targ"),
+    "cim_paper": ("cim", "paper", "alpha"),
+    "cim_authors": ("cim", "authors", "alpha"),
+}
+#: The CIM weight: 5 points, geometric from 0.01 to 30 (2 significant digits).
+ALPHA_GRID = tuple(float(f"{a:.2g}") for a in np.geomspace(0.01, 30.0, 5))
+#: Each entry's points of its own coefficient: the same count for every entry.
+GRIDS = {
+    "clip": (0.05, 0.1, 0.2, 0.3, 0.5),
+    "kl": (0.003, 0.01, 0.03, 0.1, 0.3),
+    "cim_paper": ALPHA_GRID,
+    "cim_authors": ALPHA_GRID,
+}
+#: Env steps per run where the protocol sets them; other tasks use their preset's.
+DEFAULT_STEPS = {
+    "inverted_pendulum": 1_000_000,
+    "Pendulum-v1": 300_000,
+    "inverted_double_pendulum": 5_000_000,
+    "LunarLanderContinuous-v3": 1_000_000,
+    "BipedalWalker-v3": 5_000_000,
+}
+STAGES = ("grid", "fresh", "transfer", "all")
+DEFAULT_GRID_SEEDS = (0, 1, 2)
+DEFAULT_FRESH_SEEDS = (100, 101, 102, 103, 104)
+#: Deterministic evaluations per run (about; the last update is always evaluated).
+EVALS_PER_RUN = 10
+#: Grid points of each entry a transfer runs by default (the source's best first).
+TRANSFER_POINTS = 3
+#: Settings of ``config.json`` that do not change what runs.
+NOT_COMPARED = ("command", "versions", "created")
+
+
+def parse_seeds(text: str, flag: str) -> list[int]:
+    """``"0,1,2"`` or ``"100..104"`` (inclusive) as distinct ints; ValueError otherwise."""
+    try:
+        if ".." in text:
+            lo, hi = (int(p) for p in text.split(".."))
+            seeds = list(range(lo, hi + 1))
+        else:
+            seeds = [int(p) for p in text.split(",")]
+    except ValueError:
+        raise ValueError(
+            f"invalid {flag} {text!r}; give comma-separated ints (0,1,2) or a range (100..104)"
+        ) from None
+    if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+        raise ValueError(f"invalid {flag} {text!r}: need distinct seeds >= 0, at least one")
+    return seeds
+
+
+@dataclasses.dataclass
+class Entry:
+    """One entry of the comparison: its grid and the config every point shares."""
+
+    name: str
+    field: str
+    values: tuple
+    kernel: str
+    config: object  # TrainConfig or GymTrainConfig, the preset's coefficient
+
+    @property
+    def ids(self) -> dict:
+        return {"env": self.config.env, "penalty": self.name, "kernel": self.kernel}
+
+
+@dataclasses.dataclass
+class Plan:
+    task: str
+    kind: str  # "brax" or "gym"
+    entries: list
+    grid_seeds: list
+    fresh_seeds: list
+    out: str
+    record: dict  # what config.json holds
+    #: The order the entries run in (``--entries``'s); not part of the comparison.
+    run_order: list = dataclasses.field(default_factory=list)
+
+    def entry(self, name) -> Entry:
+        return next(e for e in self.entries if e.name == name)
+
+
+def _sweep_config(env, name, args):
+    """``(kernel, config)`` of entry ``name`` on ``env``: the sweep's tuned preset, built from
+    the sweep's own flags by its :func:`experiments.sweep.cell_config`."""
+    penalty, variant, _ = ENTRIES[name]
+    argv = ["--env", env, "--penalty", penalty, "--preset", "tuned", "--no-progress"]
+    if variant is not None:
+        argv += ["--cim-variant", variant]
+    for flag in (
+        "total_steps",
+        "num_envs",
+        "unroll_length",
+        "num_minibatches",
+        "num_eval_envs",
+        "eval_episodes",
+        "brax_backend",
+    ):
+        value = getattr(args, flag, None)
+        if value is not None:
+            argv += ["--" + flag.replace("_", "-"), str(value)]
+    sargs = sweep.build_parser().parse_args(argv)
+    (cell,) = sweep.make_cells(sargs)
+    return cell[3], sweep.cell_config(sargs, cell)
+
+
+def run_options(num_updates: int, progress: bool = False) -> RunOptions:
+    """About 100 chunks (checkpoints) and :data:`EVALS_PER_RUN` evaluations per run."""
+    chunk = max(1, num_updates // 100)
+    return RunOptions(
+        chunk_updates=chunk,
+        eval_every=max(chunk, num_updates // EVALS_PER_RUN),
+        progress=progress,
+    )
+
+
+def make_plan(args) -> Plan:
+    """Every entry's validated config and grid; nothing is written or compiled."""
+    if args.task is None:
+        raise ValueError("--task is required (a Brax env or a Gymnasium task)")
+    envs = sweep.expand_envs([args.task])
+    if len(envs) != 1:
+        raise ValueError(f"--task {args.task!r} names {len(envs)} tasks; give one")
+    kind, env = envs[0]
+    names = [n for n in args.entries.split(",") if n]
+    bad = [n for n in names if n not in ENTRIES]
+    if bad or not names or len(set(names)) != len(names):
+        raise ValueError(
+            f"invalid --entries {args.entries!r}; valid choices are distinct names from "
+            f"{list(ENTRIES)}"
+        )
+    run_order = names
+    names = [n for n in ENTRIES if n in names]  # the protocol's order, whatever the run's
+    grid_seeds = parse_seeds(args.grid_seeds, "--grid-seeds")
+    fresh_seeds = parse_seeds(args.fresh_seeds, "--fresh-seeds")
+    shared = sorted(set(grid_seeds) & set(fresh_seeds))
+    if shared:
+        raise ValueError(f"--fresh-seeds must be fresh: {shared} are also --grid-seeds")
+    if args.total_steps is not None and args.total_steps < 1:
+        raise ValueError(f"--total-steps must be >= 1, got {args.total_steps}")
+    if args.total_steps is None:
+        args.total_steps = DEFAULT_STEPS.get(env)
+    for flag in ("num_eval_envs", "eval_episodes"):
+        if getattr(args, flag) < 1:
+            raise ValueError(f"--{flag.replace('_', '-')} must be >= 1, got {getattr(args, flag)}")
+    entries = []
+    for name in names:
+        field = ENTRIES[name][2]
+        kernel, config = _sweep_config(env, name, args)
+        values = tuple(float(v) for v in GRIDS[name])
+        stack_hparams(config.hparams, grid_points({field: values}))  # every point is valid
+        entries.append(Entry(name, field, values, kernel, config))
+    if kind == "gym":
+        from cimppo_jax.gym.envs import env_spec
+
+        env_spec(env, entries[0].config.max_episode_steps)  # a bounded Box action space
+    else:
+        from cimppo_jax.brax import mesh as parallel
+
+        devices = parallel.make_mesh().size
+        for e in entries:  # the runs place each row's envs over the devices
+            parallel.check_divides("envs", len(fresh_seeds), e.config.num_envs, devices)
+            sweep.build_brax_envs(e.config)  # loads on this install, before --out exists
+    out = args.out or os.path.join("runs", f"fair-{env}")
+    record = {
+        "task": env,
+        "kind": kind,
+        "entries": names,
+        "grids": {e.name: {"field": e.field, "values": list(e.values)} for e in entries},
+        "grid_seeds": grid_seeds,
+        "fresh_seeds": fresh_seeds,
+        "configs": {e.name: config_to_dict(e.config) for e in entries},
+        "num_updates": {e.name: e.config.num_updates for e in entries},
+        "steps_per_update": {e.name: e.config.steps_per_update for e in entries},
+        "options": {
+            e.name: {
+                k: v
+                for k, v in dataclasses.asdict(run_options(e.config.num_updates)).items()
+                if k != "progress"
+            }
+            for e in entries
+        },
+    }
+    record = json.loads(json.dumps(record))
+    return Plan(env, kind, entries, grid_seeds, fresh_seeds, out, record, run_order)
+
+
+def prepare_out(plan: Plan, resume: bool, argv) -> None:
+    """Creates ``--out`` and its ``config.json``, or checks that the one there is this plan."""
+    path = os.path.join(plan.out, "config.json")
+    if os.path.exists(path):
+        saved = analysis.load_json(path)
+        was = {k: v for k, v in saved.items() if k not in NOT_COMPARED}
+        diffs = dict_diff(was, plan.record)
+        if diffs:
+            key, a, b = diffs[0]
+            more = f" (and {len(diffs) - 1} more)" if len(diffs) > 1 else ""
+            raise ValueError(
+                f"{path} holds another comparison: {key} was {a!r}, now {b!r}{more}; "
+                "choose another --out"
+            )
+        return
+    if resume:
+        raise FileNotFoundError(f"--resume: no comparison to continue in {plan.out!r}")
+    if os.path.isdir(plan.out) and os.listdir(plan.out):
+        raise FileExistsError(
+            f"--out {plan.out!r} is not empty and holds no config.json; choose another --out"
+        )
+    os.makedirs(plan.out, exist_ok=True)
+    analysis.write_json(
+        path,
+        {
+            **plan.record,
+            "command": " ".join(["python -m experiments.fair_comparison", *argv]),
+            "versions": compat.versions(),
+            "created": datetime.datetime.now().isoformat(timespec="seconds"),
+        },
+    )

@@ -1,0 +1,148 @@
+"""Running the stages: each entry's grid as one program, split point by point when it
+diverges, with a line per run and the stage's ETA."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from cimppo_jax import analysis
+from experiments.fair.plan import Plan, run_options
+from experiments.fair.rows import (
+    DIVERGED_FILE,
+    SPLIT_FILE,
+    diverged_points,
+    is_split,
+    point_dir,
+    run_complete,
+)
+
+
+def _train(kind, config, seeds, grid, run_dir, ids, options) -> None:
+    # One program: every point of ``grid`` x seed a row, resumed from its checkpoint.
+    if kind == "brax":
+        from cimppo_jax.brax.runner import run_brax
+
+        run_brax(config, seeds, out_dir=run_dir, ids=ids, resume=True, options=options, grid=grid)
+    else:
+        from cimppo_jax.gym.runner import run_gym
+
+        run_gym(config, seeds, out_dir=run_dir, ids=ids, resume=True, options=options, grid=grid)
+
+
+def _record_divergence(run_dir, field, value, error) -> dict:
+    # ``update``: the first non-finite one (NonFiniteError.update); ``updates_done``: the
+    # last one logged, where its rows (and its last checkpoint) stop.
+    done = [int(r["update"]) for r in analysis.read_rows(run_dir)]
+    record = {
+        "field": field,
+        "value": value,
+        "update": getattr(error, "update", None),
+        "updates_done": max(done, default=0),
+        "message": str(error),
+    }
+    os.makedirs(run_dir, exist_ok=True)
+    analysis.write_json(os.path.join(run_dir, DIVERGED_FILE), record)
+    return record
+
+
+def _run_entry(kind, config, seeds, field, values, run_dir, ids, options):
+    """Trains every point of ``values`` x ``seeds`` of ``config`` into ``run_dir``.
+
+    One program on either backend (``grid={field: values}``): rows point-major, a column
+    per swept field. A non-finite loss or parameter in any row stops that program
+    (``NonFiniteError``); the run is then split (:data:`SPLIT_FILE`): every point runs on
+    its own in :func:`point_dir`, resumable, and a point that diverges alone is recorded
+    there as diverged (:data:`DIVERGED_FILE`, with the update it stopped at) while the
+    others complete. A one-point run that diverges is recorded as diverged where it is.
+    A finished or diverged point is not rerun.
+    """
+    num_updates = config.num_updates
+    if not is_split(run_dir):
+        if os.path.exists(os.path.join(run_dir, DIVERGED_FILE)):
+            return
+        try:
+            _train(kind, config, seeds, {field: list(values)}, run_dir, ids, options)
+            return
+        except FloatingPointError as e:  # NonFiniteError: one row stops the whole program
+            if len(values) == 1:
+                r = _record_divergence(run_dir, field, values[0], e)
+                print(f"{field}={values[0]:g} diverged at update {r['update']}: {e}", flush=True)
+                return
+            analysis.write_json(
+                os.path.join(run_dir, SPLIT_FILE),
+                {"field": field, "values": list(values), "reason": str(e)},
+            )
+            print(f"{e}\n-> rerunning the {len(values)} points one at a time", flush=True)
+    for value in values:
+        d = point_dir(run_dir, field, value)
+        if os.path.exists(os.path.join(d, DIVERGED_FILE)) or run_complete(
+            d, field, [value], seeds, num_updates
+        ):
+            continue
+        os.makedirs(d, exist_ok=True)
+        try:
+            _train(kind, config, seeds, {field: [value]}, d, ids, options)
+        except FloatingPointError as e:
+            r = _record_divergence(d, field, value, e)
+            print(f"{field}={value:g} diverged at update {r['update']}: {e}", flush=True)
+
+
+def _eta(seconds: float) -> str:
+    if not np.isfinite(seconds):
+        return "unknown"
+    return f"{seconds / 60:.1f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
+
+
+def run_stage(plan: Plan, stage: str, jobs, progress: bool) -> dict:
+    """Runs ``jobs`` (``[(label, entry, values, seeds, run_dir)]``), one stage-level line per
+    run started and finished (env-steps/s, the stage's ETA). Returns ``{label: rate}``."""
+    if plan.run_order:  # --entries's order (a stable sort: sources stay in theirs)
+        jobs = sorted(jobs, key=lambda j: plan.run_order.index(j[1].name))
+    total = [
+        len(v) * len(s) * e.config.num_updates * e.config.steps_per_update for _, e, v, s, _ in jobs
+    ]
+    done_steps, busy, rates = 0, 0.0, {}
+    for n, ((label, entry, values, seeds, run_dir), steps) in enumerate(
+        zip(jobs, total, strict=True), start=1
+    ):
+        tag = f"[{stage} {n}/{len(jobs)}] {label}"
+        num_updates = entry.config.num_updates
+        if run_complete(run_dir, entry.field, values, seeds, num_updates):
+            print(f"{tag}: finished earlier, skipped ({run_dir})", flush=True)
+            continue
+        print(
+            f"{tag}: {entry.field} {list(values)} x seeds {seeds}, "
+            f"{num_updates * entry.config.steps_per_update:,} steps each -> {run_dir}",
+            flush=True,
+        )
+        os.makedirs(run_dir, exist_ok=True)
+        t0 = time.perf_counter()
+        _run_entry(
+            plan.kind,
+            entry.config,
+            seeds,
+            entry.field,
+            values,
+            run_dir,
+            entry.ids,
+            run_options(num_updates, progress),
+        )
+        dt = time.perf_counter() - t0
+        done_steps, busy = done_steps + steps, busy + dt
+        rates[label] = steps / dt
+        left = sum(total[n:]) / (done_steps / busy) if busy > 0 else float("nan")
+        diverged = diverged_points(run_dir, entry.field, values)
+        note = (
+            "; diverged: " + ", ".join(f"{entry.field}={values[i]:g}" for i in sorted(diverged))
+            if diverged
+            else ""
+        )
+        print(
+            f"{tag}: done in {dt:.0f} s, {steps / dt:,.0f} env-steps/s "
+            f"(compile included){note}; stage ETA {_eta(left)}",
+            flush=True,
+        )
+    return rates
