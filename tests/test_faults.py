@@ -26,7 +26,9 @@ from cimppo_jax.runs import (
     read_rows,
     run_loop,
 )
-from experiments import faults
+from experiments.faults.cli import campaign, schedule
+from experiments.faults.harness import KINDS, check_logs, read_logs, train
+from experiments.faults.inject import Crash, CrashAfter, run_trial
 
 # End to end (subprocesses, whole runs): CI runs them with `pytest -m slow`.
 pytestmark = pytest.mark.slow
@@ -108,8 +110,8 @@ def test_fewer_than_two_checkpoints_kept_is_refused(tmp_path):
 
 def test_a_resume_before_the_first_checkpoint_starts_over_without_duplicates(tmp_path):
     # rows of update 1 are written, then the run dies before its first checkpoint
-    loggers = [*default_loggers(tmp_path), faults.CrashAfter(1)]
-    with pytest.raises(faults.Crash):
+    loggers = [*default_loggers(tmp_path), CrashAfter(1)]
+    with pytest.raises(Crash):
         run_loop(CounterBackend(), out_dir=tmp_path, options=RunOptions(**OPTS), loggers=loggers)
     assert len(read_rows(tmp_path / "metrics.csv")) == 4  # updates 1 and 2 (one chunk)
     assert Checkpointer(tmp_path / RUN).latest_step() is None
@@ -164,7 +166,7 @@ def cache_dir():
 
 def test_gym_runner_survives_real_signals_torn_logs_and_damage(tmp_path):
     kinds = ["sigkill@saving", "sigterm@running", "sigint@saving", "tear", "damage"]
-    records = faults.campaign("gym", 0, tmp_path, cache_dir(), seed=0, kinds=kinds, log=print)
+    records = campaign("gym", 0, tmp_path, cache_dir(), seed=0, kinds=kinds, log=print)
     assert_recovered(records)
     assert [r["kind"] for r in records] == [k.partition("@")[0] for k in kinds]
     kill, term, intr = records[:3]
@@ -174,23 +176,23 @@ def test_gym_runner_survives_real_signals_torn_logs_and_damage(tmp_path):
 
 
 def test_brax_runner_resumes_bit_exactly_after_a_damaged_checkpoint(tmp_path):
-    records = faults.campaign("brax", 0, tmp_path, cache_dir(), seed=1, kinds=["damage"])
+    records = campaign("brax", 0, tmp_path, cache_dir(), seed=1, kinds=["damage"])
     assert_recovered(records)
     assert all(r["exact"] for r in records)
 
 
 def test_harness_checks_can_fail(tmp_path):
     # the checks see a lost, a duplicated and a glued row, and a changed value
-    faults.train("gym", tmp_path / "ref")
-    ref = faults.read_logs(tmp_path / "ref")
-    assert faults.check_logs("gym", tmp_path / "ref", ref)["rows_lost"] == 0
+    train("gym", tmp_path / "ref")
+    ref = read_logs(tmp_path / "ref")
+    assert check_logs("gym", tmp_path / "ref", ref)["rows_lost"] == 0
     path = tmp_path / "ref" / "metrics.csv"
     lines = path.read_text().splitlines(keepends=True)
     path.write_text("".join([*lines[:4], lines[3], lines[4][:-1], *lines[5:]]))
-    found = faults.check_logs("gym", tmp_path / "ref", ref)
+    found = check_logs("gym", tmp_path / "ref", ref)
     assert found["rows_duplicated"] == 1 and found["rows_glued"] == 1 and found["rows_lost"] == 2
     assert not found["ordered"]
     rng = random.Random(0)
-    assert len(faults.schedule(7, rng)) == 7 and set(faults.schedule(5, rng)) == set(faults.KINDS)
+    assert len(schedule(7, rng)) == 7 and set(schedule(5, rng)) == set(KINDS)
     with pytest.raises(ValueError, match="invalid fault tear@saving"):
-        faults.run_trial("gym", "tear@saving", tmp_path / "x", cache_dir(), ref, rng)
+        run_trial("gym", "tear@saving", tmp_path / "x", cache_dir(), ref, rng)

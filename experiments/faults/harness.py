@@ -1,0 +1,170 @@
+"""The tiny runs of each runner, and what they left: their log files and checkpoints, read
+without the library's tolerant readers, and checked against a reference."""
+
+from __future__ import annotations
+
+import csv
+import glob
+import io
+import json
+import os
+
+import jax
+
+import cimppo_jax  # noqa: F401  (first: sets the XLA flags before any computation)
+from cimppo_jax.runs import RunOptions
+
+RUNNERS = ("brax", "gym")
+KINDS = ("sigkill", "sigterm", "sigint", "tear", "damage")
+SEEDS = (0, 1)
+NUM_UPDATES = {"brax": 16, "gym": 10}
+TIMING = ("sps", "wall_time")
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def set_cache(cache_dir) -> None:
+    """One persistent compilation cache for the harness and every child it starts."""
+    jax.config.update("jax_compilation_cache_dir", os.fspath(cache_dir))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+def make_config(runner: str):
+    """The tiny config of ``runner`` (seconds to compile, well under a second an update)."""
+    from cimppo_jax.penalties.config import PenaltyConfig
+    from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+    from cimppo_jax.ppo.networks import NetworkConfig
+
+    n = NUM_UPDATES[runner]
+    if runner == "brax":
+        from cimppo_jax.brax.trainer import TrainConfig
+
+        return TrainConfig(
+            env="inverted_pendulum",
+            num_envs=16,
+            unroll_length=8,
+            total_steps=16 * 8 * n,
+            max_episode_steps=50,
+            num_eval_episodes=4,
+            ppo=PPOConfig(
+                num_minibatches=2,
+                num_epochs=1,
+                network=NetworkConfig(actor_widths=(32, 32), critic_widths=(32, 32)),
+            ),
+            hparams=Hyperparams(gamma=0.97, actor_lr=1e-3, critic_lr=1e-3),
+        )
+    if runner == "gym":
+        from cimppo_jax.gym.trainer import GymTrainConfig
+
+        return GymTrainConfig(
+            env="Pendulum-v1",
+            num_envs=2,
+            unroll_length=32,
+            total_steps=64 * n,
+            max_episode_steps=50,
+            num_eval_episodes=1,
+            ppo=PPOConfig(
+                num_epochs=2,
+                num_minibatches=4,
+                normalize_reward=True,
+                network=NetworkConfig(actor_widths=(16,), critic_widths=(16,)),
+            ),
+            hparams=Hyperparams(
+                actor_lr=1e-3,
+                critic_lr=1e-3,
+                gamma=0.9,
+                penalty=PenaltyConfig(penalty="cim", kernel="triangular"),
+            ),
+        )
+    raise ValueError(f"unknown runner {runner!r}; valid choices are {list(RUNNERS)}")
+
+
+def train(runner: str, out_dir, resume=False, stop_after=None, loggers=None):
+    """One run of ``runner``'s tiny config into ``out_dir`` (a chunk and a checkpoint an
+    update, an evaluation every 4 updates)."""
+    options = RunOptions(chunk_updates=1, eval_every=4, stop_after=stop_after, progress=False)
+    common = dict(out_dir=out_dir, resume=resume, options=options, loggers=loggers)
+    if runner == "brax":
+        from cimppo_jax.brax.runner import run_brax
+
+        return run_brax(make_config(runner), SEEDS, **common)
+    from cimppo_jax.gym.runner import run_gym
+
+    return run_gym(make_config(runner), SEEDS, **common)
+
+
+def checkpoint_dir(out_dir) -> str:
+    (path,) = glob.glob(os.path.join(out_dir, "checkpoints", "*")) or [None]
+    return path
+
+
+def saved_steps(out_dir) -> list:
+    path = checkpoint_dir(out_dir)
+    if path is None or not os.path.isdir(path):
+        return []
+    return sorted(int(n) for n in os.listdir(path) if n.isdigit())
+
+
+def saving(out_dir) -> bool:
+    """Whether orbax is writing a checkpoint now (its temporary directory exists)."""
+    path = checkpoint_dir(out_dir)
+    try:
+        return path is not None and any("orbax-checkpoint-tmp" in n for n in os.listdir(path))
+    except FileNotFoundError:
+        return False
+
+
+def read_logs(out_dir) -> dict:
+    """``{"csv": (rows, glued), "jsonl": (rows, glued)}``: complete, well-formed rows and
+    the count of lines that are not (a wrong number of cells, not JSON, unterminated)."""
+    out = {}
+    path = os.path.join(out_dir, "metrics.csv")
+    data = open(path, "rb").read().decode() if os.path.exists(path) else ""
+    glued = 0 if not data or data.endswith("\n") else 1
+    records = list(csv.reader(io.StringIO(data[: data.rfind("\n") + 1], newline="")))
+    rows = []
+    if records:
+        header = records[0]
+        for rec in records[1:]:
+            if len(rec) != len(header):
+                glued += 1
+            else:
+                rows.append(dict(zip(header, rec, strict=True)))
+    out["csv"] = (rows, glued)
+    path = os.path.join(out_dir, "metrics.jsonl")
+    data = open(path, "rb").read().decode() if os.path.exists(path) else ""
+    glued = 0 if not data or data.endswith("\n") else 1
+    rows = []
+    for line in data[: data.rfind("\n") + 1].splitlines():
+        try:
+            rows.append({k: str(v) for k, v in json.loads(line).items()})
+        except (json.JSONDecodeError, AttributeError):
+            glued += 1
+    out["jsonl"] = (rows, glued)
+    return out
+
+
+def plain(rows) -> list:
+    return [{k: v for k, v in r.items() if k not in TIMING} for r in rows]
+
+
+def check_logs(runner: str, out_dir, reference) -> dict:
+    """Rows lost, duplicated and glued (both files together); ``exact`` for Brax."""
+    expected = [(str(s), str(u)) for u in range(1, NUM_UPDATES[runner] + 1) for s in SEEDS]
+    lost = duplicated = glued = 0
+    ordered, exact = True, True
+    for name, (rows, bad) in read_logs(out_dir).items():
+        keys = [(r["seed"], r["update"]) for r in rows]
+        lost += len(set(expected) - set(keys))
+        duplicated += len(keys) - len(set(keys))
+        glued += bad
+        ordered &= keys == expected
+        if runner == "brax":
+            exact &= plain(rows) == plain(reference[name][0])
+    return dict(
+        rows_lost=lost,
+        rows_duplicated=duplicated,
+        rows_glued=glued,
+        ordered=ordered,
+        exact=exact if runner == "brax" else None,
+    )
