@@ -18,6 +18,7 @@ from cimppo_jax import _moved
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 PACKAGE = os.path.join(ROOT, "cimppo_jax")
 BACKENDS = ("cimppo_jax.brax", "cimppo_jax.gym", "cimppo_jax.envpool")
+MAX_LINES = 500
 CORE = ("cimppo_jax.divergences", "cimppo_jax.penalties", "cimppo_jax.ppo", "cimppo_jax.runs")
 
 
@@ -114,3 +115,17 @@ def test_old_module_paths_import_the_moved_module():
     assert importlib.import_module("cimppo_jax.cim") is importlib.import_module(
         "cimppo_jax.divergences.cim"
     )
+
+
+def test_no_source_file_is_longer_than_the_limit():
+    long = {}
+    for top in ("cimppo_jax", "experiments"):
+        for dirpath, _, files in os.walk(os.path.join(ROOT, top)):
+            for name in files:
+                if name.endswith(".py"):
+                    path = os.path.join(dirpath, name)
+                    with open(path) as f:
+                        n = sum(1 for _ in f)
+                    if n > MAX_LINES:
+                        long[os.path.relpath(path, ROOT)] = n
+    assert not long, f"over {MAX_LINES} lines: {long}"

@@ -8,38 +8,38 @@ import datetime
 import json
 import os
 
-import numpy as np
-
-from cimppo_jax import analysis, compat
+from cimppo_jax import analysis, compat, tasks
+from cimppo_jax.penalties import PENALTIES
+from cimppo_jax.penalties.cim import ALPHA_GRID as CIM_ALPHA_GRID
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs.configio import config_to_dict, dict_diff
 from cimppo_jax.runs.loop import RunOptions
 from experiments import sweep
 
-#: ``entry -> (sweep penalty, cim variant or None, swept field)``.
-ENTRIES = {
-    "clip": ("clip", None, "epsilon"),
-    "kl": ("kl", None, "d_targ"),
-    "cim_paper": ("cim", "paper", "alpha"),
-    "cim_authors": ("cim", "authors", "alpha"),
-}
+#: The CIM variants that are entries of their own (``cim_<variant>``).
+CIM_ENTRIES = ("paper", "authors")
+
+
+def _entries() -> dict:
+    # Every penalty of the table with a ``tuning`` is an entry: its coefficient and grid.
+    out = {}
+    for name, penalty in PENALTIES.items():
+        if penalty.tuning is not None:
+            field, values = penalty.tuning
+            variants = CIM_ENTRIES if name == "cim" else (None,)
+            for v in variants:
+                out[name if v is None else f"{name}_{v}"] = (name, v, field, tuple(values))
+    return out
+
+
+#: ``entry -> (sweep penalty, cim variant or None, swept field)``, from the penalty table.
+ENTRIES = {n: e[:3] for n, e in _entries().items()}
+#: Each entry's points of its own coefficient (``Penalty.tuning``): the same count for all.
+GRIDS = {n: e[3] for n, e in _entries().items()}
 #: The CIM weight: 5 points, geometric from 0.01 to 30 (2 significant digits).
-ALPHA_GRID = tuple(float(f"{a:.2g}") for a in np.geomspace(0.01, 30.0, 5))
-#: Each entry's points of its own coefficient: the same count for every entry.
-GRIDS = {
-    "clip": (0.05, 0.1, 0.2, 0.3, 0.5),
-    "kl": (0.003, 0.01, 0.03, 0.1, 0.3),
-    "cim_paper": ALPHA_GRID,
-    "cim_authors": ALPHA_GRID,
-}
-#: Env steps per run where the protocol sets them; other tasks use their preset's.
-DEFAULT_STEPS = {
-    "inverted_pendulum": 1_000_000,
-    "Pendulum-v1": 300_000,
-    "inverted_double_pendulum": 5_000_000,
-    "LunarLanderContinuous-v3": 1_000_000,
-    "BipedalWalker-v3": 5_000_000,
-}
+ALPHA_GRID = CIM_ALPHA_GRID
+#: Env steps per run where the protocol sets them (the task table); others: the preset's.
+DEFAULT_STEPS = tasks.column("comparison_steps")
 STAGES = ("grid", "fresh", "transfer", "all")
 DEFAULT_GRID_SEEDS = (0, 1, 2)
 DEFAULT_FRESH_SEEDS = (100, 101, 102, 103, 104)
@@ -101,26 +101,31 @@ class Plan:
 
 def _sweep_config(env, name, args):
     """``(kernel, config)`` of entry ``name`` on ``env``: the sweep's tuned preset, built from
-    the sweep's own flags by its :func:`experiments.sweep.cell_config`."""
+    a :class:`~experiments.sweep.SweepSpec` by :func:`experiments.sweep.cell_config`."""
     penalty, variant, _ = ENTRIES[name]
-    argv = ["--env", env, "--penalty", penalty, "--preset", "tuned", "--no-progress"]
-    if variant is not None:
-        argv += ["--cim-variant", variant]
-    for flag in (
-        "total_steps",
-        "num_envs",
-        "unroll_length",
-        "num_minibatches",
-        "num_eval_envs",
-        "eval_episodes",
-        "brax_backend",
-    ):
-        value = getattr(args, flag, None)
-        if value is not None:
-            argv += ["--" + flag.replace("_", "-"), str(value)]
-    sargs = sweep.build_parser().parse_args(argv)
-    (cell,) = sweep.make_cells(sargs)
-    return cell[3], sweep.cell_config(sargs, cell)
+    given = {
+        f: getattr(args, f)
+        for f in (
+            "total_steps",
+            "num_envs",
+            "unroll_length",
+            "num_minibatches",
+            "num_eval_envs",
+            "eval_episodes",
+            "brax_backend",
+        )
+        if getattr(args, f, None) is not None
+    }
+    spec = sweep.SweepSpec(
+        env=[env],
+        penalty=[penalty],
+        preset="tuned",
+        no_progress=True,
+        cim_variant=variant or "paper",
+        **given,
+    )
+    (cell,) = sweep.make_cells(spec)
+    return cell.kernel, sweep.cell_config(spec, cell)
 
 
 def run_options(num_updates: int, progress: bool = False) -> RunOptions:

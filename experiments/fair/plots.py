@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-import math
 import os
 
 import numpy as np
 
+from cimppo_jax import tasks
 from cimppo_jax.analysis.plots import plot_curves, sensitivity_plot
 from experiments.fair.markdown import _safe
 from experiments.fair.rows import point_of, stage_rows
 
 #: The returns a task can have, where known: the sensitivity bands are clipped to them.
-RETURN_RANGE = {"inverted_pendulum": (0.0, 1000.0), "Pendulum-v1": (-math.inf, 0.0)}
+RETURN_RANGE = tasks.column("return_range")
 
 
 def _sensitivity_lines(entries: dict) -> dict:

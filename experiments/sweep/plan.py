@@ -204,8 +204,6 @@ def cell_config(spec: SweepSpec, cell: Cell):
     :func:`resize`, the static PPO settings given, the penalty's choices, and every
     hyper-parameter flag that was given.
     """
-    if not isinstance(spec, SweepSpec):  # TEMPORARY: a parsed namespace (fair_comparison)
-        spec = SweepSpec.from_flat({k: v for k, v in vars(spec).items() if k != "config"})
     kind, env, penalty, kernel = cell
     pen = penalty_of(spec, penalty, kernel)
     if kind == "brax":
