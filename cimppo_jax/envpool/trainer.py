@@ -28,7 +28,7 @@ from flax import struct
 
 from cimppo_jax.compat import training_jit
 from cimppo_jax.envpool.envs import check_env, is_reset_step, require_envpool, to_env_action
-from cimppo_jax.ppo.agent import act, make_network, sample_action
+from cimppo_jax.ppo.agent import act, apply_agent, make_network
 from cimppo_jax.ppo.config import PPOConfig, RolloutConfig
 from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
 
@@ -148,16 +148,17 @@ def make_rollout(config: EnvpoolTrainConfig, step, spec, num_rows: int):
     """
     ppo, rows, e = config.ppo, num_rows, config.num_envs
     network = make_network(ppo, spec.action_dim)
-    act_rows = jax.vmap(
-        lambda p, o, k: sample_action(network, p, o, k, ppo.normalize_obs), in_axes=(0, 0, 0)
-    )
+    # Per step only the actor's Gaussian is computed (XLA drops the unused critic) and the
+    # noise is drawn for the whole unroll at once: a step is then little more than
+    # envpool's own. The update recomputes log-probs and values in one batched pass.
+    act_rows = jax.vmap(lambda p, o: apply_agent(network, p, o, ppo.normalize_obs)[:2])
     by_row = lambda x: x.reshape((rows, e) + x.shape[1:])
 
-    def env_step(carry, _):
-        env, params, keys = carry
-        keys, act_keys = jnp.moveaxis(jax.vmap(jax.random.split)(keys), 1, 0)
+    def env_step(carry, noise):
+        env, params = carry
         obs = by_row(env.obs)
-        action, log_prob, mean, std, value = act_rows(params, obs, act_keys)
+        mean, std = act_rows(params, obs)
+        action = mean + std * noise
         env_action = to_env_action(action, spec.action_low, spec.action_high)
         handle, (next_obs, reward, terminated, truncated, info) = step(
             env.handle, env_action.reshape((rows * e, -1))
@@ -173,21 +174,19 @@ def make_rollout(config: EnvpoolTrainConfig, step, spec, num_rows: int):
             terminated=by_row(terminated.astype(jnp.float32)),
             truncated=by_row(truncated.astype(jnp.float32)),
             next_obs=by_row(next_obs),  # the true final obs where an episode ended
-            log_prob=log_prob,
-            mean=mean,
-            std=std,
-            value=value,
             valid=by_row(valid),
         )
         ep_ret = env.episode_return + valid * reward
         ep_len = env.episode_length + valid
         stats = (by_row(done * ep_ret).sum(1), by_row(done * ep_len).sum(1), by_row(done).sum(1))
         env = EnvCarry(handle, next_obs, ep_ret * (1.0 - done), ep_len * (1.0 - done))
-        return (env, params, keys), (transition, stats)
+        return (env, params), (transition, stats)
 
     def rollout(params, keys, carry: EnvCarry):
-        (carry, _, _), (batch, stats) = jax.lax.scan(
-            env_step, (carry, params, keys), None, length=config.unroll_length
+        shape = (config.unroll_length, e, spec.action_dim)
+        noise = jax.vmap(lambda k: jax.random.normal(k, shape))(keys)  # [R, T, E, d]
+        (carry, _), (batch, stats) = jax.lax.scan(
+            env_step, (carry, params), jnp.moveaxis(noise, 1, 0)
         )
         return carry, batch, stats
 
