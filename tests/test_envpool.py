@@ -287,3 +287,19 @@ def test_a_gym_preset_becomes_an_envpool_config():
     assert config.ppo == gym_config.ppo and config.hparams == gym_config.hparams
     with pytest.raises(ValueError, match="invalid env"):
         envpool_config(gym_config, env="CartPole-v1")
+
+
+@pytest.mark.slow
+def test_the_tuned_pendulum_preset_learns_on_envpool(tmp_path):
+    # An untrained (or random) policy scores about -1200 on Pendulum-v1; -400 needs a
+    # policy that swings up and holds. 300k steps, one seed: about a minute on 2 cores.
+    needs_envpool()
+    from cimppo_jax.envpool.runner import run_envpool
+    from cimppo_jax.envpool.trainer import envpool_config
+    from cimppo_jax.gym.presets import make_config
+
+    config = envpool_config(make_config("tuned", "Pendulum-v1", "clip"), num_eval_episodes=20)
+    result = run_envpool(
+        config, [0], out_dir=tmp_path, options=RunOptions(chunk_updates=10, progress=False)
+    )
+    assert result.complete and float(result.final_eval["eval_return"][0]) > -400
