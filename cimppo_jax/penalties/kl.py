@@ -42,6 +42,12 @@ def adapt_beta(config, beta, kl_after):
     return adapt_kl_beta(beta, kl_after, config.d_targ, config.beta_min, config.beta_max)
 
 
+def kl_after(config, mean_old, std_old, mean_new, std_new):
+    """Algorithm 1's ``d``: ``KL(pi_old || pi_new)`` per state, between the policies before
+    and after the update (its batch mean is what :func:`adapt_beta` reads)."""
+    return gaussian_kl(mean_old, std_old, mean_new, std_new)
+
+
 KL = register_penalty(
     Penalty(
         name="kl",
@@ -50,7 +56,7 @@ KL = register_penalty(
         summary="KL-PPO: E[r A - beta KL(old || new)] with Algorithm 1's adaptive beta (eq. 24)",
         tuning=("d_targ", (0.003, 0.01, 0.03, 0.1, 0.3)),
         adapt=adapt_beta,
-        adapt_statistic=gaussian_kl,
+        adapt_statistic=kl_after,
         adapt_metric="kl_after_update",
     )
 )

@@ -29,7 +29,8 @@ class PolicyTerms:
         ones carry no gradient.
       kl: ``KL(pi_old(.|s) || pi_new(.|s))`` per state, ``[B]``.
       cim: the configured ``policy_cim(old, new)`` per state, ``[B]``.
-      coef: the adaptive coefficient carried between updates (KL-PPO's beta), a scalar.
+      coef: the adaptive coefficient carried between updates (KL-PPO's beta, the adaptive
+        CIM's alpha), a scalar.
       key: PRNG key of this minibatch (for sampled estimators).
     """
 
@@ -58,8 +59,11 @@ class Penalty:
       adapt: ``adapt(config, coef, value) -> coef``, the per-update adaptation of the
         carried coefficient, or ``None``. ``value`` is the batch mean of ``adapt_statistic``
         between the policies before and after the update.
-      adapt_statistic: ``(mean_old, std_old, mean_new, std_new) -> [B]``; used with ``adapt``.
+      adapt_statistic: ``(config, mean_old, std_old, mean_new, std_new) -> [...]``, one
+        value per state (the Gaussians are ``[..., d]``); used with ``adapt``.
       adapt_metric: the metric name under which that mean is logged.
+      init: ``init(config) -> scalar``, the carried coefficient's value before the first
+        update, or ``None`` for ``config.init_beta`` (KL-PPO's beta, Table III: 0.5).
       diagnostics: ``diagnostics(config, terms) -> {name: scalar}``, extra batch-mean metrics
         of this penalty (beside the ones every penalty reports), or ``None``.
       tuning: ``(field, values)``: the coefficient an equal-budget comparison tunes and its
@@ -75,6 +79,11 @@ class Penalty:
     adapt_metric: str = ""
     diagnostics: Callable | None = None
     tuning: tuple[str, tuple[float, ...]] | None = None
+    init: Callable | None = None
+
+    def initial_coef(self, config):
+        """The carried coefficient before the first update (``init``, else ``init_beta``)."""
+        return config.init_beta if self.init is None else self.init(config)
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name.isidentifier():

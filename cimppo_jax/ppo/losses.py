@@ -54,7 +54,8 @@ def policy_loss(
 
     * ``clip``: :func:`cimppo_jax.clip_objective` (eq. 25-26);
     * ``kl``: :func:`cimppo_jax.kl_objective` with ``KL(pi_old || pi_new)`` (eq. 24); ``beta``
-      is KL-PPO's current coefficient (defaults to ``config.init_beta``);
+      is KL-PPO's current coefficient (defaults to ``config.init_beta``; for any penalty,
+      its ``Penalty.initial_coef``);
     * ``cim``: :func:`cimppo_jax.cim_objective` with ``policy_cim(old, new)`` (Algorithm 2).
 
     The old policy's parameters are treated as constants. Args are per-sample: log-probs
@@ -90,7 +91,7 @@ def policy_loss(
 
     log_ratio = log_prob_new - log_prob_old
     ratio = jnp.exp(log_ratio)
-    beta = jnp.asarray(config.init_beta if beta is None else beta)
+    beta = jnp.asarray(spec.initial_coef(config) if beta is None else beta)
 
     kl = gaussian_kl(mean_old, std_old, mean_new, std_new)
     sigma = kernel_size(config, mean_old, std_old)

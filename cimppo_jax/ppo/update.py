@@ -75,7 +75,8 @@ class LearnerState:
     Attributes:
       params: network weights and observation statistics.
       opt_state: Adam's state.
-      beta: the penalty's adaptive coefficient (KL-PPO's beta; carried unchanged otherwise).
+      beta: the penalty's adaptive coefficient (KL-PPO's beta, ``cim_adaptive``'s alpha;
+        carried unchanged otherwise).
       key: PRNG key of the SGD epochs.
       num_updates: updates done.
       reward_stats: running statistics of the discounted return (reward normalisation).
@@ -112,7 +113,8 @@ def make_optimizer(config: PPOConfig) -> optax.GradientTransformation:
 def init_learner(
     network, config: PPOConfig, hparams: Hyperparams, obs_size, key, *, num_envs=1, num_updates=1
 ):
-    """A fresh :class:`LearnerState`; the penalty's coefficient starts at ``init_beta``.
+    """A fresh :class:`LearnerState`; the penalty's carried coefficient starts at its
+    ``Penalty.initial_coef`` (``init_beta``; the adaptive CIM's ``alpha``).
 
     ``num_envs`` sizes the reward normaliser's return accumulator; ``num_updates`` is the
     run's length, over which ``config.anneal_lr`` decays the learning rates.
@@ -120,7 +122,8 @@ def init_learner(
     key, init_key = jax.random.split(key)
     params = init_agent(network, obs_size, init_key)
     opt_state = make_optimizer(config).init(params.network)
-    beta = jnp.asarray(hparams.penalty.init_beta, jnp.float32)
+    start = get_penalty(hparams.penalty.penalty).initial_coef(hparams.penalty)
+    beta = jnp.asarray(start, jnp.float32)
     return LearnerState(
         params=params,
         opt_state=opt_state,
@@ -193,7 +196,7 @@ def make_update(network, config: PPOConfig, axis_name=None):
        rates for the actor and the critic parameters (optionally annealed).
     4. The penalty's adaptation, if it has one (KL-PPO: ``beta <- adapt_kl_beta(beta,
        KL(pi_old || pi_new))`` with the mean KL over the batch after the update,
-       Algorithm 1).
+       Algorithm 1; ``cim_adaptive``: the same rule on alpha and the mean CIM^2).
     5. Merge the batch's observations into the running normaliser. Doing this last keeps
        the statistics fixed during the epochs, so the first minibatch's ratio is exactly 1.
 
@@ -327,7 +330,7 @@ def make_update(network, config: PPOConfig, axis_name=None):
         beta = learner.beta
         if penalty.adapt is not None:
             mean_new, std_new, _ = apply_agent(network, new_params, batch.obs, norm)
-            stat = penalty.adapt_statistic(mean_old, std_old, mean_new, std_new)
+            stat = penalty.adapt_statistic(hparams.penalty, mean_old, std_old, mean_new, std_new)
             if w is None:
                 value = pmean(jnp.mean(stat))
             else:
