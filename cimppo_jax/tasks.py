@@ -30,6 +30,17 @@ class TaskInfo:
       target: ``(return, at steps)`` the tuned preset must reach, or ``None``.
       reference: ``(return, steps)`` of a public PPO reference (the SB3 zoo), or ``None``.
       short: the short name scripts use (``pendulum``), or ``None``.
+      equivalence_margin: the margin ``m`` of the equivalence test (TOST,
+        :func:`cimppo_jax.analysis.stats.equivalence`): two entries are called equivalent
+        on this task only when their paired difference is shown inside ``(-m, m)``, in
+        final return and in AUC per step alike (both are returns). ``None``: no
+        equivalence is tested. The rule, one for every task: 5% of the task's return range
+        ``max - random`` (:data:`EQUIVALENCE_SHARE` of ``bounds``); for
+        inverted_double_pendulum, which has no ``bounds``, 5% of 9,360, the return of a
+        balanced 1000-step episode (every run that solves it ends there), with 0 as the
+        random level (a random policy falls within a few steps). Fixed by this rule, not by
+        the results: the same 5% on every task, set after the committed runs (which
+        predate it) without choosing it per task.
     """
 
     name: str
@@ -42,7 +53,11 @@ class TaskInfo:
     target: tuple[float, int] | None = None
     reference: tuple[float, int] | None = None
     short: str | None = None
+    equivalence_margin: float | None = None
 
+
+#: The equivalence margin's share of a task's return range (``TaskInfo.equivalence_margin``).
+EQUIVALENCE_SHARE = 0.05
 
 TASKS = {
     t.name: t
@@ -53,8 +68,14 @@ TASKS = {
             bounds=(0.0, 1000.0),
             return_range=(0.0, 1000.0),
             comparison_steps=1_000_000,
+            equivalence_margin=50.0,
         ),
-        TaskInfo("inverted_double_pendulum", "brax", comparison_steps=5_000_000),
+        TaskInfo(
+            "inverted_double_pendulum",
+            "brax",
+            comparison_steps=5_000_000,
+            equivalence_margin=468.0,  # 5% of 9,360 (no bounds: see equivalence_margin)
+        ),
         TaskInfo("ant", "brax"),
         TaskInfo(
             "Pendulum-v1",
@@ -67,6 +88,7 @@ TASKS = {
             target=(-200.0, 300_000),
             reference=(-172.0, 100_000),
             short="pendulum",
+            equivalence_margin=60.0,
         ),
         TaskInfo(
             "LunarLanderContinuous-v3",
@@ -78,6 +100,7 @@ TASKS = {
             target=(200.0, 1_000_000),
             reference=(271.0, 1_000_000),
             short="lunar",
+            equivalence_margin=25.0,
         ),
         TaskInfo(
             "BipedalWalker-v3",
@@ -89,6 +112,7 @@ TASKS = {
             target=(250.0, 5_000_000),
             reference=(288.0, 5_000_000),
             short="bipedal",
+            equivalence_margin=20.0,
         ),
         TaskInfo(
             "BipedalWalkerHardcore-v3",
@@ -98,6 +122,7 @@ TASKS = {
             tuned_steps=10_000_000,
             reference=(122.0, 100_000_000),
             short="hardcore",
+            equivalence_margin=20.0,
         ),
     )
 }

@@ -136,3 +136,67 @@ def test_clip_over_kl_decided_and_cim_clip_open_holds_with_the_caveat():
     assert stats.describe_comparison("T", c).endswith(
         "the paper's CIM >= Clip > KL holds (CIM >= Clip not contradicted)."
     )
+
+
+def test_holm_adjusts_by_hand():
+    # Sorted: 0.005 * 4 = 0.02, 0.01 * 3 = 0.03, 0.03 * 2 = 0.06, 0.04 * 1 = 0.04 -> 0.06
+    # (the adjusted values never decrease along the order).
+    assert stats.holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    assert stats.holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])  # capped at 1
+    assert stats.holm([0.02]) == [0.02]
+    multitest = pytest.importorskip("statsmodels.stats.multitest")
+    p = [0.001, 0.2, 0.013, 0.04, 0.0049, 0.3]
+    ref = multitest.multipletests(p, method="holm")[1]
+    assert stats.holm(p) == pytest.approx(list(ref))
+
+
+A = [1.0, 3.0, -2.0, 4.0, 0.5]
+B = [0.0, 1.0, -1.0, 2.0, 1.5]  # a - b = 1, 2, -1, 2, -1: mean 0.6
+
+
+def test_paired_p_and_tost_agree_with_scipy():
+    d = stats.difference(dict(enumerate(A)), dict(enumerate(B)), margin=3.0)
+    assert d["p"] == pytest.approx(st.ttest_rel(A, B).pvalue)
+    a = np.asarray(A)
+    lower = st.ttest_rel(a + 3.0, B, alternative="greater").pvalue  # diff > -3
+    upper = st.ttest_rel(a - 3.0, B, alternative="less").pvalue  # diff < 3
+    eq = d["equivalence"]
+    assert eq["p"] == pytest.approx(max(lower, upper)) and eq["margin"] == 3.0
+    assert eq["ci90"] == pytest.approx(list(stats.paired_interval(A, B, 0.90)))
+    # TOST rejects at 5% exactly when the 90% interval lies inside the margin.
+    for m in (0.5, 1.5, 2.0, 2.5, 3.0):
+        e = stats.equivalence(A, B, m)
+        assert (e["p"] < 0.05) == (-m < e["ci90"][0] and e["ci90"][1] < m)
+    welch = stats.equivalence(A, B, 3.0, paired=False)
+    ref = st.ttest_ind(a - 3.0, B, equal_var=False, alternative="less").pvalue
+    assert welch["p"] == pytest.approx(
+        max(ref, st.ttest_ind(a + 3.0, B, equal_var=False, alternative="greater").pvalue)
+    )
+
+
+def test_a_family_says_decided_equivalent_or_not_decided():
+    seeds = range(5)
+    clip = dict(zip(seeds, [100.0, 110.0, 95.0, 105.0, 90.0], strict=True))
+    same = {s: v + dv for (s, v), dv in zip(clip.items(), [1, -1, 2, 0, -2], strict=True)}
+    worse = {s: v - 200 + dv for (s, v), dv in zip(clip.items(), [5, -5, 3, 0, -3], strict=True)}
+    wide = {s: v + dv for (s, v), dv in zip(clip.items(), [80, -90, 60, -50, 10], strict=True)}
+    tests = [stats.difference(x, clip, margin=20.0) for x in (same, worse, wide)]
+    assert stats.holm_decisions(tests) == 6  # a difference and an equivalence test each
+    raw = [t["p"] for t in tests] + [t["equivalence"]["p"] for t in tests]
+    adjusted = [t["p_holm"] for t in tests] + [t["equivalence"]["p_holm"] for t in tests]
+    assert adjusted == pytest.approx(stats.holm(raw))
+    assert [t["outcome"] for t in tests] == ["equivalent", "decided", "not decided"]
+    assert tests[1]["direction"] == "b > a" and tests[1]["decided_holm"]
+    # A tie at the maximum is no test: not decided, and not counted in the family.
+    top = dict.fromkeys(seeds, 1000.0)
+    tie = stats.difference(top, top, task_max=1000.0, tie_tol=5.0, margin=50.0)
+    assert tie["p"] is None and tie["equivalence"]["p"] is None
+    assert stats.holm_decisions([tie]) == 0 and tie["outcome"] == "not decided"
+
+
+def test_a_decision_raw_but_not_after_holm_is_not_decided():
+    # Raw p 0.03 decides alone; among 4 tests Holm makes it 0.12.
+    t = {"p": 0.03, "decided": True}
+    others = [{"p": 0.5}, {"p": 0.6}, {"p": 0.7}]
+    stats.holm_decisions([t, *others])
+    assert t["p_holm"] == pytest.approx(0.12) and t["outcome"] == "not decided"

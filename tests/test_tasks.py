@@ -26,3 +26,13 @@ def test_the_derived_tables_read_the_task_rows():
         assert low < high
         if t.target:
             assert low <= t.target[0] <= high
+
+
+def test_the_equivalence_margin_is_5_percent_of_the_return_range():
+    for name, t in tasks.TASKS.items():
+        if t.bounds:
+            low, high = t.bounds
+            assert t.equivalence_margin == tasks.EQUIVALENCE_SHARE * (high - low), name
+    # No bounds: 5% of the balanced episode's 9,360, or no margin at all (nothing equivalent).
+    assert tasks.TASKS["inverted_double_pendulum"].equivalence_margin == 0.05 * 9360
+    assert tasks.TASKS["ant"].equivalence_margin is None

@@ -11,10 +11,20 @@ are exact for normal returns and keep close to 95% for moderately skewed ones.
 ``tests/test_analysis_stats.py`` simulates the coverage of all of them at n = 5; BCa, the
 other candidate, is a bootstrap too and undercovers at n = 5 for the same reason.
 
-A difference is *decided* when its interval excludes 0. Two penalties whose seeds all reach
-the task's maximum (within a small tolerance) tie there; the tie decides nothing about
-which is better, so it is *not decided* either, whatever the interval (zero-width when every
-return is the maximum).
+A difference is *decided* when its interval excludes 0 (its raw decision: ``decided``). Two
+penalties whose seeds all reach the task's maximum (within a small tolerance) tie there; the
+tie decides nothing about which is better, so it is *not decided* either, whatever the
+interval (zero-width when every return is the maximum), and it is no test of a family.
+
+A report's claims go through :func:`holm_decisions`: the family is every test the report
+makes (each comparison's two-sided difference test and, given a margin, its equivalence
+test, :func:`equivalence`: two one-sided t tests, TOST), Holm-adjusted together at
+:data:`ALPHA`, so that the chance of any false claim of the report, "differs" or
+"equivalent", stays under 5%. A comparison's ``outcome`` is then ``"decided"`` (the
+difference, after Holm), ``"equivalent"`` (inside the margin, after Holm) or ``"not
+decided"``. Words like "equal", "keeps up" or "matches" are for ``"equivalent"`` only.
+Holm is the ten lines of :func:`holm` (scipy has Benjamini-Hochberg,
+``scipy.stats.false_discovery_control``, not Holm; no dependency for it).
 """
 
 from __future__ import annotations
@@ -31,6 +41,9 @@ PAPER_ORDER = ("cim", "clip", "kl")
 #: A tie at the task's maximum: every seed within this fraction of the task's score range
 #: (max - random) of the maximum (5 on inverted_pendulum's 0..1000).
 TIE_TOLERANCE = 0.005
+
+#: The family-wise error rate of a report's Holm-adjusted claims, and each test's level.
+ALPHA = 0.05
 
 PAIRED = "paired t"
 WELCH = "Welch t"
@@ -142,7 +155,7 @@ def _values(values):
     return np.asarray(values, float)
 
 
-def difference(a, b, level=0.95, task_max=None, tie_tol=0.0) -> dict:
+def difference(a, b, level=0.95, task_max=None, tie_tol=0.0, margin=None, with_p=False) -> dict:
     """The difference ``mean(a) - mean(b)`` with its interval and whether it is decided.
 
     Args:
@@ -150,6 +163,10 @@ def difference(a, b, level=0.95, task_max=None, tie_tol=0.0) -> dict:
         mappings with the same seeds (finite values), the seeds are paired (paired t);
         otherwise the samples are taken as independent (Welch t).
       task_max: the task's maximum return, if known; with ``tie_tol``, the tie at it.
+      margin: the equivalence margin; given, the result has the raw two-sided ``p`` and
+        ``equivalence`` (:func:`equivalence`), the tests :func:`holm_decisions` adjusts
+        (``p`` ``None`` where nothing is tested: a tie at the maximum, under 2 seeds).
+      with_p: the raw ``p`` without a margin (a task with none: no equivalence tested).
 
     Returns ``{"estimate", "ci95": [low, high], "method", "seeds", "decided", "direction",
     "reason"}``; ``direction`` is ``"a > b"`` or ``"b > a"`` (names filled in by the
@@ -182,7 +199,7 @@ def difference(a, b, level=0.95, task_max=None, tie_tol=0.0) -> dict:
     else:
         decided, reason = False, "interval contains 0"
     direction = None if not decided else ("a > b" if lo > 0 else "b > a")
-    return {
+    out = {
         "estimate": est,
         "ci95": [lo, hi],
         "method": PAIRED if paired else WELCH,
@@ -191,6 +208,94 @@ def difference(a, b, level=0.95, task_max=None, tie_tol=0.0) -> dict:
         "direction": direction,
         "reason": reason,
     }
+    if margin is not None or with_p:
+        tested = not tie and np.isfinite(lo)
+        out["p"] = _p(va, vb, paired, 0.0, "two-sided") if tested else None
+    if margin is not None:
+        out["equivalence"] = (
+            equivalence(va, vb, margin, paired)
+            if tested
+            else {"margin": float(margin), "ci90": [None, None], "p": None}
+        )
+    return out
+
+
+def _p(va, vb, paired, delta, alternative) -> float:
+    """The t test's p of ``mean(a) - mean(b)`` against ``delta`` (paired: the one-sample t
+    of the differences; else Welch). With no spread the data decide exactly: 0 or 1."""
+    d = float(va.mean() - vb.mean())
+    spread = np.std(va - vb) if paired else np.std(va) + np.std(vb)
+    if spread == 0:
+        hit = {"two-sided": d != delta, "greater": d > delta, "less": d < delta}[alternative]
+        return 0.0 if hit else 1.0
+    if paired:
+        return float(st.ttest_1samp(va - vb, delta, alternative=alternative).pvalue)
+    return float(st.ttest_ind(va - delta, vb, equal_var=False, alternative=alternative).pvalue)
+
+
+def equivalence(a, b, margin, paired=True, alpha=ALPHA) -> dict:
+    """The equivalence test (TOST) of ``mean(a) - mean(b)`` at ``margin``.
+
+    Two one-sided t tests, paired by seed (or Welch): ``H0: diff <= -margin`` against
+    ``diff > -margin``, and ``H0: diff >= margin`` against ``diff < margin``; ``p`` is the
+    larger of their p values. ``p < alpha`` is the same as the ``1 - 2 alpha`` interval
+    (``ci90``) lying inside ``(-margin, margin)``. Returns ``{"margin", "ci90", "p"}``.
+    """
+    va, vb = _finite(a), _finite(b)
+    if paired:
+        lo, hi = paired_interval(va, vb, 1 - 2 * alpha)
+    else:
+        lo, hi = welch_interval(va, vb, 1 - 2 * alpha)
+    lower = _p(va, vb, paired, -float(margin), "greater")
+    upper = _p(va, vb, paired, float(margin), "less")
+    return {"margin": float(margin), "ci90": [lo, hi], "p": max(lower, upper)}
+
+
+def holm(pvalues) -> list[float]:
+    """Holm's step-down adjusted p values, in the order given.
+
+    Sorted ascending, the ``i``-th (from 0) of ``m`` becomes ``min(1, (m - i) p_(i))``, made
+    non-decreasing along the order; a hypothesis is rejected at family-wise level ``alpha``
+    when its adjusted p is below ``alpha`` (Holm, 1979).
+    """
+    p = np.asarray(pvalues, float)
+    adjusted, running = np.empty(p.size), 0.0
+    for rank, i in enumerate(np.argsort(p, kind="stable")):
+        running = max(running, min(1.0, (p.size - rank) * p[i]))
+        adjusted[i] = running
+    return [float(x) for x in adjusted]
+
+
+def holm_decisions(tests, alpha=ALPHA) -> int:
+    """Holm-adjusts a family of :func:`difference` results together (in place).
+
+    Each test's ``p`` and, where present, its ``equivalence["p"]`` (``None``: not tested)
+    are the family's hypotheses. Adds ``p_holm`` and ``decided_holm`` to each test,
+    ``p_holm`` and ``equivalent`` to its ``equivalence``, and ``outcome``: ``"decided"``
+    (the difference, after Holm; ``direction`` says which way), ``"equivalent"`` (inside
+    the margin, after Holm) or ``"not decided"``. Returns the family's size.
+    """
+    tests = list(tests)
+    members = [(t, "p") for t in tests if t.get("p") is not None]
+    members += [
+        (t["equivalence"], "p") for t in tests if (t.get("equivalence") or {}).get("p") is not None
+    ]
+    for (holder, key), adj in zip(members, holm([h[key] for h, key in members]), strict=True):
+        holder[f"{key}_holm"] = adj
+    for t in tests:
+        t.setdefault("p_holm", None)
+        t["decided_holm"] = t["p_holm"] is not None and t["p_holm"] < alpha
+        eq = t.get("equivalence")
+        if eq is not None:
+            eq.setdefault("p_holm", None)
+            eq["equivalent"] = eq["p_holm"] is not None and eq["p_holm"] < alpha
+        if t["decided_holm"]:
+            t["outcome"] = "decided"
+        elif eq is not None and eq["equivalent"]:
+            t["outcome"] = "equivalent"
+        else:
+            t["outcome"] = "not decided"
+    return len(members)
 
 
 def _tie_bounds(bounds):
