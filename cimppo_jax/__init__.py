@@ -64,6 +64,8 @@ _EXPORTS = {
     "normalize": "cimppo_jax.ppo.normalizer",
     "update_running_stats": "cimppo_jax.ppo.normalizer",
     "adapt_kl_beta": "cimppo_jax.penalties",
+    "cim_quadratic_objective": "cimppo_jax.penalties",
+    "quadratic_cim": "cimppo_jax.penalties",
     "cim_objective": "cimppo_jax.penalties",
     "clip_objective": "cimppo_jax.penalties",
     "kl_objective": "cimppo_jax.penalties",
@@ -72,6 +74,9 @@ _EXPORTS = {
     "get_penalty": "cimppo_jax.penalties",
     "register_penalty": "cimppo_jax.penalties",
     "CIM_VARIANTS": "cimppo_jax.penalties.cim",
+    "Policy": "cimppo_jax.policy",
+    "load_exported": "cimppo_jax.policy",
+    "load_policy": "cimppo_jax.policy",
     "cim_variant": "cimppo_jax.penalties.cim",
 }
 

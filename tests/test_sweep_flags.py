@@ -240,6 +240,19 @@ def test_cim_variants_label_their_runs_and_explicit_flags_override():
     )
     assert cells == [("gym", "Pendulum-v1", "cim_authors", "gaussian")]
     pen = configs[0].hparams.penalty
+    # The literal CIM-1 (issue 22); its bounded counterpart is `authors_gap`.
+    assert (pen.penalty, pen.kernel, pen.squared, pen.alpha) == (
+        "cim_quadratic",
+        "gaussian",
+        True,
+        5.0,
+    )
+    _, (cells, configs, _) = _plan(
+        "--env", "Pendulum-v1", "--penalty", "cim", "--cim-variant", "authors_gap",
+        "--total-steps", "4096",
+    )  # fmt: skip
+    pen = configs[0].hparams.penalty
+    assert cells == [("gym", "Pendulum-v1", "cim_authors_gap", "gaussian")]
     assert (pen.penalty, pen.kernel, pen.squared, pen.alpha) == ("cim", "gaussian", True, 5.0)
     _, (cells, configs, _) = _plan(
         "--env",

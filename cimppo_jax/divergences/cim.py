@@ -135,8 +135,9 @@ def policy_cim(
       ``e_k ~ N(0, I)``, CIM over the K*d differences. Needs ``key``.
 
     ``squared=True`` returns CIM^2, which is smooth at 0 for the smooth kernels. (The
-    authors' code has no root either, but only the gaussian kernel: its ``CIM-1`` is the
-    gaussian CIM^2 to first order, :func:`cimppo_jax.cim_variant` ``("authors")``.)
+    authors' code has no root either, but only the gaussian kernel: its ``CIM-1``,
+    :func:`cimppo_jax.cim_variant` ``("authors")``, is the gaussian CIM^2 to first order,
+    ``cim_variant("authors_gap")``.)
 
     Args:
       mean_old, std_old, mean_new, std_new: ``[..., d]`` parameters of the two policies, all

@@ -1,20 +1,28 @@
 """CIM-PPO's surrogate (Section IV.B, Algorithm 2) as a registered penalty, and its named
 variants: the paper's form and the forms of the authors' public code.
 
-=========  ====================================================================  =====
-name       penalty                                                               alpha
-=========  ====================================================================  =====
-paper      ``sqrt`` CIM (eq. 36) of the task's kernel, ``params`` estimator        1
-authors    the authors' ``CIM-1``: squared gaussian CIM, ``params``               5
-           (``mean(D^2 / 2)`` to first order)
-authors2   the authors' ``CIM-2``: the second-order Taylor form                   5
-           (:mod:`cimppo_jax.penalties.cim_taylor`)
-samples    squared gaussian CIM of paired reparameterised samples                 5
-=========  ====================================================================  =====
+===========  ==================================================================  =====
+name         penalty                                                             alpha
+===========  ==================================================================  =====
+paper        ``sqrt`` CIM (eq. 36) of the task's kernel, ``params`` estimator      1
+authors      the authors' ``CIM-1`` literally: ``mean(D^2 / 2)``, unbounded        5
+             (:mod:`cimppo_jax.penalties.cim_quadratic`)
+authors_gap  its bounded counterpart: squared gaussian CIM, ``params``              5
+             (``-expm1(-D^2 / 2)``, ``= D^2 / 2`` to first order; ``authors`` until
+             issue 22, the form of the committed results under docs/results/)
+authors2     the authors' ``CIM-2``: the second-order Taylor form                 5
+             (:mod:`cimppo_jax.penalties.cim_taylor`)
+samples      squared gaussian CIM of paired reparameterised samples               5
+===========  ==================================================================  =====
 
-``sigma = 1`` in all of them (Algorithm 2; the authors' code). The authors' code also has a
-third, "no approximation" branch that adds ``+alpha * kappa``; that pushes the two policies
-apart (a sign error), documented in docs/PAPER.md, section 11, and not reproduced.
+``D = concat(mean, std)_new - concat(mean, std)_old``, ``2d`` entries per state. ``sigma = 1``
+in all of them (Algorithm 2; the authors' code). The authors average per-dimension terms:
+their surrogate is the mean of the ``d`` per-dimension ratios, which scales their alpha by
+``d`` relative to the joint ratio's surrogate used here (the sum of the per-dimension terms
+to first order), and their penalty the mean over the ``2d`` entries, ``1 / (2d)`` of a sum
+(:mod:`cimppo_jax.penalties.cim_quadratic`). The authors' code also has a third, "no
+approximation" branch that adds ``+alpha * kappa``; that pushes the two policies apart (a
+sign error), documented in docs/PAPER.md, section 11, and not reproduced.
 """
 
 from __future__ import annotations
@@ -77,7 +85,17 @@ CIM = register_penalty(
 #: ``name -> PenaltyConfig fields`` (``kernel`` of ``paper`` is the task's, given by the caller).
 CIM_VARIANTS = {
     "paper": dict(penalty="cim", squared=False, estimator="params", alpha=1.0, sigma=1.0),
+    # The quadratic reads alpha only; the other fields make the logged ``cim`` diagnostic
+    # the squared gaussian CIM, the quadratic's bounded counterpart.
     "authors": dict(
+        penalty="cim_quadratic",
+        kernel="gaussian",
+        squared=True,
+        estimator="params",
+        alpha=5.0,
+        sigma=1.0,
+    ),
+    "authors_gap": dict(
         penalty="cim", kernel="gaussian", squared=True, estimator="params", alpha=5.0, sigma=1.0
     ),
     "authors2": dict(penalty="cim_taylor", kernel="gaussian", alpha=5.0, sigma=1.0),
