@@ -1,22 +1,29 @@
 """The reports committed under docs/results regenerate byte for byte from their own JSON.
 
 A refactor of the report code (verdicts, tables, statistics) must not change what the
-committed reports say; a deliberate change regenerates them in the same commit.
+committed reports say; a deliberate change regenerates them in the same commit
+(``python -m experiments.fair --regenerate --out docs/results/fair-...``: the runs are not
+in the repository, so the comparisons are decided again from the points report.json keeps).
 """
 
+import copy
 import glob
 import json
 import os
+import re
 
 import pytest
 
 from cimppo_jax.analysis import results
 from experiments.fair.markdown import report_markdown
-from experiments.fair.report import TASK_BOUNDS, TIE_TOLERANCE, versus_clip
+from experiments.fair.report import decide
 from experiments.fair.verdicts import verdict
 
 ROOT = os.path.join(os.path.dirname(__file__), "..", "docs", "results")
 FAIR = sorted(glob.glob(os.path.join(ROOT, "fair-*")))
+
+#: What :func:`decide` computes from the points; a committed report must not need them.
+DERIVED = ("differences", "auc_differences", "transfer_differences", "family", "verdict")
 
 
 def test_committed_reports_are_found():
@@ -24,22 +31,46 @@ def test_committed_reports_are_found():
     assert os.path.exists(os.path.join(ROOT, "fig5-paper", "summary.json"))
 
 
+def _committed(out):
+    with open(os.path.join(out, "report.json")) as f:
+        text = f.read()
+    with open(os.path.join(out, "report.md")) as f:
+        return text, f.read()
+
+
 @pytest.mark.parametrize("out", FAIR, ids=os.path.basename)
 def test_fair_report_regenerates(out):
-    with open(os.path.join(out, "report.json")) as f:
-        report = json.load(f)
-    with open(os.path.join(out, "report.md")) as f:
-        markdown = f.read()
+    text, markdown = _committed(out)
+    report = json.loads(text)
     assert verdict(report) == report["verdict"]
     assert report_markdown(report) == markdown
-    bounds = TASK_BOUNDS.get(report["task"])
-    task_max, tol = (
-        (None, 0.0) if bounds is None else (bounds[1], TIE_TOLERANCE * abs(bounds[1] - bounds[0]))
-    )
-    names = [n for n in report["fresh"] if n != "clip"]
-    final, auc = versus_clip(report["fresh"], task_max, tol, names)
-    assert results.strict_json(final) == report["differences"]
-    assert results.strict_json(auc) == report["auc_differences"]
+    points_only = {k: v for k, v in copy.deepcopy(report).items() if k not in DERIVED}
+    again = decide(points_only)
+    assert json.dumps(results.strict_json(again), indent=2, allow_nan=False) == text
+    assert report_markdown(again) == markdown
+
+
+@pytest.mark.parametrize("out", FAIR, ids=os.path.basename)
+def test_fair_verdicts_say_equal_only_from_an_equivalence_test(out):
+    _, markdown = _committed(out)
+    report = json.loads(_committed(out)[0])
+    words = re.compile(r"\b(tie|ties|tied|equal|keeps up|matches|indistinguishable)\b", re.I)
+    said = re.sub(r"an equal tuning budget|equally so", "", report["verdict"])
+    assert not words.findall(said)
+    fam = report["family"]
+    assert fam["method"] == "Holm" and fam["alpha"] == 0.05 and fam["tests"] > 0
+    tests = [*report["differences"].values(), *report["auc_differences"].values()]
+    tests += [
+        d
+        for t in report["transfer_differences"].values()
+        for d in (*t["final"].values(), *t["auc"].values())
+    ]
+    for d in tests:
+        eq = d["equivalence"]
+        assert d["outcome"] != "equivalent" or eq["p_holm"] < 0.05
+        assert d["outcome"] != "decided" or d["p_holm"] < 0.05
+        assert d["p"] is None or d["p_holm"] >= d["p"]
+    assert "Holm-adjusted over the report's" in markdown
 
 
 def test_fig5_claim_regenerates():

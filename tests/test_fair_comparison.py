@@ -236,7 +236,7 @@ def test_report_only_rebuilds_known_numbers(tmp_path, capsys):
     verdict = report["verdict"]
     assert "The picks were clip epsilon=0.3, cim_paper alpha=3." in verdict
     assert "Differences from clip: cim_paper +103.0 [" in verdict
-    assert "(paired t, decided: cim_paper > clip)." in verdict
+    assert ": decided, cim_paper > clip)." in verdict and d["outcome"] == "decided"
     assert (
         "At an equal tuning budget cim_paper beat Clip-PPO in final return on inverted_pendulum."
         in verdict
@@ -254,7 +254,7 @@ def test_report_only_rebuilds_known_numbers(tmp_path, capsys):
     assert a["ci95"] == pytest.approx(list(t_interval(0.75 * diffs)))
     assert "In area under the evaluation curve per step: cim_paper +77.2 [" in verdict
     md = (out / "report.md").read_text()
-    assert "| cim_paper - clip (paired t) | +103.0 [" in md and verdict in md
+    assert "| cim_paper - clip (paired t) | final return | +103.0 [" in md and verdict in md
     assert (out / "plots" / "sensitivity.png").stat().st_size > 0
     assert verdict in capsys.readouterr().out
     # The picks are written down once: rows changed afterwards do not change them.
@@ -339,7 +339,7 @@ def test_a_transfer_only_comparison_reports_the_sources_best_points(tmp_path, ca
     assert "The best of the 3 here" in verdict and "cim_paper alpha=0.55 700.0" in verdict
     assert "With src-task's settings Clip-PPO beat cim_paper in final return on" in verdict
     md = (out / "report.md").read_text()
-    assert "## Grid" not in md and "| cim_paper - clip (paired t) | -50.0 [" in md
+    assert "## Grid" not in md and "| cim_paper - clip (paired t) | final return | -50.0 [" in md
     assert set(report["rates"]) == {"transfer/src-task/clip", "transfer/src-task/cim_paper"}
     assert (out / "plots" / "transfer_src-task.png").stat().st_size > 0
     assert (out / "plots" / "transfer_src-task_curves.png").stat().st_size > 0

@@ -17,7 +17,7 @@ from experiments.fair.plan import (
     make_plan,
     prepare_out,
 )
-from experiments.fair.report import write_report
+from experiments.fair.report import regenerate, write_report
 from experiments.fair.score import transfer_picks, write_picks, write_transfer_picks
 from experiments.fair.stages import run_stage
 
@@ -78,6 +78,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--report-only", action="store_true", help="rebuild the report of --out; run nothing"
     )
+    p.add_argument(
+        "--regenerate",
+        action="store_true",
+        help="decide --out's report.json again with the current statistics and rewrite its "
+        "report.json and report.md (no runs needed: the committed reports in docs/results)",
+    )
     g = p.add_argument_group("sizes (default: the preset's; the same for every entry)")
     g.add_argument("--num-envs", type=int, default=None)
     g.add_argument("--unroll-length", type=int, default=None)
@@ -135,13 +141,14 @@ def main(argv=None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
-    if args.report_only:
+    if args.report_only or args.regenerate:
+        flag = "--regenerate" if args.regenerate else "--report-only"
         if args.out is None:
-            parser.error("--report-only needs --out (a comparison's directory)")
+            parser.error(f"{flag} needs --out (a comparison's directory)")
         try:
-            report = write_report(args.out)
+            report = regenerate(args.out) if args.regenerate else write_report(args.out)
         except (ValueError, OSError, KeyError) as e:
-            parser.error(f"--report-only {args.out!r}: {e}")
+            parser.error(f"{flag} {args.out!r}: {e}")
         print(report["verdict"])
         print(f"report in {args.out}/ (report.md, report.json, plots/)")
         return 0

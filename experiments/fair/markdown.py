@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import re
 
-from experiments.fair.verdicts import _best, _ci, _fmt, _grid_ran
+from experiments.fair.verdicts import _best, _ci, _fmt, _grid_ran, _p, untested_why
 
 
 def _point_table(points, field) -> list[str]:
@@ -40,21 +40,34 @@ def _difference_table(final: dict, auc: dict) -> list[str]:
         return []
     lines = [
         "",
-        "| difference (paired by seed) | final return: estimate, 95% interval | decided "
-        "| AUC / step: estimate, 95% interval | decided |",
-        "|---|---|---|---|---|",
+        "| difference (paired by seed) | measure | estimate, 95% interval | p | Holm p "
+        "| TOST: margin, 90% interval, p | Holm p | outcome (after Holm) |",
+        "|---|---|---|---:|---:|---|---:|---|",
     ]
 
-    def tag(d):
-        return f"yes, {d['direction']}" if d["decided"] else f"no ({d['reason']})"
+    def row(pair, d, what):
+        eq = d.get("equivalence") or {}
+        tost = (
+            f"±{_fmt(eq['margin'], 0)}, {_ci(eq['ci90'])}, {_p(eq['p'])} | {_p(eq.get('p_holm'))}"
+            if eq.get("p") is not None
+            else "not tested | n/a"
+        )
+        outcome = d.get("outcome", "not decided")
+        if outcome == "decided":
+            outcome = f"decided, {d['direction']}"
+        elif d.get("p") is None:
+            outcome = f"not decided ({untested_why(d)})"
+        elif d["decided"]:
+            outcome += " (decided before Holm)"
+        return (
+            f"| {pair.replace('-', ' - ')} ({d['method']}) | {what} | {d['estimate']:+,.1f} "
+            f"{_ci(d['ci95'])} | {_p(d.get('p'))} | {_p(d.get('p_holm'))} | {tost} | {outcome} |"
+        )
 
     for pair, d in final.items():
-        a = auc.get(pair)
-        auc_cells = f"{a['estimate']:+,.1f} {_ci(a['ci95'])} | {tag(a)}" if a else "n/a | n/a"
-        lines.append(
-            f"| {pair.replace('-', ' - ')} ({d['method']}) | {d['estimate']:+,.1f} "
-            f"{_ci(d['ci95'])} | {tag(d)} | {auc_cells} |"
-        )
+        lines.append(row(pair, d, "final return"))
+        if pair in auc:
+            lines.append(row(pair, auc[pair], "AUC / step"))
     return lines
 
 

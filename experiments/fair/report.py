@@ -9,7 +9,8 @@ import numpy as np
 
 from cimppo_jax import analysis
 from cimppo_jax.analysis.aggregate import TASK_BOUNDS
-from cimppo_jax.analysis.stats import TIE_TOLERANCE, difference
+from cimppo_jax.analysis.stats import ALPHA, TIE_TOLERANCE, difference, holm_decisions
+from cimppo_jax.tasks import column
 from experiments.fair.markdown import report_markdown
 from experiments.fair.plots import write_plots
 from experiments.fair.rows import _f, diverged_points, is_split, runs_of, stage_rows
@@ -66,11 +67,17 @@ def _stage_points(run_dir, field, values, seeds, num_updates) -> list[dict]:
     )
 
 
-def versus_clip(points: dict, task_max, tol, names) -> tuple[dict, dict]:
+#: ``{task: margin}`` of the equivalence tests (:data:`cimppo_jax.tasks.TASKS`).
+MARGINS = column("equivalence_margin")
+
+
+def versus_clip(points: dict, task_max, tol, names, margin=None) -> tuple[dict, dict]:
     """``({"<n>-clip": difference}, {...})`` of the final returns and of the AUCs of each
-    entry ``n`` of ``names`` against clip, paired by seed (:func:`difference`); ``points``:
-    ``{entry: point}`` (:func:`point_stats`), only complete points compared. A tie at
-    ``task_max`` decides nothing for the final returns; the AUC has no maximum to tie at."""
+    entry ``n`` of ``names`` against clip, paired by seed (:func:`difference`, with its raw
+    ``p`` and, given ``margin``, its equivalence test); ``points``: ``{entry: point}``
+    (:func:`point_stats`), only complete points compared. A tie at ``task_max`` decides
+    nothing for the final returns; the AUC has no maximum to tie at. The Holm decisions
+    come after, over the whole report (:func:`decide`)."""
     final, auc = {}, {}
     clip = points.get("clip")
     if clip is None or not clip["complete"]:
@@ -79,7 +86,9 @@ def versus_clip(points: dict, task_max, tol, names) -> tuple[dict, dict]:
         if n not in points or not points[n]["complete"]:
             continue
         for out, key, top in ((final, "final", task_max), (auc, "auc", None)):
-            d = difference(points[n][key], clip[key], task_max=top, tie_tol=tol)
+            d = difference(
+                points[n][key], clip[key], task_max=top, tie_tol=tol, margin=margin, with_p=True
+            )
             d["direction"] = {"a > b": f"{n} > clip", "b > a": f"clip > {n}", None: None}[
                 d["direction"]
             ]
@@ -140,13 +149,6 @@ def build_report(out) -> dict:
             )
             if p["final"] or p["diverged"]:
                 report["fresh"][n] = {"field": field, **p}
-    bounds = TASK_BOUNDS.get(task)
-    task_max, tol = (
-        (None, 0.0) if bounds is None else (bounds[1], TIE_TOLERANCE * abs(bounds[1] - bounds[0]))
-    )
-    report["differences"], report["auc_differences"] = versus_clip(
-        report["fresh"], task_max, tol, [n for n in report["fresh"] if n != "clip"]
-    )
     tpath = os.path.join(out, "transfer_picks.json")
     if os.path.exists(tpath):
         for source, t in analysis.load_json(tpath).items():
@@ -160,18 +162,87 @@ def build_report(out) -> dict:
                         run_dir, field, values, record["fresh_seeds"], _num_updates(record, n)
                     ),
                 }
-            first = _first_points(report["transfer"][source])
-            final, auc = versus_clip(first, task_max, tol, [n for n in first if n != "clip"])
-            report["transfer_differences"][source] = {"final": final, "auc": auc}
+    return decide(report)
+
+
+#: The order of a report's keys (:func:`build_report`, :func:`decide`).
+KEYS = (
+    "task",
+    "grid_seeds",
+    "fresh_seeds",
+    "total_steps",
+    "grid",
+    "picks",
+    "fresh",
+    "differences",
+    "auc_differences",
+    "transfer",
+    "transfer_differences",
+    "rates",
+    "family",
+    "verdict",
+)
+
+
+def decide(report) -> dict:
+    """The comparisons of ``report`` from its points, their Holm decisions, its verdict.
+
+    Fills ``differences`` and ``auc_differences`` (the fresh stage's entries against clip),
+    ``transfer_differences`` (each transfer's first points against clip's), ``family``
+    (what was adjusted together) and ``verdict``, and returns it with its keys in the order
+    of :data:`KEYS`; reads only the ``fresh`` and
+    ``transfer`` points, so a committed ``report.json`` decides again (:func:`regenerate`).
+    The family: every test of the report, each comparison's difference test and its
+    equivalence test at the task's margin (:data:`MARGINS`), Holm at :data:`ALPHA`.
+    """
+    task = report["task"]
+    bounds, margin = TASK_BOUNDS.get(task), MARGINS.get(task)
+    task_max, tol = (
+        (None, 0.0) if bounds is None else (bounds[1], TIE_TOLERANCE * abs(bounds[1] - bounds[0]))
+    )
+    names = [n for n in report["fresh"] if n != "clip"]
+    report["differences"], report["auc_differences"] = versus_clip(
+        report["fresh"], task_max, tol, names, margin
+    )
+    tests = [*report["differences"].values(), *report["auc_differences"].values()]
+    report["transfer_differences"] = {}
+    for source, entries in report["transfer"].items():
+        first = _first_points(entries)
+        final, auc = versus_clip(first, task_max, tol, [n for n in first if n != "clip"], margin)
+        report["transfer_differences"][source] = {"final": final, "auc": auc}
+        tests += [*final.values(), *auc.values()]
+    report.pop("verdict", None)
+    report["family"] = {
+        "method": "Holm",
+        "alpha": ALPHA,
+        "tests": holm_decisions(tests, ALPHA),
+        "comparisons": len(tests),
+        "equivalence_margin": margin,
+    }
     report["verdict"] = verdict(report)
-    return report
+    order = [k for k in KEYS if k in report]
+    return {**{k: report[k] for k in order}, **{k: v for k, v in report.items() if k not in KEYS}}
+
+
+def _write(out, report) -> None:
+    analysis.write_json(os.path.join(out, "report.json"), report)
+    with open(os.path.join(out, "report.md"), "w") as f:
+        f.write(report_markdown(report))
 
 
 def write_report(out) -> dict:
     """``report.json``, ``report.md`` and ``plots/`` of ``out``, from its files only."""
     report = build_report(out)
     write_plots(out, report)
-    analysis.write_json(os.path.join(out, "report.json"), report)
-    with open(os.path.join(out, "report.md"), "w") as f:
-        f.write(report_markdown(report))
+    _write(out, report)
+    return report
+
+
+def regenerate(out) -> dict:
+    """``report.json`` and ``report.md`` of ``out`` decided again from its own
+    ``report.json`` (:func:`decide`: the points are kept, the comparisons, the family and
+    the verdict recomputed): the committed reports, whose runs are not in the repository,
+    follow the report code this way. The plots are left as they are."""
+    report = decide(analysis.load_json(os.path.join(out, "report.json")))
+    _write(out, report)
     return report

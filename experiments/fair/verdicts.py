@@ -21,15 +21,73 @@ def _first_points(entries: dict) -> dict:
     return {n: {"field": t["field"], **t["points"][0]} for n, t in entries.items()}
 
 
+def _p(p) -> str:
+    """A p value: three significant digits (more where rounding would cross 0.05),
+    ``<0.0001`` below that, ``n/a`` when untested."""
+    if p is None or not np.isfinite(p):
+        return "n/a"
+    if p < 1e-4:
+        return "<0.0001"
+    digits = 3
+    while (p < 0.05) != (float(f"{p:.{digits}g}") < 0.05):
+        digits += 1
+    return f"{p:.{digits}g}"
+
+
+def _margin(d) -> str:
+    return f"±{_fmt((d.get('equivalence') or {}).get('margin'), 0)}"
+
+
+def untested_why(d) -> str:
+    """Why a comparison has no test: every seed at the maximum, or too few seeds."""
+    why = d["reason"]
+    return "every seed of both at the task's maximum" if why.startswith("tie") else why
+
+
+def tests_said(d) -> str:
+    """``"paired t, p 0.32, Holm 1; TOST at ±60 p <0.0001, Holm 0.0003: equivalent"``: the
+    raw and Holm-adjusted p of the difference and of the equivalence, and the outcome."""
+    if d.get("p") is None:
+        return f"{d['method']}: {untested_why(d)}, not decided"
+    said = f"{d['method']}, p {_p(d['p'])}, Holm {_p(d.get('p_holm'))}"
+    outcome = d.get("outcome", "not decided")
+    if outcome == "decided":
+        return f"{said}: decided, {d['direction']}"
+    eq = d.get("equivalence")
+    if eq is None or eq.get("p") is None:
+        said += "; no equivalence margin"
+    else:
+        said += f"; TOST at {_margin(d)} p {_p(eq['p'])}, Holm {_p(eq.get('p_holm'))}"
+    if outcome == "equivalent":
+        return f"{said}: equivalent"
+    return f"{said}: not decided" + (", decided before Holm" if d["decided"] else "")
+
+
 def _said(diffs: dict) -> str:
-    """``"cim_paper -1.0 [-2.0, 0.1] (paired t, not decided: ...); ..."``."""
-    said = []
-    for pair, d in diffs.items():
-        name = pair.split("-")[0]
-        what = f"{name} {d['estimate']:+,.1f} {_ci(d['ci95'])} ({d['method']}, "
-        what += f"decided: {d['direction']})" if d["decided"] else f"not decided: {d['reason']})"
-        said.append(what)
-    return "; ".join(said)
+    """``"cim_paper -1.0 [-2.0, 0.1] (paired t, p 0.32, Holm 1; TOST ...: not decided); ..."``."""
+    return "; ".join(
+        f"{pair.split('-')[0]} {d['estimate']:+,.1f} {_ci(d['ci95'])} ({tests_said(d)})"
+        for pair, d in diffs.items()
+    )
+
+
+def family_said(report) -> str:
+    """The sentence that says what the decisions were adjusted over."""
+    fam = report.get("family") or {}
+    if not fam.get("tests"):
+        return ""
+    m = fam.get("equivalence_margin")
+    tests = "its difference test" + (" and its equivalence test" if m is not None else "")
+    margin = (
+        f"equivalent means shown within ±{_fmt(m, 0)} (two one-sided paired t tests, TOST)"
+        if m is not None
+        else "no equivalence margin is set for this task, so nothing is called equivalent"
+    )
+    return (
+        f"Decisions are Holm-adjusted over the report's {fam['tests']} tests (per comparison "
+        f"with clip, in final return and in AUC, {tests}; family-wise error "
+        f"{fam['alpha']:g}); {margin}; what is neither decided nor equivalent is not decided."
+    )
 
 
 def _grid_ran(report) -> bool:
@@ -43,7 +101,8 @@ def verdict(report) -> str:
     parts = [tuning_verdict(report)] if _grid_ran(report) or not report["transfer"] else []
     for source, entries in report["transfer"].items():
         parts.append(transfer_verdict(report, source, entries))
-    return " ".join(parts)
+    said = family_said(report)
+    return " ".join(parts + ([said] if said else []))
 
 
 def _best(k: int) -> str:
@@ -95,21 +154,48 @@ def transfer_verdict(report, source, entries) -> str:
     return " ".join(parts)
 
 
+def _and(names) -> str:
+    """``"a"``, ``"a and b"``, ``"a, b and c"``."""
+    names = list(names)
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+
+
 def _outcomes(final: dict, auc: dict, lead: str, task: str) -> list[str]:
-    """Who beat Clip-PPO (decided differences only) in final return, then in AUC per step."""
+    """After Holm, in final return then in AUC per step: who beat Clip-PPO, whom it beat,
+    who is equivalent to it (within the margin), what is not decided."""
     out = []
     for diffs, what in ((final, "in final return"), (auc, "in AUC per step")):
         if not diffs:
             continue
-        won = [d["direction"] for d in diffs.values() if d["decided"]]
+        won = [d["direction"] for d in diffs.values() if d.get("outcome") == "decided"]
         better = [w.split(" > ")[0] for w in won if w.endswith("> clip")]
         worse = [w.split(" > ")[1] for w in won if w.startswith("clip >")]
+        same = [p.split("-")[0] for p, d in diffs.items() if d.get("outcome") == "equivalent"]
+        top = [p.split("-")[0] for p, d in diffs.items() if d.get("p") is None]
+        open_ = [
+            p.split("-")[0]
+            for p, d in diffs.items()
+            if d.get("outcome", "not decided") == "not decided" and d.get("p") is not None
+        ]
         if better:
-            out.append(f"{lead} {' and '.join(better)} beat Clip-PPO {what} on {task}.")
+            out.append(f"{lead} {_and(better)} beat Clip-PPO {what} on {task}.")
         if worse:
-            out.append(f"{lead} Clip-PPO beat {' and '.join(worse)} {what} on {task}.")
-        if not better and not worse:
-            out.append(f"{lead} none is shown better or worse than Clip-PPO {what} on {task}.")
+            out.append(f"{lead} Clip-PPO beat {_and(worse)} {what} on {task}.")
+        if same:
+            margin = _margin(diffs[f"{same[0]}-clip"])
+            out.append(
+                f"{lead} {_and(same)} {'is' if len(same) == 1 else 'are'} equivalent "
+                f"to Clip-PPO {what} on {task} (within {margin})."
+            )
+        for names, why in (
+            (open_, "neither a difference nor an equivalence is shown"),
+            (top, f"{untested_why(diffs[top[0] + '-clip'])}: nothing to test" if top else ""),
+        ):
+            if names:
+                out.append(
+                    f"{lead} it is not decided how {_and(names)} "
+                    f"compare{'s' * (len(names) == 1)} with Clip-PPO {what} on {task} ({why})."
+                )
     return out
 
 
