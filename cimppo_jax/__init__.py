@@ -64,6 +64,7 @@ _EXPORTS = {
     "normalize": "cimppo_jax.ppo.normalizer",
     "update_running_stats": "cimppo_jax.ppo.normalizer",
     "adapt_kl_beta": "cimppo_jax.penalties",
+    "adapt_cim_alpha": "cimppo_jax.penalties",
     "cim_quadratic_objective": "cimppo_jax.penalties",
     "quadratic_cim": "cimppo_jax.penalties",
     "cim_objective": "cimppo_jax.penalties",

@@ -27,7 +27,7 @@ from cimppo_jax import (
     silverman_sigma,
     value_loss,
 )
-from cimppo_jax.penalties import PAPER_PENALTIES
+from cimppo_jax.penalties import PAPER_PENALTIES, get_penalty
 
 KERNEL_NAMES = sorted(KERNELS)
 
@@ -102,8 +102,9 @@ def test_penalty_config_defaults_are_table_iii():
     assert names == ("cim", "gaussian", "fixed", "params")
     assert (c.alpha, c.sigma, c.epsilon, c.d_targ, c.init_beta) == (1.0, 1.0, 0.2, 0.1, 0.5)
     assert (c.beta_min, c.beta_max) == (1e-4, 10.0)
+    assert (c.alpha_min, c.alpha_max, c.cim_target) == (1e-3, 1e4, 1e-3)  # cim_adaptive's
     # Static fields are aux data, numbers are leaves.
-    assert jax.tree_util.tree_leaves(c) == [1.0, 1.0, 0.1, 0.2, 0.1, 0.5]
+    assert jax.tree_util.tree_leaves(c) == [1.0, 1.0, 0.1, 0.2, 0.1, 0.5, 1e-3]
 
 
 @pytest.mark.parametrize(
@@ -286,7 +287,9 @@ def test_policy_loss_diagnostics_at_equal_policies(penalty):
         assert abs(float(diag["kl_asymmetry"])) < 1e-6
         assert abs(float(diag["theorem1_term"])) < 1e-6
         assert float(diag["sigma"]) == pytest.approx(1.0)
-        assert float(diag["beta"]) == pytest.approx(0.5)
+        # The carried coefficient's start: init_beta (0.5), the adaptive CIM's alpha (1).
+        start = get_penalty(penalty).initial_coef(PenaltyConfig(penalty=penalty))
+        assert float(diag["beta"]) == pytest.approx(start)
 
 
 _policy_loss = fast_jit(policy_loss)

@@ -82,7 +82,7 @@ def mean_shift_penalty():
 
 
 def test_builtin_penalties_in_order():
-    assert list(PENALTIES) == ["clip", "kl", "cim", "cim_taylor", "cim_quadratic"]
+    assert list(PENALTIES) == ["clip", "kl", "cim", "cim_taylor", "cim_quadratic", "cim_adaptive"]
     assert get_penalty("kl").adapt is not None and get_penalty("clip").adapt is None
     with pytest.raises(ValueError, match=r"invalid penalty 'cmi'; valid choices are \['clip'"):
         get_penalty("cmi")

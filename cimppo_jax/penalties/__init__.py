@@ -5,10 +5,11 @@ for CIM, its named variants. Importing this package registers the built-in penal
 this order; a new one is a module that calls :func:`register_penalty`, imported below.
 """
 
-# Registration order: clip, kl, cim, cim_taylor, cim_quadratic.
+# Registration order: clip, kl, cim, cim_taylor, cim_quadratic, cim_adaptive.
 from cimppo_jax.penalties import clip, kl, cim, cim_taylor  # noqa: F401, I001
-from cimppo_jax.penalties import cim_quadratic  # noqa: F401, I001
+from cimppo_jax.penalties import cim_quadratic, cim_adaptive  # noqa: F401, I001
 from cimppo_jax.penalties.cim import CIM_VARIANTS, cim_objective, cim_variant, variant_of
+from cimppo_jax.penalties.cim_adaptive import adapt_cim_alpha
 from cimppo_jax.penalties.cim_quadratic import cim_quadratic_objective, quadratic_cim
 from cimppo_jax.penalties.clip import clip_objective
 from cimppo_jax.penalties.kl import adapt_kl_beta, kl_objective
@@ -30,6 +31,7 @@ __all__ = [
     "PENALTIES",
     "Penalty",
     "PolicyTerms",
+    "adapt_cim_alpha",
     "adapt_kl_beta",
     "cim_objective",
     "cim_quadratic_objective",

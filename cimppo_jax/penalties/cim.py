@@ -23,6 +23,8 @@ to first order), and their penalty the mean over the ``2d`` entries, ``1 / (2d)`
 (:mod:`cimppo_jax.penalties.cim_quadratic`). The authors' code also has a third, "no
 approximation" branch that adds ``+alpha * kappa``; that pushes the two policies apart (a
 sign error), documented in docs/PAPER.md, section 11, and not reproduced.
+Algorithm 1's adaptive rule on alpha is the penalty ``cim_adaptive``
+(:mod:`cimppo_jax.penalties.cim_adaptive`).
 """
 
 from __future__ import annotations

@@ -41,12 +41,16 @@ class PenaltyConfig:
       num_samples: K for the samples estimator.
       squared: penalise CIM^2 instead of CIM.
       beta_min, beta_max: bounds on KL-PPO's adaptive beta.
-      alpha: CIM penalty weight (Table III: 1); the weight of any fixed-weight penalty.
+      alpha_min, alpha_max: bounds on the adaptive CIM's alpha (``cim_adaptive``).
+      alpha: CIM penalty weight (Table III: 1); the weight of any fixed-weight penalty;
+        the adaptive CIM's alpha before its first update.
       sigma: fixed kernel size (Algorithm 2: 1), or the scale of the Silverman estimate.
       sigma_floor: lower bound of the estimated kernel size.
       epsilon: clip range (Table III: 0.2); also sets the clip-fraction diagnostic.
       d_targ: KL target (Table III: 0.1).
       init_beta: initial KL coefficient (Table III: 0.5).
+      cim_target: the adaptive CIM's target CIM^2 per update (``cim_adaptive``, Algorithm 1's
+        rule on alpha: halve below cim_target / 1.5, double above 1.5 cim_target).
     """
 
     penalty: str = struct.field(pytree_node=False, default="cim")
@@ -57,12 +61,15 @@ class PenaltyConfig:
     squared: bool = struct.field(pytree_node=False, default=False)
     beta_min: float = struct.field(pytree_node=False, default=1e-4)
     beta_max: float = struct.field(pytree_node=False, default=10.0)
+    alpha_min: float = struct.field(pytree_node=False, default=1e-3)
+    alpha_max: float = struct.field(pytree_node=False, default=1e4)
     alpha: float = 1.0
     sigma: float = 1.0
     sigma_floor: float = 0.1
     epsilon: float = 0.2
     d_targ: float = 0.1
     init_beta: float = 0.5
+    cim_target: float = 1e-3
 
     def __post_init__(self):
         check_choice("penalty", self.penalty, tuple(PENALTIES))
@@ -76,12 +83,18 @@ class PenaltyConfig:
                 f"need 0 < beta_min <= beta_max, got beta_min={self.beta_min!r}, "
                 f"beta_max={self.beta_max!r}"
             )
+        if not (0 < self.alpha_min <= self.alpha_max):
+            raise ValueError(
+                f"need 0 < alpha_min <= alpha_max, got alpha_min={self.alpha_min!r}, "
+                f"alpha_max={self.alpha_max!r}"
+            )
         check_number("alpha", self.alpha, nonnegative=True)
         check_number("sigma", self.sigma, positive=True)
         check_number("sigma_floor", self.sigma_floor, positive=True)
         check_number("epsilon", self.epsilon, positive=True, below=1.0)
         check_number("d_targ", self.d_targ, positive=True)
         check_number("init_beta", self.init_beta, positive=True)
+        check_number("cim_target", self.cim_target, positive=True)
 
     def vmap_axes(self, **axes) -> PenaltyConfig:
         """A ``PenaltyConfig``-shaped ``in_axes`` prefix for ``jax.vmap`` over this config.
