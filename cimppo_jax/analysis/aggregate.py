@@ -27,7 +27,9 @@ chance is 2/252 (under 1%). Below :data:`MIN_RUNS` a pair is "not decided (too f
 n)", ``n`` the smallest run count; 5 is the paper's seed count and the protocol's (the
 fresh-seed stage of ``experiments.fair_comparison``). Even at 5 the bootstrap intervals are
 optimistic (see :mod:`cimppo_jax.analysis.stats`); they summarise, the per-task t intervals
-decide.
+decide. So the probabilities of improvement are descriptive: they have no exact p value and
+join no Holm family (:func:`cimppo_jax.analysis.stats.holm_decisions`); their ``decided``
+says only that the interval excludes 0.5, and docs/RESULTS.md does not read it as a decision.
 """
 
 from __future__ import annotations
