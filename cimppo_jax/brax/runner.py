@@ -24,6 +24,7 @@ from cimppo_jax.brax.trainer import (
     make_train_step,
 )
 from cimppo_jax.compat import training_jit
+from cimppo_jax.policy import PolicySpec
 from cimppo_jax.ppo.rows import (  # re-exported: these names were defined here first
     GUARDED_METRICS,
     PROGRESS_METRIC,
@@ -177,6 +178,16 @@ class BraxBackend:
     def params_of(self, state):
         params = state.learner.params
         return params if jax.process_count() == 1 else parallel.to_host(params)
+
+    def policy_spec(self) -> PolicySpec:
+        """What a policy file of this run needs besides the weights (:mod:`cimppo_jax.policy`):
+        Brax actions are clipped to ``[-1, 1]``, its bounds."""
+        env = make_env(*env_args(self.config))
+        ones = (1.0,) * env.action_size
+        ppo = self.config.ppo
+        return PolicySpec(
+            ppo.network, ppo.normalize_obs, env.observation_size, tuple(-x for x in ones), ones
+        )
 
     def close(self):
         pass  # the compiled programs stay cached for the next run of this config

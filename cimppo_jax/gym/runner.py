@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from cimppo_jax.gym.trainer import GymTrainConfig, GymTrainer
+from cimppo_jax.policy import PolicySpec
 from cimppo_jax.ppo.rows import GUARDED_METRICS, PROGRESS_METRIC, default_ids
 from cimppo_jax.runs.configio import config_to_dict
 from cimppo_jax.runs.loop import RunOptions, RunResult, run_loop
@@ -68,6 +69,7 @@ class GymBackend:
         self.config = config
         self.trainer = GymTrainer(config, seeds, grid=grid)  # checks config, seeds, grid
         self.seeds = list(self.trainer.seeds)
+        self.grid_columns = self.trainer.grid_columns
         self.ids = dict(ids) if ids else default_ids(config)
         self.num_updates = config.num_updates
         self.steps_per_update = config.steps_per_update
@@ -90,6 +92,13 @@ class GymBackend:
 
     def params_of(self, state):
         return state.learner.params
+
+    def policy_spec(self) -> PolicySpec:
+        """What a policy file of this run needs besides the weights (:mod:`cimppo_jax.policy`)."""
+        spec, ppo = self.trainer.spec, self.config.ppo
+        return PolicySpec(
+            ppo.network, ppo.normalize_obs, spec.obs_size, spec.action_low, spec.action_high
+        )
 
     def close(self):
         try:

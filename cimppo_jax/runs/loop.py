@@ -39,6 +39,8 @@ class RunOptions:
       checkpoint_every: checkpoint every this many chunks (and always at the end).
       stop_after: stop (with a checkpoint) after this many updates in total; None runs on.
       progress: show a progress bar.
+      write_policies: at the end, write each row's policy (``out_dir/policies/``, see
+        :mod:`cimppo_jax.policy`) when the backend has a ``policy_spec()``.
       tensorboard: also log to TensorBoard (needs tensorboardX): adds a
         :class:`~cimppo_jax.runs.loggers.TensorBoardLogger` on ``out_dir/tensorboard``
         unless the loggers already hold one.
@@ -50,6 +52,7 @@ class RunOptions:
     stop_after: int | None = None
     progress: bool = True
     tensorboard: bool = False
+    write_policies: bool = True
 
     def __post_init__(self):
         for name in ("chunk_updates", "checkpoint_every"):
@@ -234,11 +237,33 @@ def _run(backend, out_dir, resume, options, loggers, signals) -> RunResult:
     name = run_name(ids)
     ckpt = Checkpointer(os.path.join(out_dir, "checkpoints", name))
     try:
-        return _drive(
+        result = _drive(
             backend, ckpt, ids, seeds, num_updates, guarded, name, resume, options, loggers, signals
         )
     finally:
         ckpt.close()
+    if options.write_policies:
+        _write_policies(backend, out_dir, name, ids, seeds, result)
+    return result
+
+
+def _write_policies(backend, out_dir, name, ids, seeds, result) -> None:
+    # A backend that can describe its policy gets one policy file per row (cimppo_jax.policy).
+    if not callable(getattr(backend, "policy_spec", None)) or result.updates_done == 0:
+        return
+    if not getattr(backend, "writes_logs", True):
+        return
+    from cimppo_jax.policy import write_policies
+
+    write_policies(
+        out_dir,
+        name,
+        backend.policy_spec(),
+        backend.params_of(result.state),
+        seeds,
+        getattr(backend, "grid_columns", None),
+        {"ids": ids, "update": int(result.updates_done)},
+    )
 
 
 def _drive(

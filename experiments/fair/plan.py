@@ -200,7 +200,7 @@ def make_plan(args) -> Plan:
             e.name: {
                 k: v
                 for k, v in dataclasses.asdict(run_options(e.config.num_updates)).items()
-                if k != "progress"
+                if k not in ("progress", "write_policies")  # not what runs
             }
             for e in entries
         },

@@ -293,7 +293,7 @@ def cell_record(spec: SweepSpec, cell: Cell, config) -> dict:
     """What ``config.json`` holds of one run: its ids, seeds, options and resolved config."""
     kind, env, penalty, kernel = cell
     options = dataclasses.asdict(run_options(spec, config.num_updates))
-    for key in ("progress", "tensorboard"):  # how it is shown, not what runs
+    for key in ("progress", "tensorboard", "write_policies"):  # what is shown, not what runs
         options.pop(key)
     record = {
         "name": cell.name,
