@@ -6,26 +6,26 @@ Examples::
     python -m experiments.evaluate --out runs/x --env Pendulum-v1 --penalty clip \\
         --episodes 20 --video
 
-Rebuilds each run's config from the resolved configs in ``<out>/config.json`` (what the
-sweep ran, not the flags it was given), restores the run's latest checkpoint and plays
-``--episodes`` episodes per seed with the deterministic (mean) action, on evaluation envs
-seeded apart from the training ones and from the sweep's own evaluations. Prints a table
+Reads each run's config from the resolved configs in ``<out>/config.json`` (what the
+sweep ran, not the flags it was given) and its policies from ``<out>/policies/`` (written
+when a run finishes, :func:`cimppo_jax.load_policy`; no trainer or checkpoint is
+rebuilt), and plays ``--episodes`` episodes per seed with the deterministic (mean)
+action, on evaluation envs seeded apart from the training ones and from the sweep's own
+evaluations. Prints a table
 and merges the results into ``<out>/evaluation.json`` (an entry per run; runs not
 evaluated this time keep theirs). A run that trained a hyper-parameter grid (its record's
-``grid``, see ``experiments.sweep``) is rebuilt with that grid, so that its checkpoint of
-points x seeds rows restores; its entry then also holds ``points``, one result per grid
-point (a table line each). ``--video`` (Gymnasium runs) writes
-``<out>/videos/<run>_seed<k>.gif`` (``--video-format mp4`` needs imageio).
+``grid``, see ``experiments.sweep``) has a policy per grid point and seed; its entry then
+also holds ``points``, one result per grid point (a table line each). ``--video``
+(Gymnasium runs) writes ``<out>/videos/<run>_seed<k>.gif`` (``--video-format mp4`` needs imageio).
 
 Everything is checked before anything is evaluated or written: an unknown ``--env`` or
-``--penalty``, a run without a checkpoint or a config that no longer builds is a one-line
+``--penalty``, a run without policies or a config that no longer builds is a one-line
 error naming the valid choices (exit 2).
 """
 
 from __future__ import annotations
 
 import argparse
-import functools
 import os
 import sys
 
@@ -33,6 +33,7 @@ import numpy as np
 
 from cimppo_jax import analysis
 from cimppo_jax.compat import training_jit
+from cimppo_jax.ppo.grid import grid_points
 from cimppo_jax.runs.configio import config_from_dict
 
 #: Offset of the evaluation rounds here from the sweep's (which use the update number).
@@ -44,101 +45,152 @@ def config_classes() -> dict:
     from cimppo_jax.brax.trainer import TrainConfig
     from cimppo_jax.gym.trainer import GymTrainConfig
 
-    return {"brax": TrainConfig, "gym": GymTrainConfig}
+    classes = {"brax": TrainConfig, "gym": GymTrainConfig}
+    try:
+        from cimppo_jax.envpool import EnvpoolTrainConfig
+
+        classes["envpool"] = EnvpoolTrainConfig
+    except ImportError:  # pragma: no cover - envpool's package always imports
+        pass
+    return classes
 
 
-def checkpoint_dir(out_dir, cell) -> str:
-    return os.path.join(out_dir, "checkpoints", cell["name"])
+def row_policies(out_dir, cell) -> list:
+    """The :class:`~cimppo_jax.policy.Policy` of each row of a run, in its row order
+    (grid points x seeds, point-major), from ``<out>/policies/``; ``[]`` if it wrote none."""
+    from cimppo_jax.policy import load_policy, policy_paths
+
+    points = grid_points(cell["grid"]) if cell.get("grid") else [{}]
+    if not any(f"{os.sep}{cell['name']}{os.sep}" in p for p in policy_paths(out_dir)):
+        return []
+    return [
+        load_policy(out_dir, seed=s, run=cell["name"], **point)
+        for point in points
+        for s in cell["seeds"]
+    ]
 
 
-def has_checkpoint(out_dir, cell) -> bool:
-    path = checkpoint_dir(out_dir, cell)
-    # Orbax names each saved step's directory by its number (a partial save has a suffix).
-    return os.path.isdir(path) and any(n.isdigit() for n in os.listdir(path))
+def has_policies(out_dir, cell) -> bool:
+    return bool(row_policies(out_dir, cell))
 
 
-def evaluate_brax(config, seeds, ckpt, episodes, grid=None):
-    """``(update, returns [R])``: mean deterministic return of ``episodes`` episodes per row.
-
-    A row per seed, or with ``grid`` (``{name: values}``) per grid point x seed, point-major,
-    as :class:`cimppo_jax.brax.runner.BraxBackend` trained them.
-    """
+def evaluate_brax(config, policies, episodes, update) -> np.ndarray:
+    """Mean deterministic return of ``episodes`` episodes per row, with the trainer's
+    evaluation function and evaluation keys (apart from the sweep's own rounds)."""
     import jax
 
-    from cimppo_jax.brax.runner import EVAL_KEY_SALT, seed_keys
-    from cimppo_jax.brax.trainer import init_train_state, make_evaluate
-    from cimppo_jax.ppo.grid import grid_points, stack_hparams
+    from cimppo_jax.brax.runner import EVAL_KEY_SALT
+    from cimppo_jax.brax.trainer import make_evaluate
 
-    points = grid_points(grid) if grid else [{}]
-    rows = [s for _ in points for s in seeds]
-    keys = seed_keys(rows)
-    if grid:  # the state's shapes are those of the stacked rows; their values are restored
+    evaluate = training_jit(make_evaluate(config.replace(num_eval_episodes=episodes)))
+    out = []
+    for policy in policies:
+        key = jax.random.fold_in(
+            jax.random.PRNGKey(int(policy.info["seed"])), EVAL_KEY_SALT + EVAL_ROUND + update
+        )
+        out.append(float(evaluate(policy.params, key)["eval_return"]))
+    return np.asarray(out)
 
-        def init(key, hparams):
-            return init_train_state(config.replace(hparams=hparams), key)
 
-        hparams = stack_hparams(config.hparams, [p for p in points for _ in seeds])
-        like = jax.jit(jax.vmap(init))(keys, hparams)
-    else:
-        like = jax.jit(jax.vmap(functools.partial(init_train_state, config)))(keys)
-    update, state, _ = ckpt.restore(like)
-    evaluate = training_jit(jax.vmap(make_evaluate(config.replace(num_eval_episodes=episodes))))
-    eval_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(
-        keys, EVAL_KEY_SALT + EVAL_ROUND + int(update)
-    )
-    return int(update), np.asarray(evaluate(state.learner.params, eval_keys)["eval_return"])
+def evaluate_gym(config, policies, episodes):
+    """``(returns, lengths)`` ``[rows, episodes]``: one env episode per evaluation seed, the
+    seeds the trainer's evaluation draws (stream ``EVAL_STREAM``, round ``EVAL_ROUND``)."""
+    from cimppo_jax.gym.envs import make_env
+    from cimppo_jax.gym.trainer import EVAL_STREAM
+    from cimppo_jax.ppo.rows import sub_env_seeds
+
+    returns, lengths = [], []
+    env = make_env(config.env, config.max_episode_steps)
+    try:
+        for policy in policies:
+            seeds = sub_env_seeds([policy.info["seed"]], episodes, EVAL_ROUND, EVAL_STREAM)
+            r_row, l_row = [], []
+            for seed in seeds:
+                ret, length = _episode(env, policy, seed)
+                r_row.append(ret)
+                l_row.append(length)
+            returns.append(r_row)
+            lengths.append(l_row)
+    finally:
+        env.close()
+    return np.asarray(returns), np.asarray(lengths)
+
+
+def _episode(env, policy, seed, frames=None, every=1):
+    obs, _ = env.reset(seed=int(seed))
+    if frames is not None:
+        frames.append(env.render())
+    ret, length, done = 0.0, 0, False
+    while not done:
+        action = np.asarray(policy.act(np.asarray(obs, np.float32)))
+        obs, reward, terminated, truncated, _ = env.step(action)
+        ret, length, done = ret + float(reward), length + 1, terminated or truncated
+        if frames is not None and (length % every == 0 or done):
+            frames.append(env.render())
+    return ret, length
+
+
+def record_video(config, policy, path, max_frames: int = 300, fps: int = 30):
+    """One deterministic episode of ``policy`` saved as a GIF (or ``.mp4``).
+
+    Returns ``(return, length)``."""
+    import math
+
+    from cimppo_jax.gym.envs import make_env
+    from cimppo_jax.gym.trainer import VIDEO_STREAM, save_frames
+    from cimppo_jax.ppo.rows import sub_env_seeds
+
+    for var in ("SDL_VIDEODRIVER", "SDL_AUDIODRIVER"):  # pygame renders off-screen
+        os.environ.setdefault(var, "dummy")
+    env = make_env(config.env, config.max_episode_steps, render_mode="rgb_array")
+    limit = config.max_episode_steps or getattr(env.spec, "max_episode_steps", None) or 1000
+    every = max(1, math.ceil(limit / max_frames))
+    frames = []
+    try:
+        seed = sub_env_seeds([policy.info["seed"]], 1, 0, VIDEO_STREAM)[0]
+        ret, length = _episode(env, policy, seed, frames, every)
+    finally:
+        env.close()
+    save_frames(frames, path, fps=max(1, round(fps / every)))
+    return ret, length
 
 
 def evaluate_cell(out_dir, cell, config, episodes, video=None, seed_index=0) -> dict:
-    """The evaluation record of one run: per-seed mean returns (and, Gymnasium, each episode).
+    """The evaluation record of one run, from its policy files (no trainer is rebuilt):
+    per-row mean returns (and, Gymnasium, each episode).
 
     A grid run (``cell["grid"]``) has a row per point x seed: ``mean_return_per_seed``
     then lists every row (point-major), and ``points`` holds each point's own
     ``mean_return_per_seed`` and ``mean_return``.
     """
-    from cimppo_jax.runs.checkpoint import Checkpointer
-
     seeds = [int(s) for s in cell["seeds"]]
     grid = cell.get("grid") or None
-    ckpt = Checkpointer(checkpoint_dir(out_dir, cell))
+    policies = row_policies(out_dir, cell)
+    update = int(policies[0].info["update"])
     result = {k: cell[k] for k in ("name", "kind", "env", "penalty", "kernel")}
-    try:
-        if cell["kind"] == "brax":
-            update, per_seed = evaluate_brax(config, seeds, ckpt, episodes, grid=grid)
-        else:
-            from cimppo_jax.gym.trainer import GymTrainer
-
-            trainer = GymTrainer(config, seeds, grid=grid)
-            try:
-                update, state, _ = ckpt.restore(trainer.init_state())
-                returns, lengths = trainer.evaluate(
-                    state.learner.params, episodes, round_=EVAL_ROUND
-                )
-                per_seed = returns.mean(axis=1)
-                result.update(returns=returns.tolist(), lengths=lengths.tolist())
-                if video:
-                    os.makedirs(os.path.join(out_dir, "videos"), exist_ok=True)
-                    path = os.path.join(
-                        out_dir, "videos", f"{cell['name']}_seed{seeds[seed_index]}.{video}"
-                    )
-                    _, ret, length = trainer.record_episode(state.learner.params, path, seed_index)
-                    result["video"] = {"path": path, "return": ret, "length": length}
-            finally:
-                trainer.close()
-    finally:
-        ckpt.close()
+    if cell["kind"] == "brax":
+        per_seed = evaluate_brax(config, policies, episodes, update)
+    else:
+        returns, lengths = evaluate_gym(config, policies, episodes)
+        per_seed = returns.mean(axis=1)
+        result.update(returns=returns.tolist(), lengths=lengths.tolist())
+        if video:
+            os.makedirs(os.path.join(out_dir, "videos"), exist_ok=True)
+            path = os.path.join(
+                out_dir, "videos", f"{cell['name']}_seed{seeds[seed_index]}.{video}"
+            )
+            ret, length = record_video(config, policies[seed_index], path)
+            result["video"] = {"path": path, "return": ret, "length": length}
     per_seed = np.asarray(per_seed)
     result.update(
-        update=int(update),
-        step=int(update) * config.steps_per_update,
+        update=update,
+        step=update * config.steps_per_update,
         seeds=seeds,
         episodes=episodes,
         mean_return_per_seed=per_seed.tolist(),
         mean_return=float(np.mean(per_seed)),
     )
     if grid:
-        from cimppo_jax.ppo.grid import grid_points
-
         by_point = per_seed.reshape(-1, len(seeds))  # rows are point-major
         result["points"] = [
             {
@@ -181,14 +233,14 @@ def select(record, out_dir, envs, penalties, kinds):
                 f"unknown penalty {unknown[0]!r} among these runs; valid choices are {known}"
             )
         cells = [c for c in cells if c["penalty"] in penalties]
-    missing = [c["name"] for c in cells if not has_checkpoint(out_dir, c)]
+    missing = [c["name"] for c in cells if not has_policies(out_dir, c)]
     if missing:
         ready = [
-            c["name"] for c in record["cells"] if c["kind"] in kinds and has_checkpoint(out_dir, c)
+            c["name"] for c in record["cells"] if c["kind"] in kinds and has_policies(out_dir, c)
         ]
         raise ValueError(
-            f"no checkpoint of {missing} in {out_dir}/checkpoints; runs that "
-            f"can be evaluated: {ready}"
+            f"no policy of {missing} in {out_dir}/policies (a run writes them when it "
+            f"finishes: --resume it); runs that can be evaluated: {ready}"
         )
     classes = config_classes()
     configs = []
@@ -200,7 +252,7 @@ def select(record, out_dir, envs, penalties, kinds):
     return cells, configs
 
 
-def main(argv=None, kinds=("brax", "gym"), prog="python -m experiments.evaluate"):
+def main(argv=None, kinds=("brax", "gym", "envpool"), prog="python -m experiments.evaluate"):
     p = argparse.ArgumentParser(
         allow_abbrev=False,
         prog=prog,
@@ -225,8 +277,8 @@ def main(argv=None, kinds=("brax", "gym"), prog="python -m experiments.evaluate"
         earlier = analysis.load_json(path) if os.path.exists(path) else []
     except ValueError as e:
         p.error(str(e))
-    if a.video and any(c["kind"] != "gym" for c in cells):
-        brax = [c["name"] for c in cells if c["kind"] != "gym"]
+    if a.video and any(c["kind"] == "brax" for c in cells):
+        brax = [c["name"] for c in cells if c["kind"] == "brax"]
         p.error(f"--video renders Gymnasium runs only; leave out the Brax runs {brax} with --env")
     results = []
     for cell, config in zip(cells, configs, strict=True):

@@ -137,7 +137,7 @@ def test_evaluate_refuses_a_run_it_cannot_evaluate(swept, tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         evaluate.main(["--out", str(tmp_path)])
     assert e.value.code == 2
-    assert "no checkpoint of ['Pendulum-v1_clip_triangular']" in capsys.readouterr().err
+    assert "no policy of ['Pendulum-v1_clip_triangular']" in capsys.readouterr().err
     del record["cells"]  # a record of an older sweep
     (tmp_path / "config.json").write_text(json.dumps(record))
     with pytest.raises(SystemExit):

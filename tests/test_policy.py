@@ -120,3 +120,20 @@ def test_a_brax_run_writes_policies_that_act_as_its_evaluation(tmp_path):
         np.testing.assert_allclose(
             np.asarray(policy.act_batch(obs)), np.clip(np.asarray(mean), -1, 1), atol=1e-6
         )
+
+
+def test_evaluating_from_policy_files_matches_the_trainers_evaluation(gym_run):
+    from experiments import evaluate
+
+    out, backend, result = gym_run
+    cell = {"name": "Pendulum-v1_cim_triangular", "seeds": [0, 1], "grid": GRID}
+    policies = evaluate.row_policies(out, cell)
+    assert [(p.info["seed"], p.info["grid_point"]["alpha"]) for p in policies] == [
+        (0, 0.5), (1, 0.5), (0, 2.0), (1, 2.0)
+    ]  # fmt: skip
+    returns, lengths = evaluate.evaluate_gym(backend.config, policies, 2)
+    want, want_lengths = backend.trainer.evaluate(
+        backend.params_of(result.state), 2, round_=evaluate.EVAL_ROUND
+    )
+    np.testing.assert_allclose(returns, want, rtol=1e-5)
+    np.testing.assert_array_equal(lengths, want_lengths)
