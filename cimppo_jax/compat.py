@@ -35,6 +35,7 @@ PACKAGES = (
     "mujoco-mjx",
     "gymnasium",
     "orbax-checkpoint",
+    "envpool",
 )
 
 #: The XLA CPU option this module sets, and the jax releases it is set on: ``[since, until)``.

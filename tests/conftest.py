@@ -41,6 +41,8 @@ SLOW_FILES = (
     "test_sweep_brax.py",
     # the default run, slowest first
     "test_brax_runner.py",
+    "test_envpool.py",
+    "test_policy.py",
     "test_brax_trainer.py",
     "test_checkpoint.py",
     "test_gym_sweep.py",

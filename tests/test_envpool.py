@@ -260,6 +260,21 @@ def test_a_run_stops_restores_exactly_and_resumes_without_gaps(tmp_path):
     assert ret[("0.001", "0")] == ret[("0.0003", "0")] != ret[("0.001", "1")]
     assert all(float(r["episode_length"]) == LIMIT for r in by_update)
     assert all(int(r["step"]) == 32 * int(r["update"]) for r in rows)
+    # The run's policy files act as its deterministic evaluation (cimppo_jax.policy).
+    from cimppo_jax import load_policy
+    from cimppo_jax.envpool.envs import pool_spec
+    from cimppo_jax.envpool.trainer import compiled_mean_policy
+
+    spec = pool_spec(config.env, config.max_episode_steps)
+    mean_policy = compiled_mean_policy(
+        config.ppo, spec.action_dim, spec.action_low, spec.action_high
+    )
+    obs = np.random.default_rng(0).normal(size=(4 * 3, spec.obs_size)).astype(np.float32)
+    want = np.asarray(mean_policy(rest.state.learner.params, obs)).reshape(4, 3, -1)
+    for i, (lr, seed) in enumerate([(1e-3, 0), (1e-3, 1), (3e-4, 0), (3e-4, 1)]):
+        policy = load_policy(tmp_path, seed=seed, actor_lr=lr)
+        got = np.asarray(policy.act_batch(obs.reshape(4, 3, -1)[i]))
+        np.testing.assert_allclose(got, want[i], atol=1e-6)
 
 
 # --- configuration and the missing-envpool error ------------------------------------------

@@ -27,6 +27,7 @@ from cimppo_jax.envpool.trainer import (
     init_carry,
     make_chunk,
 )
+from cimppo_jax.policy import PolicySpec
 from cimppo_jax.ppo.rows import (
     GUARDED_METRICS,
     PROGRESS_METRIC,
@@ -150,6 +151,13 @@ class EnvpoolBackend:
 
     def params_of(self, state):
         return state.learner.params
+
+    def policy_spec(self) -> PolicySpec:
+        """What a policy file of this run needs besides the weights (:mod:`cimppo_jax.policy`)."""
+        spec, ppo = self.spec, self.config.ppo
+        return PolicySpec(
+            ppo.network, ppo.normalize_obs, spec.obs_size, spec.action_low, spec.action_high
+        )
 
     def close(self):
         if self.pool is not None:
