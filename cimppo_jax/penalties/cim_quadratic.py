@@ -65,5 +65,8 @@ CIM_QUADRATIC = register_penalty(
         objective=cim_quadratic_surrogate,
         fields=("alpha",),
         summary="the authors' CIM-1 literally: E[r A - alpha mean(D^2 / 2)], unbounded",
+        # The comparison's grid: wider than CIM's, since the gaussian-gap form's optimum
+        # on Pendulum lay at or beyond its grid's top (alpha 30, a side check near 100).
+        tuning=("alpha", (0.1, 1.0, 10.0, 100.0, 1000.0)),
     )
 )

@@ -8,6 +8,7 @@ import sys
 
 from cimppo_jax import compat
 from cimppo_jax.brax.trainer import BACKENDS
+from experiments import sweep
 from experiments.fair.plan import (
     DEFAULT_STEPS,
     ENTRIES,
@@ -30,6 +31,12 @@ def build_parser() -> argparse.ArgumentParser:
         "entry's own coefficient, the best point on fresh seeds, the report.",
     )
     p.add_argument("--task", default=None, help="a Brax env or a Gymnasium task (one)")
+    p.add_argument(
+        "--backend",
+        default="auto",
+        choices=list(sweep.BACKENDS),
+        help="the trainer, as the sweep's --backend (envpool: the Gymnasium task fused)",
+    )
     p.add_argument(
         "--brax-backend",
         default=None,

@@ -11,6 +11,7 @@ import os
 from cimppo_jax import analysis, compat, tasks
 from cimppo_jax.penalties import PENALTIES
 from cimppo_jax.penalties.cim import ALPHA_GRID as CIM_ALPHA_GRID
+from cimppo_jax.penalties.cim import CIM_VARIANTS
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs.configio import config_to_dict, dict_diff
 from cimppo_jax.runs.loop import RunOptions
@@ -22,13 +23,17 @@ CIM_ENTRIES = ("paper", "authors")
 
 def _entries() -> dict:
     # Every penalty of the table with a ``tuning`` is an entry: its coefficient and grid.
+    # CIM's entries are its variants (``cim_<variant>``), each tuned as its own penalty is
+    # (the authors' CIM-1 is the penalty ``cim_quadratic``) or else as ``cim``.
+    own = {CIM_VARIANTS[v]["penalty"] for v in CIM_ENTRIES} - {"cim"}
     out = {}
     for name, penalty in PENALTIES.items():
-        if penalty.tuning is not None:
-            field, values = penalty.tuning
-            variants = CIM_ENTRIES if name == "cim" else (None,)
-            for v in variants:
-                out[name if v is None else f"{name}_{v}"] = (name, v, field, tuple(values))
+        if penalty.tuning is None or name in own:
+            continue
+        for v in CIM_ENTRIES if name == "cim" else (None,):
+            tuning = PENALTIES[CIM_VARIANTS[v]["penalty"]].tuning if v else None
+            field, values = tuning or penalty.tuning
+            out[name if v is None else f"{name}_{v}"] = (name, v, field, tuple(values))
     return out
 
 
@@ -86,7 +91,7 @@ class Entry:
 @dataclasses.dataclass
 class Plan:
     task: str
-    kind: str  # "brax" or "gym"
+    kind: str  # the trainer: "brax", "gym" or "envpool"
     entries: list
     grid_seeds: list
     fresh_seeds: list
@@ -113,6 +118,7 @@ def _sweep_config(env, name, args):
             "num_eval_envs",
             "eval_episodes",
             "brax_backend",
+            "backend",
         )
         if getattr(args, f, None) is not None
     }
@@ -146,6 +152,7 @@ def make_plan(args) -> Plan:
     if len(envs) != 1:
         raise ValueError(f"--task {args.task!r} names {len(envs)} tasks; give one")
     kind, env = envs[0]
+    kind = sweep.trainer_of(kind, env, getattr(args, "backend", "auto"))
     names = [n for n in args.entries.split(",") if n]
     bad = [n for n in names if n not in ENTRIES]
     if bad or not names or len(set(names)) != len(names):
@@ -178,7 +185,7 @@ def make_plan(args) -> Plan:
         from cimppo_jax.gym.envs import env_spec
 
         env_spec(env, entries[0].config.max_episode_steps)  # a bounded Box action space
-    else:
+    elif kind == "brax":
         from cimppo_jax.brax import mesh as parallel
 
         devices = parallel.make_mesh().size

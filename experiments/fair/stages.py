@@ -23,13 +23,12 @@ from experiments.fair.rows import (
 def _train(kind, config, seeds, grid, run_dir, ids, options) -> None:
     # One program: every point of ``grid`` x seed a row, resumed from its checkpoint.
     if kind == "brax":
-        from cimppo_jax.brax.runner import run_brax
-
-        run_brax(config, seeds, out_dir=run_dir, ids=ids, resume=True, options=options, grid=grid)
+        from cimppo_jax.brax.runner import run_brax as run
+    elif kind == "envpool":
+        from cimppo_jax.envpool import run_envpool as run
     else:
-        from cimppo_jax.gym.runner import run_gym
-
-        run_gym(config, seeds, out_dir=run_dir, ids=ids, resume=True, options=options, grid=grid)
+        from cimppo_jax.gym.runner import run_gym as run
+    run(config, seeds, out_dir=run_dir, ids=ids, resume=True, options=options, grid=grid)
 
 
 def _record_divergence(run_dir, field, value, error) -> dict:

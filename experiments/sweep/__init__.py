@@ -40,6 +40,7 @@ Every run's config is built (validated) before ``--out`` is created.
 
 from experiments.sweep.cli import build_parser, main, parse_spec, run_sweep
 from experiments.sweep.plan import (
+    BACKENDS,
     DEFAULT_BRAX_KERNEL,
     build_brax_envs,
     cell_config,
@@ -54,6 +55,7 @@ from experiments.sweep.plan import (
     resize,
     run_options,
     seeds_of,
+    trainer_of,
 )
 from experiments.sweep.run import prepare_out_dir, resume_command, run_cell, track_of
 from experiments.sweep.spec import (
@@ -68,6 +70,7 @@ from experiments.sweep.spec import (
 )
 
 __all__ = [
+    "BACKENDS",
     "DEFAULT_BRAX_KERNEL",
     "RUN_ONLY",
     "STATIC",
@@ -98,4 +101,5 @@ __all__ = [
     "seeds_of",
     "static_flags",
     "track_of",
+    "trainer_of",
 ]
