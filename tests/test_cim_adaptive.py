@@ -68,16 +68,23 @@ def test_the_surrogate_penalises_the_squared_gaussian_cim_with_the_carried_alpha
     lp = np.zeros(16, np.float32)
     config = PenaltyConfig(penalty="cim_adaptive", alpha=3.0, kernel="triangular")
     d = np.concatenate([m1 - m0, s1 - s0], axis=1).astype(np.float64)
-    cim2 = np.mean(-np.expm1(-(d**2) / 2))  # sigma 1; the kernel field is not read
+    # The kernel size is always the component rule's, max([s, s / sqrt 2], floor), s the old
+    # std averaged over states; the kernel and sigma_rule fields are not read.
+    s_bar = s0.astype(np.float64).mean(axis=0)
+    sigma = np.maximum(np.concatenate([s_bar, s_bar / np.sqrt(2)]), config.sigma_floor)
+    cim2 = np.mean(-np.expm1(-((d / sigma) ** 2) / 2))
     loss, diag = policy_loss(config, lp, lp, adv, m0, s0, m1, s1, beta=0.25)
     np.testing.assert_allclose(float(loss), -(np.mean(adv) - 0.25 * cim2), rtol=1e-5)
     loss, diag = policy_loss(config, lp, lp, adv, m0, s0, m1, s1)  # no beta: starts at alpha
     np.testing.assert_allclose(float(loss), -(np.mean(adv) - 3.0 * cim2), rtol=1e-5)
     assert float(diag["beta"]) == 3.0
     np.testing.assert_allclose(float(jnp.mean(adaptive_cim(config, m0, s0, m1, s1))), cim2, 1e-5)
-    # "component": sigma = [s, s / sqrt 2] from the old std, so that for small steps of a
-    # state-independent std CIM^2 = KL / (2d) to second order (d = 2 here).
-    comp = config.replace(sigma_rule="component", sigma_floor=1e-3)
+    assert float(jnp.mean(adaptive_cim(config.replace(sigma_rule="fixed"), m0, s0, m1, s1))) == (
+        pytest.approx(cim2, rel=1e-5)
+    )  # sigma_rule does not change the measure
+    # With the component rule, for small steps of a state-independent std,
+    # CIM^2 = KL / (2d) to second order (d = 2 here).
+    comp = config.replace(sigma_floor=1e-3)
     s = np.broadcast_to(s0[:1], s0.shape)
     m, sn = m0 + 1e-2 * (m1 - m0), s * (1 + 1e-2 * rng.normal(size=s.shape)).astype(np.float32)
     kl = float(jnp.mean(gaussian_kl(m0, s, m, sn)))

@@ -14,18 +14,20 @@ coefficient is ``PenaltyConfig.cim_target`` (traced: a sweep can grid it). The c
 alpha is logged as ``beta`` (the carried coefficient of any adaptive penalty) and ``c`` as
 ``cim_after_update``; it lives in the learner state, so checkpoints resume it.
 
-The kernel size follows ``sigma_rule``: ``"fixed"`` (``sigma``, 1 by default, the
-authors') or ``"component"``, with which ``CIM^2 ~ KL(pi_old || pi_new) / (2d)`` to
-second order (:func:`~cimppo_jax.component_sigma`), so a target CIM^2 is a target KL.
-With the fixed kernel ``CIM^2 = mean_i D_i^2 / 2 + O(D^4)`` over the ``2d`` entries of
-``D = concat(mean, std)_new - concat(mean, std)_old``; for a mean step of KL ``k`` of a
-policy of std ``s`` that is ``s^2 k / (2d)``.
+The kernel size is always the ``"component"`` rule's (``sigma`` times the old policy's
+std per component, floored at ``sigma_floor``; :func:`~cimppo_jax.component_sigma`),
+whatever ``sigma_rule`` says: then ``CIM^2 ~ KL(pi_old || pi_new) / (2d)`` to second
+order, so a target CIM^2 is a target KL and the measure scales with the policy's std.
+With a fixed kernel it would not: ``CIM^2 = mean_i D_i^2 / 2 + O(D^4)`` over the ``2d``
+entries of ``D = concat(mean, std)_new - concat(mean, std)_old``, which for a mean step of
+KL ``k`` of a policy of std ``s`` is ``s^2 k / (2d)``: as the policy sharpens, the same
+target allows ever larger KL steps (on Pendulum-v1, 300k steps, 2 seeds: per-update KL
+grew to 30 and the return ended at -392 with the fixed kernel, -180 with this one).
 
-:data:`TARGET_GRID`, the comparison's 5 points, comes from that: KL-PPO's d_targ grid is
-0.003-0.3 (a healthy PPO update moves the policy by a KL of 0.003-0.03), the tasks have
-``d = 1`` (Pendulum) to 6 and their policies ``s`` of 1 down to about 0.3, so
-``s^2 / (2d)`` is 1/2 to 1/130, about 1/30 in the middle (``s = 0.6, d = 4-6``): the d_targ
-grid divided by 30 is 1e-4 to 1e-2, geometric in steps of ``sqrt 10`` as d_targ's.
+:data:`TARGET_GRID`, the comparison's 5 points: ``CIM^2 ~ KL / (2d)``, so targets 1e-4 to
+1e-2 are per-update KLs of 2e-4 to 2e-2 at ``d = 1`` (Pendulum) and 8e-4 to 8e-2 at
+``d = 4`` (BipedalWalker), around KL-PPO's d_targ grid (0.003 to 0.3), geometric in
+steps of ``sqrt 10`` as d_targ's.
 """
 
 from __future__ import annotations
@@ -42,9 +44,9 @@ TARGET_GRID = (1e-4, 3e-4, 1e-3, 3e-3, 1e-2)
 
 def adaptive_cim(config, mean_old, std_old, mean_new, std_new):
     """The squared gaussian CIM of the ``[mean, std]`` parameters per state, ``[...]``: the
-    penalised quantity and the adaptation's measure (kernel size by ``config.sigma_rule``)."""
+    penalised quantity and the adaptation's measure (kernel size: the component rule)."""
     sigma = kernel_sigma(
-        config.sigma_rule, mean_old, std_old, scale=config.sigma, floor=config.sigma_floor
+        "component", mean_old, std_old, scale=config.sigma, floor=config.sigma_floor
     )
     return policy_cim(
         mean_old, std_old, mean_new, std_new, "gaussian", sigma, "params", squared=True
@@ -87,7 +89,6 @@ CIM_ADAPTIVE = register_penalty(
             "alpha_min",
             "alpha_max",
             "sigma",
-            "sigma_rule",
             "sigma_floor",
         ),
         summary="CIM-PPO with Algorithm 1's rule on alpha: E[r A - alpha_t CIM^2(old, new)]",
