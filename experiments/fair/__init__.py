@@ -13,8 +13,11 @@ Table III's constants (docs/PAPER.md, section 9). Here every entry gets the same
 budget instead: five points of its own coefficient (:data:`GRIDS`), everything else the
 task's preset (:func:`experiments.sweep.cell_config`), identical across entries.
 
-Entries (:data:`ENTRIES`): ``clip`` (epsilon), ``kl`` (the KL target ``d_targ``),
-``cim_paper`` and ``cim_authors`` (alpha; the :mod:`cimppo_jax.penalties.cim` of those names).
+Entries (:data:`ENTRIES`, from the penalty table's ``Penalty.tuning``): ``clip``
+(epsilon), ``kl`` (the KL target ``d_targ``), ``cim_paper`` and ``cim_authors`` (alpha; the
+CIM variants of :mod:`cimppo_jax.penalties.cim` of those names: ``cim_authors`` is the
+authors' literal CIM-1, tuned on alpha 0.1 to 1000) and ``cim_adaptive`` (its target).
+``--backend envpool`` runs a Gymnasium task fused on envpool.
 
 Stages:
 

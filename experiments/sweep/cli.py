@@ -153,8 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
         default="paper",
         choices=list(CIM_VARIANTS),
         help="named CIM form (cimppo_jax.penalties.cim): 'paper' (sqrt CIM, the task's kernel, "
-        "alpha 1), 'authors' (their CIM-1: squared gaussian, alpha 5), 'authors2' (their "
-        "CIM-2), 'samples'; --kernel, --alpha, --sigma, --squared, --estimator override it",
+        "alpha 1), 'authors' (their CIM-1 literally: mean(D^2 / 2), alpha 5), 'authors_gap' "
+        "(its gaussian-gap form, squared gaussian CIM), 'authors2' (their CIM-2), 'samples'; "
+        "--kernel, --alpha, --sigma, --squared, --estimator override it",
     )
     p.add_argument("--sigma-rule", default="fixed", choices=list(SIGMA_RULES))
     p.add_argument(
@@ -184,13 +185,34 @@ def build_parser() -> argparse.ArgumentParser:
         default=16,
         help="episodes per deterministic evaluation (Brax tasks)",
     )
-    p.add_argument("--tensorboard", action="store_true", help="also log to TensorBoard")
+    p.add_argument(
+        "--tensorboard",
+        action="store_true",
+        help="also log to TensorBoard (<out>/tensorboard/<run>/seed<k>), with each run's "
+        "resolved config as hyper-parameters and as text",
+    )
     p.add_argument(
         "--track",
-        default=None,
+        nargs="?",
+        const=True,
+        default=False,
         metavar="PROJECT",
-        help="also log to this Weights & Biases project (pip install 'cimppo-jax[track]'; "
-        "WANDB_MODE=offline works without an account)",
+        help="also log to Weights & Biases: one W&B run per seed (and grid point) with the "
+        "whole resolved config, grouped by run; --track PROJECT is --track --wandb-project "
+        "PROJECT (pip install 'cimppo-jax[track]'; WANDB_MODE=offline works without an "
+        "account)",
+    )
+    p.add_argument(
+        "--wandb-project",
+        default=None,
+        metavar="NAME",
+        help="with --track: the W&B project (default: $WANDB_PROJECT, else cimppo-jax)",
+    )
+    p.add_argument(
+        "--wandb-entity",
+        default=None,
+        metavar="NAME",
+        help="with --track: the W&B entity, a user or team (default: W&B's default)",
     )
     p.add_argument(
         "--devices",
@@ -205,6 +227,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="Brax, several devices: split each run's envs, or the seeds, over them",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--video",
+        action="store_true",
+        help="record one deterministic episode of each run's first row at the end: "
+        "Gymnasium tasks as a GIF, Brax envs as an HTML replay, in <out>/videos/",
+    )
     g = p.add_argument_group("hyper-parameters (each defaults to the preset's value)")
     for name, cls, _ in hyperparam_flags():
         doc = field_docs(cls).get(name, f"{cls.__name__}.{name}")
@@ -237,11 +265,6 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=10,
         help="deterministic episodes per evaluation and seed (Gymnasium tasks)",
-    )
-    g.add_argument(
-        "--video",
-        action="store_true",
-        help="save a GIF of one deterministic episode per run in <out>/videos/",
     )
     return p
 
