@@ -38,7 +38,7 @@ class EnvpoolTrainConfig(RolloutConfig):
     """One training run on an envpool task (per seed; seeds are given to the runner).
 
     The fields of :class:`~cimppo_jax.gym.trainer.GymTrainConfig` without the host's
-    vector-env backend: :class:`~cimppo_jax.ppo.config.RolloutConfig`'s rollout shape,
+    vector mode: :class:`~cimppo_jax.ppo.config.RolloutConfig`'s rollout shape,
     budget, evaluation size, time limit, :class:`PPOConfig` and traced ``hparams`` (with the
     host adapter's smaller defaults), and the task. ``steps_per_update`` counts envpool
     steps, its delayed reset steps included (one per episode: 1 in 201 on Pendulum-v1).

@@ -207,23 +207,28 @@ def _async_vector_env(fns) -> gym.vector.VectorEnv:
     return gym.vector.AsyncVectorEnv(fns, autoreset_mode=AUTORESET, copy=False, context="spawn")
 
 
-_VECTOR_BACKENDS: dict[str, Callable] = {"sync": _sync_vector_env, "async": _async_vector_env}
+_VECTOR_MODES: dict[str, Callable] = {"sync": _sync_vector_env, "async": _async_vector_env}
 
-#: The vector-env backends by name: ``name -> factory(list of env constructors) -> VectorEnv``
-#: (a live, read-only view; add one with :func:`register_vector_backend`).
-VECTOR_BACKENDS: Mapping[str, Callable] = MappingProxyType(_VECTOR_BACKENDS)
-#: Former name of :data:`VECTOR_BACKENDS` (iterating either gives the names).
-VECTOR_MODES = VECTOR_BACKENDS
+#: How the host steps its envs, by name: ``name -> factory(env constructors) -> VectorEnv``
+#: (a live, read-only view; add one with :func:`register_vector_mode`). "Backend" in this
+#: project means a trainer (``brax``, ``gym``, ``envpool``); these are its vector modes.
+VECTOR_MODES: Mapping[str, Callable] = MappingProxyType(_VECTOR_MODES)
+#: The former name of :data:`VECTOR_MODES`, kept for code that imports it.
+VECTOR_BACKENDS = VECTOR_MODES
 
 
-def register_vector_backend(name: str, factory: Callable, *, replace: bool = False) -> None:
-    """Adds a vector-env backend: ``factory(fns) -> VectorEnv`` over env constructors ``fns``.
+def register_vector_mode(name: str, factory: Callable, *, replace: bool = False) -> None:
+    """Adds a vector mode: ``factory(fns) -> VectorEnv`` over env constructors ``fns``.
 
     The vector env must auto-reset in ``SAME_STEP`` mode (:func:`check_autoreset`).
     """
-    if name in _VECTOR_BACKENDS and not replace:
-        raise ValueError(f"vector backend {name!r} is already registered; pass replace=True")
-    _VECTOR_BACKENDS[name] = factory
+    if name in _VECTOR_MODES and not replace:
+        raise ValueError(f"vector mode {name!r} is already registered; pass replace=True")
+    _VECTOR_MODES[name] = factory
+
+
+#: The former name of :func:`register_vector_mode`, kept for code that calls it.
+register_vector_backend = register_vector_mode
 
 
 def make_vector_env(
@@ -235,17 +240,17 @@ def make_vector_env(
 ) -> gym.vector.VectorEnv:
     """``num_envs`` copies of ``name`` in one vector env with ``SAME_STEP`` auto-reset.
 
-    ``vector`` names a backend of :data:`VECTOR_BACKENDS`: ``"sync"`` steps the envs in
+    ``vector`` names a mode of :data:`VECTOR_MODES`: ``"sync"`` steps the envs in
     this process, ``"async"`` in worker processes (worth it for the slower Box2D tasks when
     there are spare cores). The async workers are spawned, not forked, and only import
     Gymnasium: as with any spawned ``multiprocessing``, the calling script needs an
     ``if __name__ == "__main__"`` guard, and an env registered at run time (not by an
     importable module) is sync-only.
     """
-    check_choice("vector", vector, tuple(VECTOR_BACKENDS))
+    check_choice("vector", vector, tuple(VECTOR_MODES))
     gym_id, kw = _make_args(name, max_episode_steps, **kwargs)
     fns = [functools.partial(gym.make, gym_id, **kw) for _ in range(num_envs)]
-    return VECTOR_BACKENDS[vector](fns)
+    return VECTOR_MODES[vector](fns)
 
 
 def check_autoreset(envs: gym.vector.VectorEnv) -> None:

@@ -38,7 +38,7 @@ from flax import struct
 
 from cimppo_jax.compat import training_jit
 from cimppo_jax.gym.envs import (
-    VECTOR_BACKENDS,
+    VECTOR_MODES,
     check_autoreset,
     env_spec,
     make_env,
@@ -70,7 +70,7 @@ class GymTrainConfig(RolloutConfig):
     Attributes:
       env: a task name, a paper id or another registered Gymnasium id (see
         :func:`cimppo_jax.gym.envs.resolve_env`); stored as the resolved name.
-      vector: a vector-env backend of :data:`cimppo_jax.gym.envs.VECTOR_BACKENDS`
+      vector: a vector mode of :data:`cimppo_jax.gym.envs.VECTOR_MODES`
         (``"sync"``: one process, ``"async"``: worker processes).
     """
 
@@ -84,7 +84,7 @@ class GymTrainConfig(RolloutConfig):
 
     def __post_init__(self):
         object.__setattr__(self, "env", resolve_env(self.env, notify=None))
-        check_choice("vector", self.vector, tuple(VECTOR_BACKENDS))
+        check_choice("vector", self.vector, tuple(VECTOR_MODES))
         super().__post_init__()
 
 
