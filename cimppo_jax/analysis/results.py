@@ -37,21 +37,17 @@ from cimppo_jax.analysis import stats
 from cimppo_jax.analysis.aggregate import TASK_BOUNDS, aggregate_claim
 from cimppo_jax.analysis.grouping import cell_key, key_point, point_label, point_of, task_name
 from cimppo_jax.analysis.plots import episode_plots, plot_curves
+from cimppo_jax.runs.loggers import read_rows as runs_read_rows
 
 #: The penalties in the paper's order of its claim (CIM >= Clip > KL), for sorting.
 PENALTY_ORDER = ("clip", "kl", "cim")
 
 
 def read_rows(out_dir) -> list[dict]:
-    """The rows of ``out_dir/metrics.csv`` as dicts of strings (``[]`` if there is none).
-
-    A row torn by a run that is writing (fewer fields than the header) is dropped.
-    """
-    path = os.path.join(os.fspath(out_dir), "metrics.csv")
-    if not os.path.exists(path):
-        return []
-    with open(path, newline="") as f:
-        return [r for r in csv.DictReader(f) if None not in r.values()]
+    """The rows of ``out_dir/metrics.csv`` as dicts of strings (``[]`` if there is none),
+    read by the logger's own reader (:func:`cimppo_jax.runs.loggers.read_rows`): a line
+    torn by a run that is writing is dropped."""
+    return runs_read_rows(os.path.join(os.fspath(out_dir), "metrics.csv"))
 
 
 def _f(v):
@@ -351,12 +347,11 @@ def merge_runs(sources, out_dir, vary=("penalty",), order=PENALTY_ORDER) -> str:
     os.makedirs(out_dir, exist_ok=True)
     rows, fields = [], {}
     for d in sources:
+        # Penalties log columns of their own (KL's ``kl_after_update``): the union, empty
+        # where a source has no such column.
         with open(os.path.join(d, "metrics.csv"), newline="") as f:
-            reader = csv.DictReader(f)
-            # Penalties log columns of their own (KL's ``kl_after_update``): the union,
-            # empty where a source has no such column.
-            fields.update(dict.fromkeys(reader.fieldnames or []))
-            rows += [r for r in reader if None not in r.values()]  # a run may be writing
+            fields.update(dict.fromkeys(next(csv.reader(f), [])))
+        rows += read_rows(d)
     tmp = os.path.join(out_dir, "metrics.csv.tmp")
     with open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(fields))
