@@ -21,18 +21,16 @@ import jax
 import jax.numpy as jnp
 from jax.custom_batching import custom_vmap
 
-#: Measured rows per physics call, by (platform, env, physics backend); 0 means unblocked.
-#: On CPU the largest block before the cliff (``python -m experiments.bench --quick
-#: --sections cliff``, 2-core x86 CPU, docs/BENCHMARKS.md): the pendulums fall 3x past
-#: 1,024 rows on ``generalized``, ``mjx`` past 512; ant showed none up to the 2,048 measured,
-#: so it is kept to that. On GPU nothing is blocked: no cliff was measured there.
+#: Rows per physics call, by (platform, env, physics pipeline); 0 means unblocked: on CPU
+#: the largest block before the cliff, as ``python -m experiments.bench --sections cliff``
+#: measured it (docs/BENCHMARKS.md, "The batch-size cliff"). GPUs are not blocked.
 ENV_BLOCKS: dict[tuple[str, str, str], int] = {
     ("cpu", "inverted_pendulum", "generalized"): 1024,
     ("cpu", "inverted_double_pendulum", "generalized"): 1024,
     ("cpu", "ant", "generalized"): 2048,
     ("cpu", "inverted_pendulum", "mjx"): 512,
 }
-#: The block of an env and backend the table does not list, per platform: on CPU the
+#: The block of an env and pipeline the table does not list, per platform: on CPU the
 #: smallest measured pick.
 DEFAULT_BLOCKS: dict[str, int] = {"cpu": 512}
 

@@ -25,9 +25,7 @@ _DEFAULT = dict(
 
 PRESETS = {
     "inverted_pendulum": dict(
-        # mjx: 1.21x generalized's steps/s here and the same final return on 3 seeds at 1M
-        # steps (docs/BENCHMARKS.md); it also loads on MuJoCo 4.1, which generalized does not.
-        backend="mjx",
+        backend="mjx",  # faster here, learns alike (docs/BENCHMARKS.md, "MJX")
         num_envs=512,
         unroll_length=16,
         total_steps=2_000_000,
@@ -41,9 +39,7 @@ PRESETS = {
         ppo=PPOConfig(num_minibatches=16, num_epochs=4),
         hparams=dict(gamma=0.97, gae_lambda=0.95, actor_lr=3e-4, critic_lr=3e-4),
     ),
-    # Backend: generalized is kept for inverted_double_pendulum and ant. mjx steps their
-    # presets 1.47x and 2.0x faster on a 2-core CPU (docs/BENCHMARKS.md), but its physics
-    # differ and their learning on it was not checked, which a change of default needs.
+    # generalized (the default) for the rest: their learning on mjx is not checked yet.
     "ant": dict(
         num_envs=2048,
         unroll_length=16,
