@@ -21,6 +21,7 @@ from cimppo_jax.runs import (
     read_rows,
     rows_from_chunk,
 )
+from cimppo_jax.runs.dashboards import wandb_run_id
 
 IDS_A = {"task": "walk", "variant": "a"}
 IDS_B = {"task": "walk", "variant": "b"}
@@ -139,7 +140,7 @@ def test_readers_tolerate_missing_files(tmp_path):
 
 
 def _events(run_dir):
-    """``(step, tag or "START", value)`` of every event file in ``run_dir``, in file order."""
+    """``(step, tag or "START", value)`` of every scalar event in ``run_dir``, in file order."""
     from tensorboardX.proto import event_pb2
 
     out = []
@@ -151,7 +152,8 @@ def _events(run_dir):
             i += 12 + n + 4
             if event.HasField("session_log"):
                 out.append((event.step, "START", None))
-            out += [(event.step, v.tag, round(v.simple_value, 3)) for v in event.summary.value]
+            scalars = [v for v in event.summary.value if v.WhichOneof("value") == "simple_value"]
+            out += [(event.step, v.tag, round(v.simple_value, 3)) for v in scalars]
     return out
 
 
@@ -175,22 +177,85 @@ def test_tensorboard_logger_writes_and_purges(tmp_path):
     assert _events(seed1)[4:] == [(3, "START", None), (3, "loss", 3.1)]
 
 
-def test_wandb_logger_offline(tmp_path, monkeypatch):
+def _hparams(run_dir):
+    """The hyper-parameters (HParams plugin) and the ``config`` text in ``run_dir``'s events."""
+    from tensorboardX.proto import event_pb2, plugin_hparams_pb2
+
+    hparams, text = {}, None
+    for path in sorted(glob.glob(os.path.join(run_dir, "events.*"))):
+        data, i = open(path, "rb").read(), 0
+        while i < len(data):
+            (n,) = struct.unpack("<Q", data[i : i + 8])
+            event = event_pb2.Event.FromString(data[i + 12 : i + 12 + n])
+            i += 12 + n + 4
+            for v in event.summary.value:
+                if v.tag == "_hparams_/session_start_info":
+                    content = plugin_hparams_pb2.HParamsPluginData.FromString(
+                        v.metadata.plugin_data.content
+                    )
+                    for k, h in content.session_start_info.hparams.items():
+                        hparams[k] = getattr(h, h.WhichOneof("kind"))
+                elif v.tag.startswith("config"):
+                    text = v.tensor.string_val[0].decode()
+    return hparams, text
+
+
+def test_tensorboard_logger_a_directory_per_row_with_its_config(tmp_path):
+    pytest.importorskip("tensorboardX")
+
+    def config(ids, seed, point):
+        return {"run": "walk_a", "config": {"lr": 0.1 * (seed + 1), "widths": [8, 8]}}
+
+    log = TensorBoardLogger(tmp_path, config=config, grid=["alpha"])
+    log.write(chunk(IDS_A, 0, alpha=0.5) + chunk(IDS_A, 0, alpha=2.0))
+    log.close()
+    rows = sorted(os.listdir(tmp_path / "walk_a"))
+    assert rows == ["seed0,alpha=0.5", "seed0,alpha=2", "seed1,alpha=0.5", "seed1,alpha=2"]
+    hparams, text = _hparams(tmp_path / "walk_a" / "seed1,alpha=2")
+    assert hparams == {
+        "task": "walk",
+        "variant": "a",
+        "seed": 1.0,
+        "alpha": 2.0,
+        "run": "walk_a",
+        "config.lr": 0.2,
+        "config.widths": "[8, 8]",
+    }
+    assert json.loads(text.strip("`\n"))["config"] == {"lr": 0.2, "widths": [8, 8]}
+    log = TensorBoardLogger(tmp_path, config=config, grid=["alpha"])  # a resume: no second copy
+    log.truncate(IDS_A, 1)
+    log.write(chunk(IDS_A, 1, k=1, alpha=2.0))
+    log.close()
+    assert len(glob.glob(str(tmp_path / "walk_a" / "seed1,alpha=2" / "events.*"))) == 2
+    assert _hparams(tmp_path / "walk_a" / "seed1,alpha=2")[0]["seed"] == 1.0
+
+
+def test_wandb_logger_offline_one_run_per_row(tmp_path, monkeypatch):
     pytest.importorskip("wandb")
     monkeypatch.setenv("WANDB_MODE", "offline")
     monkeypatch.setenv("WANDB_SILENT", "true")
-    track = {"project": "cimppo-test", "config": {"lr": float("nan")}}
+    track = {"project": "cimppo-test", "id_base": "out-a", "config": {"lr": float("nan")}}
     (logger,) = [g for g in default_loggers(tmp_path, track=track) if isinstance(g, WandbLogger)]
-    logger.write(chunk(IDS_A, 0))
+    logger.write(chunk(IDS_A, 0) + chunk(IDS_B, 0, seeds=(0,)))
     logger.write(chunk(IDS_A, 2, k=1))
-    run = logger.run
-    assert run.name == "walk_a" and run.config["variant"] == "a" and run.config["lr"] is None
-    with pytest.raises(ValueError, match="one WandbLogger logs one run"):
-        logger.write(chunk(IDS_B, 0))
+    runs = dict(logger.runs)
+    assert sorted(runs) == [("walk_a", "seed0"), ("walk_a", "seed1"), ("walk_b", "seed0")]
+    run = runs[("walk_a", "seed1")]
+    assert run.name == "walk_a_seed1" and run.group == "walk_a"
+    assert dict(run.config) == {"task": "walk", "variant": "a", "seed": 1, "lr": None}
+    assert run.id == wandb_run_id("out-a", IDS_A, 1, {})
+    assert len({r.id for r in runs.values()}) == 3
     logger.close()
-    assert logger.run is None
-    (run_dir,) = glob.glob(str(tmp_path / "wandb" / "offline-run-*"))
-    assert glob.glob(os.path.join(run_dir, "*.wandb"))
+    assert logger.runs == {}
+    dirs = glob.glob(str(tmp_path / "wandb" / "offline-run-*"))
+    assert sorted(d.rsplit("-", 1)[1] for d in dirs) == sorted(r.id for r in runs.values())
+    # A resume: the same ids again, resumed; grid points are rows of their own.
+    resumed = WandbLogger(dir=tmp_path, id_base="out-a", resume=True, grid=["alpha"])
+    resumed.write(chunk(IDS_A, 3, k=1, seeds=(1,)) + chunk(IDS_A, 3, k=1, seeds=(1,), alpha=2.0))
+    assert resumed.runs[("walk_a", "seed1")].id == run.id
+    point = resumed.runs[("walk_a", "seed1,alpha=2")]
+    assert point.id != run.id and point.config["alpha"] == 2.0
+    resumed.close()
     with pytest.raises(ValueError, match="invalid wandb mode 'cloud'"):
         WandbLogger(mode="cloud")
     with pytest.raises(ValueError, match="track must be None"):

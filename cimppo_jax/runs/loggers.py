@@ -1,4 +1,5 @@
-"""Where a run's rows go: CSV, JSONL, TensorBoard and Weights & Biases loggers.
+"""Where a run's rows go: CSV, JSONL, TensorBoard and Weights & Biases loggers (the last two
+in :mod:`cimppo_jax.runs.dashboards`, imported here).
 
 A logger takes the rows of :func:`cimppo_jax.runs.metrics.rows_from_chunk` (identifying
 columns, ``seed``, ``update``, then the metrics) and has three methods:
@@ -21,11 +22,23 @@ import csv
 import io
 import json
 import os
-import time
 import warnings
 from typing import Protocol, runtime_checkable
 
-from cimppo_jax.runs.metrics import run_name, split_row, to_json
+from cimppo_jax.runs.dashboards import TensorBoardLogger, WandbLogger
+from cimppo_jax.runs.metrics import to_json
+
+__all__ = [
+    "CSVLogger",
+    "JSONLLogger",
+    "Logger",
+    "TensorBoardLogger",
+    "WandbLogger",
+    "default_loggers",
+    "read_header",
+    "read_jsonl",
+    "read_rows",
+]
 
 
 @runtime_checkable
@@ -285,163 +298,20 @@ class JSONLLogger:
         pass
 
 
-# ---------------------------------------------------------------------------------------
-# Dashboards.
-
-
-def _numeric(metrics: dict) -> dict:
-    return {
-        k: v for k, v in metrics.items() if isinstance(v, (int, float)) and not isinstance(v, bool)
-    }
-
-
-class TensorBoardLogger:
-    """Scalars for TensorBoard (needs ``tensorboardX``), against the update number.
-
-    Each run and seed gets its own event directory, ``log_dir/<run>/seed<k>``, so
-    TensorBoard overlays the seeds of a run in one chart per metric. ``truncate`` makes
-    the next writer of that run purge the events past ``after_update`` (TensorBoard's
-    ``purge_step``); it cannot count them and returns 0.
-    """
-
-    def __init__(self, log_dir):
-        try:
-            from tensorboardX import SummaryWriter
-        except ImportError as e:
-            raise ImportError(
-                "TensorBoard logging needs tensorboardX: pip install 'cimppo-jax[tensorboard]'"
-            ) from e
-        self._writer_cls = SummaryWriter
-        self.log_dir = os.fspath(log_dir)
-        self._writers: dict = {}
-        self._purge: dict = {}
-
-    def _writer(self, name: str, seed):
-        key = (name, str(seed))
-        if key not in self._writers:
-            path = os.path.join(self.log_dir, name, f"seed{seed}")
-            # The name carries only the second: a nanosecond suffix keeps a writer opened
-            # in the same second (a quick resume) from overwriting, and sorts after it.
-            self._writers[key] = self._writer_cls(
-                path, purge_step=self._purge.pop(key, None), filename_suffix=f".{time.time_ns()}"
-            )
-        return self._writers[key]
-
-    def write(self, rows) -> None:
-        used = set()
-        for row in rows:
-            ids, seed, update, metrics = split_row(row)
-            w = self._writer(run_name(ids), seed)
-            used.add(w)
-            for k, v in _numeric(metrics).items():
-                w.add_scalar(k, v, int(update))
-        for w in used:
-            w.flush()
-
-    def truncate(self, ids: dict, after_update: int) -> int:
-        name = run_name(ids)
-        for key in [k for k in self._writers if k[0] == name]:
-            self._writers.pop(key).close()
-        seeds = (
-            [d[len("seed") :] for d in os.listdir(os.path.join(self.log_dir, name))]
-            if os.path.isdir(os.path.join(self.log_dir, name))
-            else []
-        )
-        for seed in seeds:
-            self._purge[(name, seed)] = after_update + 1
-        return 0
-
-    def close(self) -> None:
-        for w in self._writers.values():
-            w.close()
-        self._writers.clear()
-
-
-class WandbLogger:
-    """Rows to one Weights & Biases run (needs ``wandb``), logged at ``step=update``.
-
-    Every metric of seed ``k`` is logged as ``seed<k>/<metric>``. The W&B run starts with
-    the first rows; ``name`` defaults to the run's name (its identifying values joined by
-    ``_``); the W&B config holds those values and ``config``. ``mode="offline"`` writes
-    under ``dir`` only (``wandb sync`` uploads it later). W&B history cannot be rewritten:
-    a resumed run is logged as a new W&B run from the resumed update on, so ``truncate``
-    drops nothing.
-    """
-
-    def __init__(self, project=None, name=None, mode=None, dir=None, config=None, **init_kwargs):
-        try:
-            import wandb
-        except ImportError as e:
-            raise ImportError(
-                "Weights & Biases logging needs wandb: pip install 'cimppo-jax[track]'"
-            ) from e
-        if mode not in (None, "online", "offline", "disabled"):
-            raise ValueError(
-                f"invalid wandb mode {mode!r}; valid choices are 'online', 'offline', 'disabled'"
-            )
-        self._wandb = wandb
-        self.project, self.name, self.mode = project, name, mode
-        self.dir = None if dir is None else os.fspath(dir)
-        self.config = dict(config or {})
-        self.init_kwargs = init_kwargs
-        self.run = None
-        self._ids = None
-
-    def _start(self, ids: dict):
-        if self.dir is not None:
-            os.makedirs(self.dir, exist_ok=True)
-        self.run = self._wandb.init(
-            project=self.project,
-            name=self.name or run_name(ids),
-            mode=self.mode,
-            dir=self.dir,
-            config=to_json({**ids, **self.config}),
-            **self.init_kwargs,
-        )
-        self._ids = ids
-
-    def write(self, rows) -> None:
-        pending, at = {}, None
-        for row in rows:
-            ids, seed, update, metrics = split_row(row)
-            if self.run is None:
-                self._start(ids)
-            elif ids != self._ids:
-                raise ValueError(
-                    f"one WandbLogger logs one run: got rows of {ids}, it logs {self._ids}"
-                )
-            if at is not None and update != at:
-                self.run.log(pending, step=int(at))
-                pending = {}
-            at = update
-            pending.update({f"seed{seed}/{k}": v for k, v in _numeric(metrics).items()})
-        if pending:
-            self.run.log(pending, step=int(at))
-
-    def truncate(self, ids: dict, after_update: int) -> int:
-        return 0
-
-    def close(self) -> None:
-        if self.run is not None:
-            self.run.finish()
-            self.run = None
-
-
-def default_loggers(out_dir, tensorboard: bool = False, track=None) -> list:
+def default_loggers(out_dir, tensorboard: bool = False, track=None, config=None, grid=()) -> list:
     """The standard loggers of a run directory.
 
     ``out_dir/metrics.csv`` and ``out_dir/metrics.jsonl``; with ``tensorboard``, event
     files under ``out_dir/tensorboard``; with ``track``, a :class:`WandbLogger`: ``track``
     is the W&B project name, or a dict of :class:`WandbLogger` arguments (its ``dir``
-    defaults to ``out_dir``).
+    defaults to ``out_dir``). ``config`` (a dict, or a function of a row) and ``grid``
+    (the swept fields) go to both dashboards: see :mod:`cimppo_jax.runs.dashboards`.
     """
     out_dir = os.fspath(out_dir)
     loggers = [
         CSVLogger(os.path.join(out_dir, "metrics.csv")),
         JSONLLogger(os.path.join(out_dir, "metrics.jsonl")),
     ]
-    if tensorboard:
-        loggers.append(TensorBoardLogger(os.path.join(out_dir, "tensorboard")))
     if track is not None:
         if isinstance(track, str):
             track = {"project": track}
@@ -450,5 +320,10 @@ def default_loggers(out_dir, tensorboard: bool = False, track=None) -> list:
                 f"track must be None, a W&B project name or a dict of WandbLogger "
                 f"arguments, got {track!r}"
             )
-        loggers.append(WandbLogger(**{"dir": out_dir, **track}))
+    if tensorboard:
+        loggers.append(
+            TensorBoardLogger(os.path.join(out_dir, "tensorboard"), config=config, grid=grid)
+        )
+    if track is not None:
+        loggers.append(WandbLogger(**{"dir": out_dir, "config": config, "grid": grid, **track}))
     return loggers

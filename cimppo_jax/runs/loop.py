@@ -43,7 +43,8 @@ class RunOptions:
         :mod:`cimppo_jax.policy`) when the backend has a ``policy_spec()``.
       tensorboard: also log to TensorBoard (needs tensorboardX): adds a
         :class:`~cimppo_jax.runs.loggers.TensorBoardLogger` on ``out_dir/tensorboard``
-        unless the loggers already hold one.
+        (a directory per seed and grid point, the backend's ``meta``, its resolved config,
+        as hyper-parameters) unless the loggers already hold one.
     """
 
     chunk_updates: int = 10
@@ -209,8 +210,13 @@ def run_loop(
         writes = getattr(backend, "writes_logs", True)
         if not writes:
             given = []  # another process of a multi-process job writes them
+        # The dashboards' rows: one per seed and grid point, each with the run's config.
+        grid = list(getattr(backend, "grid_columns", None) or ())
+        config = dict(getattr(backend, "meta", None) or {})
         if given is None:
-            loggers = default_loggers(out_dir, tensorboard=options.tensorboard)
+            loggers = default_loggers(
+                out_dir, tensorboard=options.tensorboard, config=config, grid=grid
+            )
         else:
             given = list(given)
             bad = [g for g in given if not isinstance(g, Logger)]
@@ -219,7 +225,8 @@ def run_loop(
             loggers = given
         tensorboard = options.tensorboard and writes
         if tensorboard and not any(isinstance(g, TensorBoardLogger) for g in loggers):
-            loggers.append(TensorBoardLogger(os.path.join(out_dir, "tensorboard")))
+            tb_dir = os.path.join(out_dir, "tensorboard")
+            loggers.append(TensorBoardLogger(tb_dir, config=config, grid=grid))
         return _run(backend, out_dir, resume, options, loggers, signals)
     finally:
         signals.uninstall()
