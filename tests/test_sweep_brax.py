@@ -1,8 +1,12 @@
-"""A tiny Brax sweep (one update) and ``python -m experiments.evaluate`` of its checkpoint."""
+"""A tiny Brax sweep (one update, with its HTML replay) and ``python -m experiments.evaluate``
+of its checkpoint."""
 
 from __future__ import annotations
 
+import base64
 import json
+import re
+import zlib
 
 import pytest
 
@@ -34,17 +38,32 @@ def test_brax_sweep_records_its_config_and_evaluates_from_it(tmp_path, capsys):
         "--actor-lr",
         "1e-3",
         "--no-progress",
+        "--video",
         "--out",
         str(out),
     ]
     assert sweep.main(argv) == 0
+    printed = capsys.readouterr().out
     (cell,) = json.loads((out / "config.json").read_text())["cells"]
     config = config_from_dict(TrainConfig, cell["config"])
     assert (config.num_envs, config.ppo.num_minibatches, config.num_updates) == (8, 2, 1)
     assert config.hparams.actor_lr == 1e-3 and config.hparams.critic_lr == 3e-4  # flag, preset
-    capsys.readouterr()
+    replay = out / "videos" / f"{cell['name']}.html"
+    said = re.search(rf"video: {re.escape(str(replay))} \(seed 0, .*, (\d+) steps", printed)
+    steps = int(said[1])
+    states = viewer_states(replay.read_text())
+    assert len(states["x"]) == steps + 1 >= 2  # the reset state and one per env step
+    assert len(states["x"][0]["pos"]) == len(states["x"][-1]["pos"]) >= 1  # every body
+    assert states["x"][0] != states["x"][-1]  # it moved
     assert evaluate.main(["--out", str(out), "--episodes", "2"]) == 0
     assert "inverted_pendulum" in capsys.readouterr().out
     (result,) = json.loads((out / "evaluation.json").read_text())
     assert result["kind"] == "brax" and result["update"] == 1 and result["episodes"] == 2
     assert len(result["mean_return_per_seed"]) == 1 and result["mean_return"] > 0
+
+
+def viewer_states(html: str) -> dict:
+    """The trajectory in a ``brax.io.html`` page: its system JSON (base64 of zlib) holds
+    ``states["x"]``, one entry of positions and rotations per frame."""
+    encoded = re.search(r'var system = "([^"]+)"', html)[1]
+    return json.loads(zlib.decompress(base64.b64decode(encoded)))["states"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 
 import pytest
 from flax import struct
@@ -400,3 +401,43 @@ def test_backend_envpool_trains_the_gymnasium_tasks_fused(monkeypatch):
     monkeypatch.setattr(envpool_envs, "envpool_available", lambda: False)
     with pytest.raises(ValueError, match=r"envpool.*not installed.*\[envpool\]"):
         sweep.cell_config(spec, cells[0])
+
+
+def test_track_takes_an_optional_project_and_the_wandb_flags_need_it(tmp_path, capsys):
+    base = ["--env", "Pendulum-v1", "--penalty", "clip"]
+    old = sweep.parse_spec([*base, "--track", "proj"])  # as before: --track PROJECT
+    assert (old.track, old.wandb_project, old.wandb_entity) == (True, "proj", None)
+    new = sweep.parse_spec([*base, "--track", "--wandb-project", "p", "--wandb-entity", "me"])
+    assert (new.track, new.wandb_project, new.wandb_entity) == (True, "p", "me")
+    assert sweep.parse_spec([*base, "--track"]).wandb_project is None
+    assert not sweep.parse_spec(base).track
+    # run-only: a resume may add or drop tracking, config.json's args do not hold it
+    assert not {"track", "wandb_project", "wandb_entity"} & set(new.comparable())
+    assert sweep.parse_spec(new.to_argv()).wandb_entity == "me"
+    assert sweep.SweepSpec(track="x").wandb_project == "x"  # scripts that passed a project
+    for flags, message in [
+        (["--wandb-project", "p"], "--wandb-project needs --track"),
+        (["--wandb-entity", "me"], "--wandb-entity needs --track"),
+        (["--track", "a", "--wandb-project", "b"], "--track a and --wandb-project b name two"),
+        (["--wandb-proj", "p"], "unrecognized arguments: --wandb-proj"),  # no abbreviations
+    ]:
+        out = tmp_path / "never"
+        with pytest.raises(SystemExit) as stop:
+            sweep.main([*base, *flags, "--out", str(out)])
+        err = capsys.readouterr().err
+        assert stop.value.code == 2 and message in err and "Traceback" not in err
+        assert not out.exists()
+
+
+def test_track_of_gives_each_cell_its_group_and_resumable_ids(tmp_path):
+    spec = sweep.parse_spec(["--env", "Pendulum-v1", "--penalty", "clip", "--track", "--out", "x"])
+    (tmp_path / "config.json").write_text(json.dumps({"created": "2026-01-01T00:00:00"}))
+    (cell,) = sweep.make_cells(spec)
+    track = sweep.track_of(spec, cell, tmp_path)
+    assert track["group"] == track["name"] == cell.name and track["resume"] is False
+    assert track["project"] in ("cimppo-jax", os.environ.get("WANDB_PROJECT"))
+    resumed = dataclasses.replace(spec, resume=True)
+    again = sweep.track_of(resumed, cell, tmp_path)
+    assert again["id_base"] == track["id_base"] and again["resume"] is True
+    (tmp_path / "config.json").write_text(json.dumps({"created": "2026-01-02T00:00:00"}))
+    assert sweep.track_of(spec, cell, tmp_path)["id_base"] != track["id_base"]  # a new sweep

@@ -3,6 +3,7 @@ each cell's training, and the command that continues it."""
 
 from __future__ import annotations
 
+import copy
 import datetime
 import json
 import os
@@ -10,7 +11,7 @@ import os
 from cimppo_jax import analysis, compat
 from cimppo_jax.ppo.grid import grid_points
 from cimppo_jax.runs import default_loggers
-from cimppo_jax.runs.configio import dict_diff
+from cimppo_jax.runs.configio import config_to_dict, dict_diff
 from experiments.sweep.plan import _get_at, grid_of, run_options, seeds_of
 from experiments.sweep.spec import Cell, SweepSpec, hyperparam_flags
 
@@ -85,13 +86,63 @@ def prepare_out_dir(spec: SweepSpec, records, configs) -> str:
     return out
 
 
-def track_of(spec: SweepSpec, cell: Cell) -> dict:
-    """The W&B run of a cell: project ``--track``, named after the cell."""
-    return {"project": spec.track, "name": cell.name}
+def row_config(spec: SweepSpec, cell: Cell, config):
+    """What the dashboards record of a row: ``row_config(ids, seed, point)`` is the cell's
+    name, kind, resolved config (the row's grid point set in it) and the sweep's flags."""
+    base = config_to_dict(config)
+    paths = {name: path for name, _, path in hyperparam_flags()}
+    sweep, grid = spec.comparable(), grid_of(spec)
+
+    def of(ids, seed, point):
+        resolved = copy.deepcopy(base)
+        for name, value in point.items():  # the swept fields, as the row trained them
+            inner = resolved
+            for key in paths[name]:
+                inner = inner[key]
+            inner[name] = value
+        record = {"run": cell.name, "kind": cell.kind, "config": resolved, "sweep": sweep}
+        return {**record, "grid": grid} if grid else record
+
+    return of
+
+
+def track_of(spec: SweepSpec, cell: Cell, out_dir) -> dict:
+    """The :class:`~cimppo_jax.runs.loggers.WandbLogger` arguments of a cell: its project
+    and entity, one W&B run per row named after the cell and grouped by it, ids derived
+    from the output directory (its path and creation time), the cell and the row, resumed
+    on ``--resume``."""
+    created = ""
+    cfg_path = os.path.join(out_dir, "config.json")
+    if os.path.exists(cfg_path):
+        with open(cfg_path) as f:
+            created = str(json.load(f).get("created", ""))
+    project = spec.wandb_project or os.environ.get("WANDB_PROJECT") or "cimppo-jax"
+    return {
+        "project": project,
+        "entity": spec.wandb_entity,
+        "name": cell.name,
+        "group": cell.name,
+        "id_base": f"{os.path.realpath(out_dir)}\n{created}",
+        "resume": spec.resume,
+    }
+
+
+def loggers_of(spec: SweepSpec, cell: Cell, config, out_dir):
+    """The cell's loggers: ``None`` (the loop's CSV and JSONL) unless a dashboard is on."""
+    if not (spec.track or spec.tensorboard):
+        return None
+    return default_loggers(
+        out_dir,
+        tensorboard=spec.tensorboard,
+        track=track_of(spec, cell, out_dir) if spec.track else None,
+        config=row_config(spec, cell, config),
+        grid=list(grid_of(spec)),
+    )
 
 
 def run_cell(spec: SweepSpec, cell: Cell, config, out_dir):
-    """Trains one cell's seeds (Brax: fused; Gymnasium: host adapter) into ``out_dir``."""
+    """Trains one cell's seeds (Brax: fused; Gymnasium: host adapter) into ``out_dir``;
+    with ``--video``, one deterministic episode of its first row goes to ``videos/``."""
     kind, env, penalty, kernel = cell
     common = dict(
         grid=grid_of(spec) or None,
@@ -100,7 +151,7 @@ def run_cell(spec: SweepSpec, cell: Cell, config, out_dir):
         ids={"env": env, "penalty": penalty, "kernel": kernel},
         options=run_options(spec, config.num_updates),
         # Built per run: the loop closes its loggers when the run ends.
-        loggers=default_loggers(out_dir, track=track_of(spec, cell)) if spec.track else None,
+        loggers=loggers_of(spec, cell, config, out_dir),
     )
     if kind == "envpool":
         from cimppo_jax.envpool import run_envpool
@@ -109,9 +160,12 @@ def run_cell(spec: SweepSpec, cell: Cell, config, out_dir):
     if kind == "brax":
         from cimppo_jax.brax.runner import run_brax
 
-        return run_brax(
+        result = run_brax(
             config, seeds_of(spec), devices=spec.devices, placement=spec.placement, **common
         )
+        if spec.video and result.complete:
+            brax_video(spec, cell, config, out_dir)
+        return result
     from cimppo_jax.gym.runner import run_gym
 
     video = None
@@ -119,6 +173,24 @@ def run_cell(spec: SweepSpec, cell: Cell, config, out_dir):
         os.makedirs(os.path.join(out_dir, "videos"), exist_ok=True)
         video = os.path.join(out_dir, "videos", f"{cell.name}.gif")
     return run_gym(config, seeds_of(spec), video_path=video, **common)
+
+
+def brax_video(spec: SweepSpec, cell: Cell, config, out_dir) -> dict:
+    """``videos/<run>.html``: one deterministic episode of the cell's first row (its first
+    seed and grid point), from the policy the run wrote (:func:`cimppo_jax.load_policy`)."""
+    from cimppo_jax import load_policy
+    from cimppo_jax.brax.video import record_episode
+
+    seed = seeds_of(spec)[0]
+    points = grid_points(grid_of(spec)) if grid_of(spec) else [{}]
+    policy = load_policy(out_dir, seed=seed, run=cell.name, **points[0])
+    path = os.path.join(out_dir, "videos", f"{cell.name}.html")
+    video = record_episode(config, policy, path, seed=seed, gif=True)
+    print(
+        f"video: {path} (seed {seed}, return {video['return']:.1f}, "
+        f"{video['length']} steps{', and a GIF' if video['gif'] else ''})"
+    )
+    return video
 
 
 def resume_command(argv, out_dir) -> str:

@@ -36,7 +36,10 @@ STATIC = (
                          "ppo", "hparams")),
 )  # fmt: skip
 #: Flags that do not change results: a resumed run may differ in them.
-RUN_ONLY = ("resume", "no_progress", "tensorboard", "track", "devices", "placement", "argv")
+RUN_ONLY = (
+    "resume", "no_progress", "tensorboard", "track", "wandb_project", "wandb_entity",
+    "devices", "placement", "argv",
+)  # fmt: skip
 
 
 class Cell(NamedTuple):
@@ -122,7 +125,9 @@ class SweepSpec:
     eval_every: int | None = None
     num_eval_envs: int = 16
     tensorboard: bool = False
-    track: str | None = None
+    track: bool = False
+    wandb_project: str | None = None
+    wandb_entity: str | None = None
     devices: int | None = None
     placement: str = "envs"
     no_progress: bool = False
@@ -134,6 +139,17 @@ class SweepSpec:
     argv: list[str] = dataclasses.field(default_factory=list)
 
     def __post_init__(self):
+        if isinstance(self.track, str):  # `--track PROJECT`: the project named on the flag
+            if self.wandb_project not in (None, self.track):
+                raise ValueError(
+                    f"--track {self.track} and --wandb-project {self.wandb_project} name "
+                    "two projects; give one"
+                )
+            self.wandb_project, self.track = self.track, True
+        self.track = bool(self.track)
+        for name in ("wandb_project", "wandb_entity"):
+            if getattr(self, name) is not None and not self.track:
+                raise ValueError(f"{flag_name(name)} needs --track")
         known = {n for n, _, _ in hyperparam_flags()}
         unknown = sorted(set(self.hparams) - known)
         if unknown:
