@@ -1,9 +1,11 @@
 """Runs every notebook in ``notebooks/`` top to bottom, and checks the committed files.
 
 Each notebook is executed in a fresh Jupyter kernel of this interpreter (nbclient) with
-``CIMPPO_NOTEBOOK_SIZE=ci``, the size switch that makes a notebook run in about a minute on a
-CPU; any cell error fails its test. ``MPLBACKEND`` is not passed on, so the kernel draws with
-matplotlib's inline backend, as in Jupyter, and every notebook must show at least one figure.
+``CIMPPO_NOTEBOOK_SIZE=ci``, the size switch that makes a notebook run in a minute or two on a
+CPU; any cell error fails its test. Its first code cell, the install cell, finds the package
+importable here and installs nothing (tests/test_notebook_install.py tests that cell).
+``MPLBACKEND`` is not passed on, so the kernel draws with matplotlib's inline backend, as in
+Jupyter, and every notebook must show at least one figure.
 The committed notebooks must hold no outputs and no execution counts, so that running them
 locally and committing does not bloat git: ``python tests/test_notebooks.py --strip`` strips
 them (outputs, execution counts and timings, widget state, the kernel's version).
@@ -67,13 +69,11 @@ def test_committed_notebook_is_stripped(path):
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
-def test_notebook_installs_only_when_needed_and_has_a_size_switch(path):
+def test_notebook_installs_first_and_has_a_size_switch(path):
     cells = _code_cells(nbformat.read(path, as_version=4))
-    install = cells[0].source
-    # Colab: install the package; a local checkout (package importable): do nothing.
-    assert "import cimppo_jax" in install and "except ImportError" in install
-    assert "%pip install" in install.split("except ImportError")[1]
-    assert any("CIMPPO_NOTEBOOK_SIZE" in c.source for c in cells[:3])
+    # The install cell (REPO_URL; tests/test_notebook_install.py runs it with a stub pip).
+    assert "def ensure_cimppo_jax(" in cells[0].source
+    assert any("CIMPPO_NOTEBOOK_SIZE" in c.source for c in cells[:4])
 
 
 @pytest.fixture
