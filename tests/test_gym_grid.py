@@ -44,7 +44,14 @@ def train(trainer, updates=UPDATES):
 @pytest.fixture(scope="module")
 def grid_run():
     trainer = GymTrainer(CONFIG, SEEDS, grid={"init_beta": BETAS})
+    # The compiled functions are shared by every trainer of these static settings (other
+    # test files in this process may have compiled them for other shapes): count new ones.
+    before = trainer._update._cache_size(), trainer._init._cache_size()
     state, metrics = train(trainer)
+    trainer.compiled_here = (
+        trainer._update._cache_size() - before[0],
+        trainer._init._cache_size() - before[1],
+    )
     return trainer, state, metrics
 
 
@@ -56,9 +63,9 @@ def test_a_three_point_grid_is_one_program_of_point_major_rows(grid_run):
     np.testing.assert_allclose(
         metrics["init_beta"], np.repeat(trainer.grid_columns["init_beta"][:, None], 3, 1)
     )
-    # One compiled update (and init) for every point and seed, over all the updates.
-    assert trainer._update._cache_size() == 1
-    assert trainer._init._cache_size() == 1
+    # At most one compiled update (and init) for every point and seed, over all the updates.
+    assert trainer.compiled_here[0] <= 1 and trainer.compiled_here[1] <= 1
+    assert trainer._update._cache_size() >= 1
     assert jax.tree.leaves(state.learner.params)[0].shape[0] == 6
     # The points differ (beta weighs the KL penalty): the rows of one seed are not all the same.
     assert len(set(np.round(metrics["policy_loss"][::2, -1], 8))) == 3
