@@ -23,6 +23,8 @@ import io
 import json
 import os
 import warnings
+from collections.abc import Callable, Mapping
+from types import MappingProxyType
 from typing import Protocol, runtime_checkable
 
 from cimppo_jax.runs.dashboards import TensorBoardLogger, WandbLogger
@@ -31,6 +33,7 @@ from cimppo_jax.runs.metrics import to_json
 __all__ = [
     "CSVLogger",
     "JSONLLogger",
+    "LOGGERS",
     "Logger",
     "TensorBoardLogger",
     "WandbLogger",
@@ -38,6 +41,7 @@ __all__ = [
     "read_header",
     "read_jsonl",
     "read_rows",
+    "register_logger",
 ]
 
 
@@ -327,3 +331,22 @@ def default_loggers(out_dir, tensorboard: bool = False, track=None, config=None,
     if track is not None:
         loggers.append(WandbLogger(**{"dir": out_dir, "config": config, "grid": grid, **track}))
     return loggers
+
+
+_LOGGERS: dict[str, Callable] = {}
+
+#: Loggers the command line can name (``python -m experiments.sweep --logger NAME``):
+#: ``name -> factory(out_dir, config=..., grid=...) -> Logger``, ``config`` and ``grid`` as
+#: :func:`default_loggers` takes them. A live, read-only view; add one with
+#: :func:`register_logger` in the module that defines the logger.
+LOGGERS: Mapping[str, Callable] = MappingProxyType(_LOGGERS)
+
+
+def register_logger(name: str, factory: Callable, *, replace: bool = False) -> Callable:
+    """Adds a logger the command line can name; returns ``factory``."""
+    if not isinstance(name, str) or not name.isidentifier():
+        raise ValueError(f"logger name must be an identifier, got {name!r}")
+    if name in _LOGGERS and not replace:
+        raise ValueError(f"logger {name!r} is already registered; pass replace=True")
+    _LOGGERS[name] = factory
+    return factory

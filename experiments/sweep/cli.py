@@ -186,6 +186,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="episodes per deterministic evaluation (Brax tasks)",
     )
     p.add_argument(
+        "--logger",
+        nargs="+",
+        default=None,
+        metavar="NAME",
+        help="also log to these registered loggers (cimppo_jax.runs.loggers.LOGGERS; "
+        "register_logger adds one)",
+    )
+    p.add_argument(
         "--tensorboard",
         action="store_true",
         help="also log to TensorBoard (<out>/tensorboard/<run>/seed<k>), with each run's "

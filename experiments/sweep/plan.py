@@ -20,6 +20,7 @@ from cimppo_jax.penalties.cim import CIM_VARIANTS, cim_variant
 from cimppo_jax.penalties.config import PENALTIES, PenaltyConfig
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs.configio import config_to_dict, traced_fields
+from cimppo_jax.runs.loggers import LOGGERS
 from cimppo_jax.runs.loop import RunOptions
 from cimppo_jax.validation import check_choice
 from experiments.sweep.spec import (
@@ -88,6 +89,8 @@ def make_cells(spec: SweepSpec) -> list[Cell]:
         raise ValueError(
             "--video records Gymnasium episodes on the host; not with --backend envpool"
         )
+    for name in spec.logger or ():
+        check_choice("--logger", name, tuple(LOGGERS))
     penalties = expand_penalties(spec.penalty)
     for k in spec.kernel or []:
         if k not in KERNELS:

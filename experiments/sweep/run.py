@@ -12,6 +12,7 @@ from cimppo_jax import analysis, compat
 from cimppo_jax.ppo.grid import grid_points
 from cimppo_jax.runs import default_loggers
 from cimppo_jax.runs.configio import config_to_dict, dict_diff
+from cimppo_jax.runs.loggers import LOGGERS
 from experiments.sweep.plan import _get_at, grid_of, run_options, seeds_of
 from experiments.sweep.spec import Cell, SweepSpec, hyperparam_flags
 
@@ -128,16 +129,20 @@ def track_of(spec: SweepSpec, cell: Cell, out_dir) -> dict:
 
 
 def loggers_of(spec: SweepSpec, cell: Cell, config, out_dir):
-    """The cell's loggers: ``None`` (the loop's CSV and JSONL) unless a dashboard is on."""
-    if not (spec.track or spec.tensorboard):
+    """The cell's loggers: ``None`` (the loop's CSV and JSONL) unless a dashboard or a
+    registered logger (``--logger``) is on."""
+    if not (spec.track or spec.tensorboard or spec.logger):
         return None
-    return default_loggers(
+    row = row_config(spec, cell, config)
+    grid = list(grid_of(spec))
+    loggers = default_loggers(
         out_dir,
         tensorboard=spec.tensorboard,
         track=track_of(spec, cell, out_dir) if spec.track else None,
-        config=row_config(spec, cell, config),
-        grid=list(grid_of(spec)),
+        config=row,
+        grid=grid,
     )
+    return loggers + [LOGGERS[name](out_dir, config=row, grid=grid) for name in spec.logger or ()]
 
 
 def run_cell(spec: SweepSpec, cell: Cell, config, out_dir):

@@ -38,7 +38,7 @@ STATIC = (
 #: Flags that do not change results: a resumed run may differ in them.
 RUN_ONLY = (
     "resume", "no_progress", "tensorboard", "track", "wandb_project", "wandb_entity",
-    "devices", "placement", "argv",
+    "logger", "devices", "placement", "argv",
 )  # fmt: skip
 
 
@@ -128,6 +128,7 @@ class SweepSpec:
     track: bool = False
     wandb_project: str | None = None
     wandb_entity: str | None = None
+    logger: list[str] | None = None
     devices: int | None = None
     placement: str = "envs"
     no_progress: bool = False
