@@ -105,19 +105,29 @@ def init_carry(handle, obs) -> EnvCarry:
 
 @functools.cache
 def compiled_init(ppo: PPOConfig, action_dim: int, obs_size: int, stacked: bool):
-    """``init(hparams, keys, num_envs, num_updates) -> EnvpoolTrainState``, rows vmapped."""
+    """``init(hparams, keys, num_envs, num_updates) -> EnvpoolTrainState``, rows stacked.
+
+    Each row is initialised by one jitted program and the rows are stacked afterwards: the
+    seed-vmapped init program stalled on jax 0.10.2's CPU runtime in about half the runs of
+    BipedalWalker-v3 with 5 seeds (every thread idle), whichever XLA scheduler setting; the
+    per-row program did not in any run (docs/RELIABILITY.md).
+    """
     network = make_network(ppo, action_dim)
-    hp_axis = 0 if stacked else None
 
-    @functools.partial(training_jit, static_argnums=(2, 3))
+    @functools.partial(jax.jit, static_argnums=(2, 3))
+    def one(key, hp, num_envs, num_updates):
+        learner = init_learner(
+            network, ppo, hp, obs_size, key, num_envs=num_envs, num_updates=num_updates
+        )
+        return EnvpoolTrainState(learner, jnp.zeros((), jnp.int32))
+
     def init(hparams, keys, num_envs, num_updates):
-        def one(key, hp):
-            learner = init_learner(
-                network, ppo, hp, obs_size, key, num_envs=num_envs, num_updates=num_updates
-            )
-            return EnvpoolTrainState(learner, jnp.zeros((), jnp.int32))
-
-        return jax.vmap(one, in_axes=(0, hp_axis))(keys, hparams)
+        rows = [
+            one(key, jax.tree.map(lambda x, i=i: x[i], hparams) if stacked else hparams,
+                num_envs, num_updates)
+            for i, key in enumerate(keys)
+        ]  # fmt: skip
+        return jax.tree.map(lambda *x: jnp.stack(x), *rows)
 
     return init
 
