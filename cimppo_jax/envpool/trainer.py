@@ -108,9 +108,9 @@ def compiled_init(ppo: PPOConfig, action_dim: int, obs_size: int, stacked: bool)
     """``init(hparams, keys, num_envs, num_updates) -> EnvpoolTrainState``, rows stacked.
 
     Each row is initialised by one jitted program and the rows are stacked afterwards: the
-    seed-vmapped init program stalled on jax 0.10.2's CPU runtime in about half the runs of
-    BipedalWalker-v3 with 5 seeds (every thread idle), whichever XLA scheduler setting; the
-    per-row program did not in any run (docs/RELIABILITY.md).
+    seed-vmapped init program stalled on jax 0.10.2's CPU runtime (every thread idle) on
+    BipedalWalker-v3 with 5 seeds, with the CPU scheduler option off; the per-row programs
+    did not (docs/RELIABILITY.md, "envpool runner").
     """
     network = make_network(ppo, action_dim)
 
