@@ -21,6 +21,7 @@ Brax nor Gymnasium nor envpool.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import shutil
@@ -172,15 +173,9 @@ def _act(spec, params, obs, key, deterministic):
     return _act_static(spec, bool(deterministic))(params, obs, key)
 
 
-_COMPILED: dict = {}  # (spec, deterministic) -> jitted act
-
-
+@functools.cache  # one jitted act per (spec, deterministic)
 def _act_static(spec: PolicySpec, deterministic: bool):
-    fn = _COMPILED.get((spec, deterministic))
-    if fn is None:
-        fn = jax.jit(lambda p, o, k: policy_action(spec, p, o, k, deterministic))
-        _COMPILED[(spec, deterministic)] = fn
-    return fn
+    return jax.jit(lambda p, o, k: policy_action(spec, p, o, k, deterministic))
 
 
 def read_policy(path) -> Policy:
