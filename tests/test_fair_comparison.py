@@ -118,6 +118,11 @@ def test_other_settings_in_the_same_out_are_refused(tiny, capsys):
         (["--total-steps", "0"], "--total-steps must be >= 1, got 0"),
         (["--resume"], "--resume: no comparison to continue in"),
         (["--transfer-points", "0"], "--transfer-points must be >= 1, got 0"),
+        (["--grid", "ppo=0.1"], "invalid --grid 'ppo=0.1'; give ENTRY=V1,V2,... with ENTRY"),
+        (["--grid", "clip=0.1,x"], "invalid --grid 'clip=0.1,x': the values must be numbers"),
+        (["--grid", "clip=0.1,0.1"], "invalid --grid 'clip=0.1,0.1': need distinct finite"),
+        (["--grid", "clip=0.1,0.2"], "every entry needs the same number of points"),
+        (["--grid", "clip=-1,1,2,3,4"], "epsilon"),
     ],
 )
 def test_bad_arguments_fail_before_anything_is_written(tmp_path, capsys, extra, message):
@@ -143,6 +148,13 @@ def test_entries_run_in_the_order_given_and_the_comparison_is_the_same(tmp_path,
         plans.append(plan)
     assert ran == ["alpha", "epsilon", "epsilon", "alpha"]
     assert plans[0].record == plans[1].record  # one comparison, whatever the order
+
+
+def test_grid_overrides_keep_the_same_count_and_are_recorded(tmp_path):
+    argv = [*TINY, "--out", str(tmp_path), "--grid", "clip=0.1,0.2", "--grid", "cim_paper=1,3"]
+    plan = fair.make_plan(fair.build_parser().parse_args(argv))
+    assert [e.values for e in plan.entries] == [(0.1, 0.2), (1.0, 3.0)]
+    assert plan.record["grids"]["clip"] == {"field": "epsilon", "values": [0.1, 0.2]}
 
 
 def test_a_transfer_source_must_hold_picks(tmp_path, capsys):

@@ -12,6 +12,7 @@ The paper compares its CIM-PPO, with its own coefficient, against Clip- and KL-P
 Table III's constants (docs/PAPER.md, section 9). Here every entry gets the same tuning
 budget instead: five points of its own coefficient (:data:`GRIDS`), everything else the
 task's preset (:func:`experiments.sweep.cell_config`), identical across entries.
+``--grid ENTRY=V1,V2,...`` gives an entry other points; every entry keeps the same count.
 
 Entries (:data:`ENTRIES`, from the penalty table's ``Penalty.tuning``): ``clip``
 (epsilon), ``kl`` (the KL target ``d_targ``), ``cim_paper`` and ``cim_authors`` (alpha; the
@@ -74,6 +75,7 @@ from experiments.fair.plan import (
     Entry,
     Plan,
     make_plan,
+    parse_grids,
     parse_seeds,
     prepare_out,
     run_options,
@@ -118,6 +120,7 @@ __all__ = [
     "EVALS_PER_RUN",
     "TRANSFER_POINTS",
     "NOT_COMPARED",
+    "parse_grids",
     "parse_seeds",
     "Entry",
     "Plan",

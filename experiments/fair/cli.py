@@ -60,6 +60,14 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"comma-separated, from {list(ENTRIES)}; they run in this order (the "
         "comparison, its config.json and its report are the same in any order)",
     )
+    p.add_argument(
+        "--grid",
+        action="append",
+        default=None,
+        metavar="ENTRY=V1,V2,...",
+        help="the points ENTRY's grid runs instead of its own (repeatable); every entry "
+        "must keep the same number of points",
+    )
     p.add_argument("--out", default=None, help="output directory (default: runs/fair-<task>)")
     p.add_argument(
         "--stage", default="all", choices=list(STAGES), help="what to run (then the report)"

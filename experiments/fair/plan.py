@@ -8,6 +8,8 @@ import datetime
 import json
 import os
 
+import numpy as np
+
 from cimppo_jax import analysis, compat, tasks
 from cimppo_jax.penalties import PENALTIES
 from cimppo_jax.penalties.cim import ALPHA_GRID as CIM_ALPHA_GRID
@@ -54,6 +56,35 @@ EVALS_PER_RUN = 10
 TRANSFER_POINTS = 3
 #: Settings of ``config.json`` that do not change what runs.
 NOT_COMPARED = ("command", "versions", "created")
+
+
+def parse_grids(items, names) -> dict:
+    """``--grid ENTRY=V1,V2,...`` (repeatable) as ``{entry: values}``: the points an entry
+    runs instead of its table grid. Every entry run must then have the same number of points
+    (the equal tuning budget); ValueError otherwise."""
+    out = {}
+    for item in items or ():
+        name, sep, text = item.partition("=")
+        if not sep or name not in names:
+            raise ValueError(
+                f"invalid --grid {item!r}; give ENTRY=V1,V2,... with ENTRY one of {names}"
+            )
+        if name in out:
+            raise ValueError(f"invalid --grid {item!r}: {name} is given twice")
+        try:
+            values = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            raise ValueError(f"invalid --grid {item!r}: the values must be numbers") from None
+        if len(set(values)) != len(values) or not all(np.isfinite(values)):
+            raise ValueError(f"invalid --grid {item!r}: need distinct finite values")
+        out[name] = values
+    sizes = {n: len(out.get(n, GRIDS[n])) for n in names}
+    if len(set(sizes.values())) > 1:
+        raise ValueError(
+            f"invalid --grid: every entry needs the same number of points (the equal tuning "
+            f"budget), got {sizes}"
+        )
+    return out
 
 
 def parse_seeds(text: str, flag: str) -> list[int]:
@@ -174,11 +205,12 @@ def make_plan(args) -> Plan:
     for flag in ("num_eval_envs", "eval_episodes"):
         if getattr(args, flag) < 1:
             raise ValueError(f"--{flag.replace('_', '-')} must be >= 1, got {getattr(args, flag)}")
+    grids = parse_grids(getattr(args, "grid", None), names)
     entries = []
     for name in names:
         field = ENTRIES[name][2]
         kernel, config = _sweep_config(env, name, args)
-        values = tuple(float(v) for v in GRIDS[name])
+        values = grids.get(name) or tuple(float(v) for v in GRIDS[name])
         stack_hparams(config.hparams, grid_points({field: values}))  # every point is valid
         entries.append(Entry(name, field, values, kernel, config))
     if kind == "gym":
