@@ -131,3 +131,20 @@ def test_too_few_seeds_decide_nothing_across_tasks():
     assert not short_poi["cim>clip"]["decided"]
     with pytest.raises(ValueError, match="min_runs must be an int >= 2, got 1"):
         aggregate.aggregate_claim(five, min_runs=1)
+
+
+def test_probabilities_of_improvement_are_decided_at_the_bonferroni_level():
+    # Overlapping scores: a pair is decided by its interval at 1 - 0.05/3, which always
+    # holds the 95% one; a pair whose 95% interval excludes 0.5 may still be undecided.
+    rng = np.random.default_rng(3)
+    summary = [
+        _cell("Pendulum-v1", pen, list(-300 + shift + rng.normal(0, 60, size=10)))
+        for pen, shift in (("cim", 0.0), ("clip", -60.0), ("kl", -1000.0))
+    ]
+    claim = aggregate.aggregate_claim(summary, reps=2000)
+    poi = claim["probability_of_improvement"]
+    for v in poi.values():
+        assert v["ci_family"][0] <= v["ci95"][0] and v["ci95"][1] <= v["ci_family"][1]
+        assert v["reason"].endswith("(Bonferroni over 3 pairs)")
+        assert v["decided"] == (v["ci_family"][0] > 0.5 or v["ci_family"][1] < 0.5)
+    assert poi["cim>kl"]["decided"] and "Bonferroni over 3 pairs" in claim["method"]

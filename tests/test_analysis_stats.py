@@ -200,3 +200,47 @@ def test_a_decision_raw_but_not_after_holm_is_not_decided():
     others = [{"p": 0.5}, {"p": 0.6}, {"p": 0.7}]
     stats.holm_decisions([t, *others])
     assert t["p_holm"] == pytest.approx(0.12) and t["outcome"] == "not decided"
+
+
+def _pair(diffs, base=10.0):
+    # clip and kl on the same 5 seeds, clip - kl = diffs seed by seed.
+    kl = {s: base + s for s in range(len(diffs))}
+    return {"clip": {s: v + d for (s, v), d in zip(kl.items(), diffs, strict=True)}, "kl": kl}
+
+
+def test_a_sweep_family_takes_back_a_raw_decision_holm_does_not_keep():
+    # Raw p 0.038 and 0.040: each decided alone; together Holm makes both 0.077.
+    a = stats.compare_penalties(_pair([1.0, 2.0, 0.2, 1.5, 0.4]))
+    b = stats.compare_penalties(_pair([1.0, 2.0, 0.5, 1.5, 0.1]))
+    assert a["tests"]["clip-kl"]["decided"] and a["family"] == 1
+    assert stats.holm_comparisons([a, b]) == 2
+    for c in (a, b):
+        t = c["tests"]["clip-kl"]
+        assert t["decided_raw"] and not t["decided"] and t["direction"] is None
+        assert t["reason"].startswith("not after Holm (p 0.0") and t["outcome"] == "not decided"
+        assert "no pair decided" in stats.describe_comparison("T", c)
+    # Adjusting again over a smaller family starts from the raw decisions.
+    stats.holm_comparisons([a])
+    assert a["tests"]["clip-kl"]["decided"] and a["tests"]["clip-kl"]["reason"] == (
+        "interval excludes 0"
+    )
+    # The verdict follows the adjusted decisions.
+    three = {**_pair([1.0, 2.0, 0.2, 1.5, 0.4]), "cim": {s: 100.0 + s for s in range(5)}}
+    c = stats.compare_penalties(three)
+    assert c["family"] == 3 and c["verdict"] == "holds"
+    stats.holm_comparisons([c, b])
+    assert not c["tests"]["clip-kl"]["decided"] and c["verdict"] == "not decided"
+
+
+def test_a_margin_makes_close_penalties_equivalent_not_equal_by_default():
+    close = _pair([0.1, -0.2, 0.15, -0.1, 0.05])
+    c = stats.compare_penalties(close)
+    assert c["tests"]["clip-kl"]["outcome"] == "not decided"
+    c = stats.compare_penalties(close, margin=5.0)
+    t = c["tests"]["clip-kl"]
+    assert t["outcome"] == "equivalent" and not t["decided"] and c["family"] == 2
+    sentence = stats.describe_comparison("T", c)
+    assert "equivalent (TOST, Holm over 2 tests): clip = kl (within ±5)" in sentence
+    # A margin smaller than the spread allows is not shown.
+    c = stats.compare_penalties(close, margin=0.01)
+    assert c["tests"]["clip-kl"]["outcome"] == "not decided"

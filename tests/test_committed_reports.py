@@ -19,8 +19,14 @@ from experiments.fair.markdown import report_markdown
 from experiments.fair.report import decide
 from experiments.fair.verdicts import verdict
 
+
+def _has(out, name):
+    return os.path.exists(os.path.join(out, name))
+
+
 ROOT = os.path.join(os.path.dirname(__file__), "..", "docs", "results")
-FAIR = sorted(glob.glob(os.path.join(ROOT, "fair-*")))
+#: The comparisons with a report; one in progress holds its PLAN.md (and picks, rows) only.
+FAIR = sorted(d for d in glob.glob(os.path.join(ROOT, "fair-*")) if _has(d, "report.json"))
 
 #: What :func:`decide` computes from the points; a committed report must not need them.
 DERIVED = ("differences", "auc_differences", "transfer_differences", "family", "verdict")
@@ -28,6 +34,8 @@ DERIVED = ("differences", "auc_differences", "transfer_differences", "family", "
 
 def test_committed_reports_are_found():
     assert len(FAIR) >= 4
+    for out in glob.glob(os.path.join(ROOT, "fair-*")):
+        assert _has(out, "report.json") or _has(out, "PLAN.md"), f"{out}: no report, no plan"
     assert os.path.exists(os.path.join(ROOT, "fig5-paper", "summary.json"))
 
 

@@ -83,7 +83,7 @@ def test_compare_penalties_orders_and_flags_significance():
     c = stats.compare_penalties({"clip": [10, 11, 12], "kl": [0, 1, 2], "cim": [0, 1, 2]})
     assert not c["ordering_holds_means"] and c["verdict"] == "does not hold"
     sentence = stats.describe_comparison(ENV, c)
-    assert "decided (95% interval of the difference excludes 0): clip > kl" in sentence
+    assert "decided (95% interval excludes 0, Holm over 3 tests): clip > kl" in sentence
     assert "not decided: kl vs cim (interval contains 0)" in sentence
     assert sentence.endswith("the paper's CIM >= Clip > KL does not hold.")
 
@@ -249,8 +249,8 @@ def test_a_penalty_not_evaluated_yet_is_left_out_of_the_comparison(tmp_path):
     assert comp["tests"]["clip-kl"]["method"] == "paired t"
     assert comp["tests"]["clip-kl"]["ci95"] == [-10.0, -10.0]
     assert comp["sentence"] == (
-        f"{ENV}: ranking by mean final return kl > clip; decided (95% interval of the "
-        "difference excludes 0): kl > clip (paired t); the paper's claim is not tested "
+        f"{ENV}: ranking by mean final return kl > clip; decided (95% interval excludes 0, "
+        "Holm over 2 tests): kl > clip (paired t); the paper's claim is not tested "
         "(not all three penalties ran)."
     )
 

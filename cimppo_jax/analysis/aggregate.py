@@ -136,8 +136,9 @@ def aggregate_claim(
     are listed in ``tasks_left_out``); ``None`` when no task has two penalties. Returns
     ``{"tasks", "tasks_left_out", "normalisation": {env: {random, max, source}},
     "kernels": {env: {penalty: kernel}}, "seeds": {env: {penalty: n}}, "iqm": {penalty:
-    {estimate, ci95}}, "probability_of_improvement": {"p>q": {estimate, ci95, decided,
-    direction, reason}}, "min_runs", "method", "sentence"}``.
+    {estimate, ci95}}, "probability_of_improvement": {"p>q": {estimate, ci95, ci_family,
+    decided, direction, reason}}, "min_runs", "method", "sentence"}``. A pair is decided
+    when ``ci_family``, its interval at the Bonferroni level over the pairs, excludes 0.5.
     """
     if not isinstance(min_runs, int) or min_runs < 2:
         raise ValueError(f"min_runs must be an int >= 2, got {min_runs!r}")
@@ -166,6 +167,10 @@ def aggregate_claim(
         point = float(metrics.aggregate_iqm(np.concatenate(scores[p])))
         iqm[p] = {"estimate": point, "ci95": _interval(_iqm_reps(scores[p], rng, reps), level)}
     poi = {}
+    # Bonferroni over the pairs: a pair is decided when its interval at level
+    # 1 - (1 - level) / m excludes 0.5, so the claim's family-wise error stays at 1 - level.
+    pairs = len(pens) * (len(pens) - 1) // 2
+    family_level = 1 - (1 - level) / pairs
     for i, p in enumerate(pens):
         for q in pens[i + 1 :]:
             point = probability_of_improvement(scores[p], scores[q])
@@ -180,20 +185,23 @@ def aggregate_claim(
                 axis=0,
             )
             ci = _interval(boot, level)
+            wide = _interval(boot, family_level)
             fewest = min(min(x.size, y.size) for x, y in zip(scores[p], scores[q], strict=True))
+            held = f" (Bonferroni over {pairs} pairs)" if pairs > 1 else ""
             if fewest < min_runs:  # the bootstrap degenerates: nothing is decided
                 decided, reason = False, f"too few seeds: {fewest}"
-            elif ci[0] > 0.5 or ci[1] < 0.5:
-                decided, reason = True, "interval excludes 0.5"
+            elif wide[0] > 0.5 or wide[1] < 0.5:
+                decided, reason = True, "interval excludes 0.5" + held
             else:
-                decided, reason = False, "interval contains 0.5"
+                decided, reason = False, "interval contains 0.5" + held
             poi[f"{p}>{q}"] = {
                 "estimate": point,
                 "ci95": ci,
                 "decided": decided,
+                "ci_family": wide,
                 "direction": None
                 if not decided
-                else (f"{p} > {q}" if ci[0] > 0.5 else f"{q} > {p}"),
+                else (f"{p} > {q}" if wide[0] > 0.5 else f"{q} > {p}"),
                 "reason": reason,
             }
     out = {
@@ -208,7 +216,8 @@ def aggregate_claim(
         "method": (
             f"normalised scores (score - random) / (max - random); IQM and probability of "
             f"improvement (rliable) with {int(level * 100)}% stratified-bootstrap percentile "
-            f"intervals, {reps} resamples"
+            f"intervals, {reps} resamples; a pair decided by its interval at "
+            f"{family_level:.4g} (Bonferroni over {pairs} pairs)"
         ),
     }
     out["sentence"] = describe_claim(out)

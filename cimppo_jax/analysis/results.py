@@ -38,6 +38,10 @@ from cimppo_jax.analysis.aggregate import TASK_BOUNDS, aggregate_claim
 from cimppo_jax.analysis.grouping import cell_key, key_point, point_label, point_of, task_name
 from cimppo_jax.analysis.plots import episode_plots, plot_curves
 from cimppo_jax.runs.loggers import read_rows as runs_read_rows
+from cimppo_jax.tasks import column
+
+#: Each task's equivalence margin (``TaskInfo.equivalence_margin``).
+MARGINS = column("equivalence_margin")
 
 #: The penalties in the paper's order of its claim (CIM >= Clip > KL), for sorting.
 PENALTY_ORDER = ("clip", "kl", "cim")
@@ -144,8 +148,11 @@ def compare_tasks(rows, cells, bounds=None, swept=()) -> dict:
     The comparison (:func:`cimppo_jax.analysis.stats.compare_penalties`, plus ``step`` and
     ``sentence``) is taken at the largest step every compared cell was evaluated at
     (:func:`common_eval_step`), and its sentence says so when that is short of a cell's
-    own. A cell not evaluated yet has nothing to compare and is left out. Penalties that
-    ran the same seeds are compared seed by seed (paired); a tie at the task's maximum
+    own. Every pair of every task is one family, Holm-adjusted together
+    (:func:`cimppo_jax.analysis.stats.holm_comparisons`); a task with an equivalence
+    margin (:mod:`cimppo_jax.tasks`) has its pairs tested for equivalence too. A cell not
+    evaluated yet has nothing to compare and is left out. Penalties that ran the same seeds
+    are compared seed by seed (paired); a tie at the task's maximum
     (``bounds`` or :data:`cimppo_jax.analysis.aggregate.TASK_BOUNDS`) decides nothing.
     With ``swept`` (a grid's fields), each point of a task is a task of its own, named
     ``"env [alpha=0.1]"`` (:func:`cimppo_jax.analysis.grouping.task_name`).
@@ -175,13 +182,16 @@ def compare_tasks(rows, cells, bounds=None, swept=()) -> dict:
         for pen, kern in d:
             f = capped[(env, pen, kern, point) if point else (env, pen, kern)]
             pens[pen] = dict(zip(f["seeds"], f["eval"], strict=True))
-        comp = stats.compare_penalties(pens, bounds=table.get(env))
+        comp = stats.compare_penalties(pens, bounds=table.get(env), margin=MARGINS.get(env))
         comp["step"] = step
-        sentence = stats.describe_comparison(task_name(env, point), comp)
-        if step is not None and any(steps > step for steps in d.values()):
-            sentence = sentence[:-1] + f" (compared at {step:,} steps, the common budget)."
-        comp["sentence"] = sentence
+        comp["short_of"] = step is not None and any(steps > step for steps in d.values())
         comparisons[task_name(env, point)] = comp
+    stats.holm_comparisons(comparisons.values())  # the sweep's report: one family
+    for name, comp in comparisons.items():
+        sentence = stats.describe_comparison(name, comp)
+        if comp.pop("short_of"):
+            sentence = sentence[:-1] + f" (compared at {comp['step']:,} steps, the common budget)."
+        comp["sentence"] = sentence
     return comparisons
 
 

@@ -305,7 +305,7 @@ def _tie_bounds(bounds):
     return float(top), TIE_TOLERANCE * abs(float(top) - float(random))
 
 
-def compare_penalties(final_returns: dict, bounds=None) -> dict:
+def compare_penalties(final_returns: dict, bounds=None, margin=None) -> dict:
     """Compares the penalties of one task by their per-seed final returns.
 
     Args:
@@ -313,13 +313,18 @@ def compare_penalties(final_returns: dict, bounds=None) -> dict:
         ``{seed: return}`` mapping (mappings of the same seeds are compared paired).
       bounds: the task's ``(random, max)`` scores, if known: returns of both penalties all
         within :data:`TIE_TOLERANCE` of the range of the max tie there (not decided).
+      margin: the task's equivalence margin, if any: each pair is also tested for
+        equivalence (:func:`equivalence`).
 
     Returns a dict with:
 
     - ``penalties``: per penalty its ``mean``, Student-t ``ci95`` ``[low, high]``,
       ``seeds`` (the count), ``seed_ids`` (``None`` for a bare sequence), ``values``;
     - ``tests``: per pair ``"p-q"`` (in the given order) :func:`difference`'s dict with
-      ``direction`` named (``"p > q"``) and ``differences``: its ``ci95`` alone;
+      ``direction`` named (``"p > q"``) and ``differences``: its ``ci95`` alone. The
+      pairs are one family (:func:`holm_comparisons`): ``decided`` is the decision after
+      Holm, ``decided_raw`` the interval's alone, ``outcome`` ``"decided"``,
+      ``"equivalent"`` or ``"not decided"``;
     - ``verdict`` on the paper's ``CIM >= Clip > KL``: ``"holds"`` (``Clip > KL`` decided,
       and ``CIM >= Clip`` not contradicted: ``Clip > CIM`` not decided), ``"does not
       hold"`` (``KL > Clip`` or ``Clip > CIM`` decided), else ``"not decided"``; ``None``
@@ -345,7 +350,14 @@ def compare_penalties(final_returns: dict, bounds=None) -> dict:
     pens = list(final_returns)
     for i, p in enumerate(pens):
         for q in pens[i + 1 :]:
-            d = difference(final_returns[p], final_returns[q], task_max=task_max, tie_tol=tol)
+            d = difference(
+                final_returns[p],
+                final_returns[q],
+                task_max=task_max,
+                tie_tol=tol,
+                margin=margin,
+                with_p=True,
+            )
             d["direction"] = {"a > b": f"{p} > {q}", "b > a": f"{q} > {p}", None: None}[
                 d["direction"]
             ]
@@ -353,41 +365,83 @@ def compare_penalties(final_returns: dict, bounds=None) -> dict:
             out["differences"][f"{p}-{q}"] = d["ci95"]
     means = {p: v["mean"] for p, v in out["penalties"].items()}
     out["ranking"] = sorted(means, key=lambda p: -means[p] if np.isfinite(means[p]) else math.inf)
-    if all(p in final_returns for p in PAPER_ORDER):
-        m = {p: means[p] for p in PAPER_ORDER}
-        out["ordering_holds_means"] = bool(m["cim"] >= m["clip"] > m["kl"])
-        won = {t["direction"] for t in out["tests"].values() if t["decided"]}
-        if "kl > clip" in won or "clip > cim" in won:
-            out["verdict"] = "does not hold"
-        elif "clip > kl" in won:
-            out["verdict"] = "holds"
-        else:
-            out["verdict"] = "not decided"
-        out["ordering_significant"] = out["verdict"] == "holds"
-    else:
-        out["ordering_holds_means"] = None
-        out["ordering_significant"] = None
-        out["verdict"] = None
+    out["ordering_holds_means"] = (
+        bool(means["cim"] >= means["clip"] > means["kl"])
+        if all(p in final_returns for p in PAPER_ORDER)
+        else None
+    )
+    holm_comparisons([out])
     return out
 
 
+def _verdict(comparison) -> str | None:
+    if not all(p in comparison["penalties"] for p in PAPER_ORDER):
+        return None
+    won = {t["direction"] for t in comparison["tests"].values() if t["decided"]}
+    if "kl > clip" in won or "clip > cim" in won:
+        return "does not hold"
+    return "holds" if "clip > kl" in won else "not decided"
+
+
+def holm_comparisons(comparisons, alpha=ALPHA) -> int:
+    """Holm over every test of several :func:`compare_penalties` results together: one
+    report's family (a sweep's tasks and grid points). In place, and again from the raw
+    decisions when called again on a larger family.
+
+    Each test keeps its interval's decision as ``decided_raw`` (and ``direction_raw``);
+    ``decided`` and ``direction`` become the decision after Holm (:func:`holm_decisions`),
+    a raw decision lost to Holm gets the ``reason`` ``"not after Holm (...)"``, and each
+    comparison's ``verdict`` is taken again from the adjusted decisions. Returns the
+    family's size (also ``family`` in each comparison).
+    """
+    tests = [t for c in comparisons for t in c["tests"].values()]
+    for t in tests:
+        t.setdefault("decided_raw", t["decided"])
+        t.setdefault("direction_raw", t["direction"])
+        t.setdefault("reason_raw", t["reason"])
+        t.pop("p_holm", None)
+        (t.get("equivalence") or {}).pop("p_holm", None)
+    size = holm_decisions(tests, alpha)
+    for t in tests:
+        t["decided"] = bool(t["decided_raw"] and t["decided_holm"])
+        t["direction"] = t["direction_raw"] if t["decided"] else None
+        t["reason"] = t["reason_raw"]
+        if t["decided_raw"] and not t["decided"]:
+            t["reason"] = f"not after Holm (p {t['p']:.2g}, Holm p {t['p_holm']:.2g})"
+        t["outcome"] = "decided" if t["decided"] else t["outcome"]
+        if t["outcome"] == "decided" and not t["decided"]:
+            t["outcome"] = "not decided"
+    for c in comparisons:
+        c["family"] = size
+        c["verdict"] = _verdict(c)
+        c["ordering_significant"] = None if c["verdict"] is None else c["verdict"] == "holds"
+    return size
+
+
 def describe_comparison(env: str, comparison: dict) -> str:
-    """One sentence: the ranking, which pairs are decided and how, the verdict on the claim."""
+    """One sentence: the ranking, which pairs are decided (after Holm) or equivalent, and
+    how, the verdict on the claim."""
     means = {p: v["mean"] for p, v in comparison["penalties"].items()}
     order = comparison["ranking"]
     ranking = order[0]
     for prev, p in zip(order, order[1:], strict=False):
         ranking += (" = " if np.isclose(means[prev], means[p]) else " > ") + p
-    decided, open_ = [], []
+    decided, equal, open_ = [], [], []
     for pair, t in comparison["tests"].items():
         if t["decided"]:
             decided.append(f"{t['direction']} ({t['method']})")
+        elif t.get("outcome") == "equivalent":
+            equal.append(f"{pair.replace('-', ' = ')} (within ±{t['equivalence']['margin']:g})")
         else:
             open_.append(f"{pair.replace('-', ' vs ')} ({t['reason']})")
+    family = comparison.get("family")
+    held = f", Holm over {family} test{'s' * (family != 1)}" if family else ""
     parts = [f"{env}: ranking by mean final return {ranking}"]
-    parts.append("decided (95% interval of the difference excludes 0): " + ", ".join(decided))
+    parts.append(f"decided (95% interval excludes 0{held}): " + ", ".join(decided))
     if not decided:
         parts[-1] = "no pair decided"
+    if equal:
+        parts.append(f"equivalent (TOST{held}): " + ", ".join(equal))
     if open_:
         parts.append("not decided: " + ", ".join(open_))
     verdict = comparison.get("verdict")
