@@ -96,6 +96,7 @@ def evaluate_gym(config, policies, episodes):
     """``(returns, lengths)`` ``[rows, episodes]``: one env episode per evaluation seed, the
     seeds the trainer's evaluation draws (stream ``EVAL_STREAM``, round ``EVAL_ROUND``)."""
     from cimppo_jax.gym.envs import make_env
+    from cimppo_jax.gym.episodes import play_episode
     from cimppo_jax.gym.trainer import EVAL_STREAM
     from cimppo_jax.ppo.rows import sub_env_seeds
 
@@ -106,7 +107,7 @@ def evaluate_gym(config, policies, episodes):
             seeds = sub_env_seeds([policy.info["seed"]], episodes, EVAL_ROUND, EVAL_STREAM)
             r_row, l_row = [], []
             for seed in seeds:
-                ret, length = _episode(env, policy, seed)
+                ret, length = play_episode(env, policy.act, seed)
                 r_row.append(ret)
                 l_row.append(length)
             returns.append(r_row)
@@ -116,43 +117,17 @@ def evaluate_gym(config, policies, episodes):
     return np.asarray(returns), np.asarray(lengths)
 
 
-def _episode(env, policy, seed, frames=None, every=1):
-    obs, _ = env.reset(seed=int(seed))
-    if frames is not None:
-        frames.append(env.render())
-    ret, length, done = 0.0, 0, False
-    while not done:
-        action = np.asarray(policy.act(np.asarray(obs, np.float32)))
-        obs, reward, terminated, truncated, _ = env.step(action)
-        ret, length, done = ret + float(reward), length + 1, terminated or truncated
-        if frames is not None and (length % every == 0 or done):
-            frames.append(env.render())
-    return ret, length
-
-
 def record_video(config, policy, path, max_frames: int = 300, fps: int = 30):
-    """One deterministic episode of ``policy`` saved as a GIF (or ``.mp4``).
-
-    Returns ``(return, length)``."""
-    import math
-
-    from cimppo_jax.gym.envs import make_env
-    from cimppo_jax.gym.trainer import VIDEO_STREAM, save_frames
+    """One deterministic episode of ``policy`` saved as a GIF (or ``.mp4``), from the
+    trainer's video seed (stream ``VIDEO_STREAM``). Returns ``(return, length)``."""
+    from cimppo_jax.gym.episodes import record_episode
+    from cimppo_jax.gym.trainer import VIDEO_STREAM
     from cimppo_jax.ppo.rows import sub_env_seeds
 
-    for var in ("SDL_VIDEODRIVER", "SDL_AUDIODRIVER"):  # pygame renders off-screen
-        os.environ.setdefault(var, "dummy")
-    env = make_env(config.env, config.max_episode_steps, render_mode="rgb_array")
-    limit = config.max_episode_steps or getattr(env.spec, "max_episode_steps", None) or 1000
-    every = max(1, math.ceil(limit / max_frames))
-    frames = []
-    try:
-        seed = sub_env_seeds([policy.info["seed"]], 1, 0, VIDEO_STREAM)[0]
-        ret, length = _episode(env, policy, seed, frames, every)
-    finally:
-        env.close()
-    save_frames(frames, path, fps=max(1, round(fps / every)))
-    return ret, length
+    seed = sub_env_seeds([policy.info["seed"]], 1, 0, VIDEO_STREAM)[0]
+    return record_episode(
+        config.env, policy.act, seed, path, config.max_episode_steps, fps=fps, max_frames=max_frames
+    )
 
 
 def evaluate_cell(out_dir, cell, config, episodes, video=None, seed_index=0) -> dict:

@@ -27,8 +27,6 @@ truncated episode bootstraps.
 from __future__ import annotations
 
 import functools
-import math
-import os
 from collections.abc import Callable, Sequence
 
 import jax
@@ -41,12 +39,12 @@ from cimppo_jax.gym.envs import (
     VECTOR_MODES,
     check_autoreset,
     env_spec,
-    make_env,
     make_vector_env,
     resolve_env,
     sub_env_seeds,
     true_next_obs,
 )
+from cimppo_jax.gym.episodes import record_episode  # save_frames: re-exported
 from cimppo_jax.gym.numpy_policy import actor_forward, gaussian_log_prob, host_actor
 from cimppo_jax.ppo.agent import act, apply_agent, make_network
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig, RolloutConfig
@@ -435,29 +433,17 @@ class GymTrainer:
         """
         c = self.config
         one = jax.tree.map(lambda x: x[seed_index : seed_index + 1], params)
-        for var in ("SDL_VIDEODRIVER", "SDL_AUDIODRIVER"):  # pygame renders off-screen
-            os.environ.setdefault(var, "dummy")
-        env = make_env(c.env, c.max_episode_steps, render_mode="rgb_array")
-        if every is None:
-            limit = c.max_episode_steps or getattr(env.spec, "max_episode_steps", None) or 1000
-            every = max(1, math.ceil(limit / max_frames))
         seed = sub_env_seeds([self.seeds[seed_index]], 1, 0, VIDEO_STREAM)[0]
-        frames, ret, length = [], 0.0, 0
-        try:
-            obs, _ = env.reset(seed=seed)
-            frames.append(env.render())
-            done = False
-            while not done:
-                action = np.asarray(self._mean_policy(one, np.asarray(obs, np.float32)[None]))
-                obs, reward, terminated, truncated, _ = env.step(action[0])
-                ret += float(reward)
-                length += 1
-                done = terminated or truncated
-                if length % every == 0 or done:
-                    frames.append(env.render())
-        finally:
-            env.close()
-        save_frames(frames, path, fps=max(1, round(fps / every)))
+        ret, length = record_episode(
+            c.env,
+            lambda obs: np.asarray(self._mean_policy(one, obs[None]))[0],
+            seed,
+            path,
+            c.max_episode_steps,
+            fps=fps,
+            every=every,
+            max_frames=max_frames,
+        )
         return path, ret, length
 
     def close(self):
@@ -465,25 +451,3 @@ class GymTrainer:
             self.envs.close()
             self.envs = None
             self._envs_at = None
-
-
-def save_frames(frames, path, fps: int = 30):
-    """Writes RGB frames ``[H, W, 3]`` to ``path``: GIF via Pillow, else via imageio."""
-    path = str(path)
-    if path.lower().endswith(".gif"):
-        from PIL import Image
-
-        images = [Image.fromarray(np.asarray(f, np.uint8)) for f in frames]
-        images[0].save(
-            path, save_all=True, append_images=images[1:], duration=math.ceil(1000 / fps), loop=0
-        )
-        return path
-    try:
-        import imageio.v2 as imageio
-    except ImportError as e:  # pragma: no cover - depends on the optional extra
-        raise ImportError(
-            f"writing {path!r} needs imageio (pip install 'cimppo-jax[video]'); "
-            "or use a .gif path, which only needs Pillow"
-        ) from e
-    imageio.mimwrite(path, [np.asarray(f, np.uint8) for f in frames], fps=fps)
-    return path
