@@ -121,8 +121,11 @@ def test_other_settings_in_the_same_out_are_refused(tiny, capsys):
         (["--grid", "ppo=0.1"], "invalid --grid 'ppo=0.1'; give ENTRY=V1,V2,... with ENTRY"),
         (["--grid", "clip=0.1,x"], "invalid --grid 'clip=0.1,x': the values must be numbers"),
         (["--grid", "clip=0.1,0.1"], "invalid --grid 'clip=0.1,0.1': need distinct finite"),
-        (["--grid", "clip=0.1,0.2"], "every entry needs the same number of points"),
-        (["--grid", "clip=-1,1,2,3,4"], "epsilon"),
+        (
+            ["--grid", "clip=0.1,0.2", "--grid", "cim_paper=1"],
+            "every entry needs the same number of points",
+        ),
+        (["--grid", "clip=-1,1", "--grid", "cim_paper=1,3"], "epsilon"),
     ],
 )
 def test_bad_arguments_fail_before_anything_is_written(tmp_path, capsys, extra, message):

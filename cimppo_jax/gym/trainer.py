@@ -44,7 +44,10 @@ from cimppo_jax.gym.envs import (
     sub_env_seeds,
     true_next_obs,
 )
-from cimppo_jax.gym.episodes import record_episode  # save_frames: re-exported
+from cimppo_jax.gym.episodes import (
+    record_episode,
+    save_frames,  # noqa: F401 (its old home: re-exported)
+)
 from cimppo_jax.gym.numpy_policy import actor_forward, gaussian_log_prob, host_actor
 from cimppo_jax.ppo.agent import act, apply_agent, make_network
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig, RolloutConfig
