@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from kernel_refs import fast_jit  # tiny programs: XLA CPU optimisation turned down
 
 from cimppo_jax import (
     ESTIMATORS,
@@ -31,9 +32,6 @@ from cimppo_jax.penalties import PAPER_PENALTIES, get_penalty
 
 KERNEL_NAMES = sorted(KERNELS)
 
-# Tests compile many tiny programs; XLA's CPU backend optimisation (LLVM) dominates their
-# compile time and buys nothing at these sizes, so it is turned down for these jits only.
-fast_jit = functools.partial(jax.jit, compiler_options={"xla_backend_optimization_level": 0})
 DIAGNOSTIC_KEYS = {
     "approx_kl",
     "clip_fraction",

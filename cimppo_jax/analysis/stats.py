@@ -408,8 +408,9 @@ def holm_comparisons(comparisons, alpha=ALPHA) -> int:
         t["reason"] = t["reason_raw"]
         if t["decided_raw"] and not t["decided"]:
             t["reason"] = f"not after Holm (p {t['p']:.2g}, Holm p {t['p_holm']:.2g})"
-        t["outcome"] = "decided" if t["decided"] else t["outcome"]
-        if t["outcome"] == "decided" and not t["decided"]:
+        if t["decided"]:
+            t["outcome"] = "decided"
+        elif t["outcome"] == "decided":  # by Holm p alone, not by the interval
             t["outcome"] = "not decided"
     for c in comparisons:
         c["family"] = size
