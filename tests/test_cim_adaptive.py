@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from test_gym_grid import CONFIG as GRID_CONFIG
-from test_update import PPO, batch, learner_for, run_update
+from test_update import ACT, PPO, batch, learner_for, run_update
 
 from cimppo_jax import (
     PenaltyConfig,
@@ -51,8 +51,10 @@ def test_the_table_entry_and_its_config():
     assert entry.adapt_metric == "cim_after_update"
     config = PenaltyConfig(penalty="cim_adaptive", alpha=3.0)
     assert (config.cim_target, config.alpha_min, config.alpha_max) == (1e-3, 1e-3, 1e4)
-    assert entry.initial_coef(config) == 3.0  # starts at alpha; KL starts at init_beta
-    assert get_penalty("kl").initial_coef(config) == 0.5
+    # KL-PPO's start carried through CIM^2 ~ KL / (2d); alpha is not read.
+    assert entry.initial_coef(config, 4) == 4.0 and entry.initial_coef(config, 1) == 1.0
+    assert entry.initial_coef(config.replace(init_beta=0.25), 3) == 1.5
+    assert get_penalty("kl").initial_coef(config, 4) == 0.5
     with pytest.raises(ValueError, match="cim_target must be > 0"):
         PenaltyConfig(penalty="cim_adaptive", cim_target=0.0)
     with pytest.raises(ValueError, match="need 0 < alpha_min <= alpha_max"):
@@ -75,9 +77,10 @@ def test_the_surrogate_penalises_the_squared_gaussian_cim_with_the_carried_alpha
     cim2 = np.mean(-np.expm1(-((d / sigma) ** 2) / 2))
     loss, diag = policy_loss(config, lp, lp, adv, m0, s0, m1, s1, beta=0.25)
     np.testing.assert_allclose(float(loss), -(np.mean(adv) - 0.25 * cim2), rtol=1e-5)
-    loss, diag = policy_loss(config, lp, lp, adv, m0, s0, m1, s1)  # no beta: starts at alpha
-    np.testing.assert_allclose(float(loss), -(np.mean(adv) - 3.0 * cim2), rtol=1e-5)
-    assert float(diag["beta"]) == 3.0
+    # No beta: it starts at 2 d init_beta = 2 (d = 2), whatever alpha says.
+    loss, diag = policy_loss(config, lp, lp, adv, m0, s0, m1, s1)
+    np.testing.assert_allclose(float(loss), -(np.mean(adv) - 2.0 * cim2), rtol=1e-5)
+    assert float(diag["beta"]) == 2.0
     np.testing.assert_allclose(float(jnp.mean(adaptive_cim(config, m0, s0, m1, s1))), cim2, 1e-5)
     assert float(jnp.mean(adaptive_cim(config.replace(sigma_rule="fixed"), m0, s0, m1, s1))) == (
         pytest.approx(cim2, rel=1e-5)
@@ -91,21 +94,41 @@ def test_the_surrogate_penalises_the_squared_gaussian_cim_with_the_carried_alpha
     np.testing.assert_allclose(float(jnp.mean(adaptive_cim(comp, m0, s, m, sn))), kl / 4, 1e-2)
 
 
+@pytest.mark.parametrize("d", [1, 2, 4])
+def test_the_start_matches_kl_ppos_first_penalty(d):
+    """``alpha_0 CIM^2 = init_beta KL`` to second order, for mean and std steps alike: the
+    adaptive CIM's first update is penalised as KL-PPO's is (``alpha_0 = 2 d init_beta``)."""
+    rng = np.random.default_rng(d)
+    m0 = rng.normal(size=(64, d)).astype(np.float32)
+    s = np.broadcast_to(np.exp(0.5 * rng.normal(size=(1, d))), (64, d)).astype(np.float32)
+    config = PenaltyConfig(penalty="cim_adaptive", init_beta=0.5, sigma_floor=1e-4)
+    alpha0 = get_penalty("cim_adaptive").initial_coef(config, d)
+    assert alpha0 == 2 * d * 0.5
+    for step_mean, step_std in ((1e-2, 0.0), (0.0, 1e-2), (1e-2, 1e-2)):
+        m1 = m0 + step_mean * s * rng.normal(size=m0.shape).astype(np.float32)
+        s1 = s * (1 + step_std * rng.normal(size=s.shape)).astype(np.float32)
+        kl = float(jnp.mean(gaussian_kl(m0, s, m1, s1)))
+        cim2 = float(jnp.mean(adaptive_cim(config, m0, s, m1, s1)))
+        np.testing.assert_allclose(alpha0 * cim2, config.init_beta * kl, rtol=2e-2)
+
+
 def test_one_update_carries_and_logs_alpha():
-    hp = Hyperparams(actor_lr=1e-2, penalty=PenaltyConfig(penalty="cim_adaptive", alpha=2.0))
+    hp = Hyperparams(actor_lr=1e-2, penalty=PenaltyConfig(penalty="cim_adaptive", init_beta=0.5))
     _, fresh = learner_for(PPO, hp)
-    assert float(fresh.beta) == 2.0  # the learner starts at alpha
+    start = 2 * ACT * 0.5
+    assert float(fresh.beta) == start  # the learner starts at 2 d init_beta
     learner, metrics = run_update(PPO, hp, batch(jax.random.PRNGKey(0)))
     value = float(metrics["cim_after_update"])
     assert value > 0
-    want = adapt_cim_alpha(2.0, value, hp.penalty.cim_target, 1e-3, 1e4)
-    assert float(learner.beta) == float(metrics["beta"]) == float(want) != 2.0
+    want = adapt_cim_alpha(start, value, hp.penalty.cim_target, 1e-3, 1e4)
+    assert float(learner.beta) == float(metrics["beta"]) == float(want) != start
 
 
 def test_a_gym_grid_logs_alpha_per_update_and_resumes_it_exactly(tmp_path):
     """Two targets x two seeds in one program: alpha is carried per row by the rule, logged
     as ``beta`` beside ``cim_after_update``, and a stopped run resumes it from its checkpoint."""
-    pen = PenaltyConfig(penalty="cim_adaptive", alpha=2.0, kernel="triangular")
+    # Pendulum's d = 1: alpha starts at 2 d init_beta = 2.
+    pen = PenaltyConfig(penalty="cim_adaptive", init_beta=1.0, kernel="triangular")
     config = GRID_CONFIG.replace(hparams=GRID_CONFIG.hparams.replace(penalty=pen))
     grid = {"cim_target": [1e-6, 1.0]}  # far below and far above any step: double, halve
     whole, part = tmp_path / "whole", tmp_path / "part"

@@ -273,7 +273,8 @@ def test_policy_loss_grad_and_vmap(penalty, kernel, estimator):
 
 @pytest.mark.parametrize("penalty", PENALTIES)
 def test_policy_loss_diagnostics_at_equal_policies(penalty):
-    results, _ = _matrix_results(penalty, "params")
+    results, batch = _matrix_results(penalty, "params")
+    d = batch[2].shape[-1]
     for kernel, r in results.items():
         diag = r["diag"]
         assert set(diag) == DIAGNOSTIC_KEYS, kernel
@@ -285,8 +286,8 @@ def test_policy_loss_diagnostics_at_equal_policies(penalty):
         assert abs(float(diag["kl_asymmetry"])) < 1e-6
         assert abs(float(diag["theorem1_term"])) < 1e-6
         assert float(diag["sigma"]) == pytest.approx(1.0)
-        # The carried coefficient's start: init_beta (0.5), the adaptive CIM's alpha (1).
-        start = get_penalty(penalty).initial_coef(PenaltyConfig(penalty=penalty))
+        # The carried coefficient's start: init_beta (0.5), the adaptive CIM's 2 d init_beta.
+        start = get_penalty(penalty).initial_coef(PenaltyConfig(penalty=penalty), d)
         assert float(diag["beta"]) == pytest.approx(start)
 
 

@@ -9,8 +9,11 @@ and after it,
     alpha <- alpha / 2  if c < cim_target / 1.5,
     alpha <- alpha * 2  if c > 1.5 cim_target,
 
-clipped to ``[alpha_min, alpha_max]``. It starts at ``PenaltyConfig.alpha``; its
-coefficient is ``PenaltyConfig.cim_target`` (traced: a sweep can grid it). The carried
+clipped to ``[alpha_min, alpha_max]``. It starts at KL-PPO's starting beta carried through
+``CIM^2 ~ KL / (2d)`` (below): ``alpha_0 = 2 d init_beta`` (:func:`initial_alpha`; 4 for
+``d = 4`` at Table III's ``init_beta = 0.5``), so both adaptive penalties start their first
+update at the same strength. Its coefficient is ``PenaltyConfig.cim_target`` (traced: a
+sweep can grid it). The carried
 alpha is logged as ``beta`` (the carried coefficient of any adaptive penalty) and ``c`` as
 ``cim_after_update``; it lives in the learner state, so checkpoints resume it.
 
@@ -22,7 +25,12 @@ With a fixed kernel it would not: ``CIM^2 = mean_i D_i^2 / 2 + O(D^4)`` over the
 entries of ``D = concat(mean, std)_new - concat(mean, std)_old``, which for a mean step of
 KL ``k`` of a policy of std ``s`` is ``s^2 k / (2d)``: as the policy sharpens, the same
 target allows ever larger KL steps (on Pendulum-v1, 300k steps, 2 seeds: per-update KL
-grew to 30 and the return ended at -392 with the fixed kernel, -180 with this one).
+grew to 30 with the fixed kernel).
+
+To second order, a mean step ``delta`` of a component of std ``s`` (kernel size ``s``) costs
+``CIM^2 = (delta / s)^2 / (4d)`` against ``KL = (delta / s)^2 / 2``, and a relative std step
+``e`` (kernel size ``s / sqrt 2``) costs ``e^2 / (2d)`` against ``KL = e^2``: both
+``KL / (2d)``, which tests/test_cim_adaptive.py checks for ``d = 1`` to ``4``.
 
 :data:`TARGET_GRID`, the comparison's 5 points: ``CIM^2 ~ KL / (2d)``, so targets 1e-4 to
 1e-2 are per-update KLs of 2e-4 to 2e-2 at ``d = 1`` (Pendulum) and 8e-4 to 8e-2 at
@@ -74,9 +82,13 @@ def adapt_alpha(config, alpha, cim_after):
     return adapt_cim_alpha(alpha, cim_after, config.cim_target, config.alpha_min, config.alpha_max)
 
 
-def initial_alpha(config):
-    """The adaptive alpha before the first update: ``config.alpha``."""
-    return config.alpha
+def initial_alpha(config, action_size):
+    """The adaptive alpha before the first update: ``2 d init_beta``.
+
+    KL-PPO's first penalty is ``init_beta KL``; with ``CIM^2 ~ KL / (2d)`` for a mean step
+    (module docstring), ``alpha_0 CIM^2`` is the same penalty when ``alpha_0 = 2 d init_beta``.
+    """
+    return 2.0 * action_size * config.init_beta
 
 
 CIM_ADAPTIVE = register_penalty(
@@ -85,7 +97,7 @@ CIM_ADAPTIVE = register_penalty(
         objective=cim_adaptive_surrogate,
         fields=(
             "cim_target",
-            "alpha",
+            "init_beta",
             "alpha_min",
             "alpha_max",
             "sigma",

@@ -42,13 +42,13 @@ class PenaltyConfig:
       squared: penalise CIM^2 instead of CIM.
       beta_min, beta_max: bounds on KL-PPO's adaptive beta.
       alpha_min, alpha_max: bounds on the adaptive CIM's alpha (``cim_adaptive``).
-      alpha: CIM penalty weight (Table III: 1); the weight of any fixed-weight penalty;
-        the adaptive CIM's alpha before its first update.
+      alpha: CIM penalty weight (Table III: 1); the weight of any fixed-weight penalty.
       sigma: fixed kernel size (Algorithm 2: 1), or the scale of the Silverman estimate.
       sigma_floor: lower bound of the estimated kernel size.
       epsilon: clip range (Table III: 0.2); also sets the clip-fraction diagnostic.
       d_targ: KL target (Table III: 0.1).
-      init_beta: initial KL coefficient (Table III: 0.5).
+      init_beta: initial KL coefficient (Table III: 0.5); the adaptive CIM starts at the
+        alpha of the same strength, ``2 d init_beta`` (``cim_adaptive``).
       cim_target: the adaptive CIM's target CIM^2 per update (``cim_adaptive``, Algorithm 1's
         rule on alpha: halve below cim_target / 1.5, double above 1.5 cim_target).
     """

@@ -62,8 +62,9 @@ class Penalty:
       adapt_statistic: ``(config, mean_old, std_old, mean_new, std_new) -> [...]``, one
         value per state (the Gaussians are ``[..., d]``); used with ``adapt``.
       adapt_metric: the metric name under which that mean is logged.
-      init: ``init(config) -> scalar``, the carried coefficient's value before the first
-        update, or ``None`` for ``config.init_beta`` (KL-PPO's beta, Table III: 0.5).
+      init: ``init(config, action_size) -> scalar``, the carried coefficient's value before
+        the first update (``action_size``: the policy's ``d``), or ``None`` for
+        ``config.init_beta`` (KL-PPO's beta, Table III: 0.5).
       diagnostics: ``diagnostics(config, terms) -> {name: scalar}``, extra batch-mean metrics
         of this penalty (beside the ones every penalty reports), or ``None``.
       tuning: ``(field, values)``: the coefficient an equal-budget comparison tunes and its
@@ -81,9 +82,10 @@ class Penalty:
     tuning: tuple[str, tuple[float, ...]] | None = None
     init: Callable | None = None
 
-    def initial_coef(self, config):
-        """The carried coefficient before the first update (``init``, else ``init_beta``)."""
-        return config.init_beta if self.init is None else self.init(config)
+    def initial_coef(self, config, action_size: int):
+        """The carried coefficient before the first update of a policy of ``action_size``
+        actions (``init``, else ``init_beta``)."""
+        return config.init_beta if self.init is None else self.init(config, action_size)
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name.isidentifier():

@@ -91,7 +91,7 @@ def policy_loss(
 
     log_ratio = log_prob_new - log_prob_old
     ratio = jnp.exp(log_ratio)
-    beta = jnp.asarray(spec.initial_coef(config) if beta is None else beta)
+    beta = jnp.asarray(spec.initial_coef(config, mean_old.shape[-1]) if beta is None else beta)
 
     kl = gaussian_kl(mean_old, std_old, mean_new, std_new)
     sigma = kernel_size(config, mean_old, std_old)

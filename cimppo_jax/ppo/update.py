@@ -114,7 +114,7 @@ def init_learner(
     network, config: PPOConfig, hparams: Hyperparams, obs_size, key, *, num_envs=1, num_updates=1
 ):
     """A fresh :class:`LearnerState`; the penalty's carried coefficient starts at its
-    ``Penalty.initial_coef`` (``init_beta``; the adaptive CIM's ``alpha``).
+    ``Penalty.initial_coef`` (``init_beta``; the adaptive CIM's ``2 d init_beta``).
 
     ``num_envs`` sizes the reward normaliser's return accumulator; ``num_updates`` is the
     run's length, over which ``config.anneal_lr`` decays the learning rates.
@@ -122,7 +122,7 @@ def init_learner(
     key, init_key = jax.random.split(key)
     params = init_agent(network, obs_size, init_key)
     opt_state = make_optimizer(config).init(params.network)
-    start = get_penalty(hparams.penalty.penalty).initial_coef(hparams.penalty)
+    start = get_penalty(hparams.penalty.penalty).initial_coef(hparams.penalty, network.action_dim)
     beta = jnp.asarray(start, jnp.float32)
     return LearnerState(
         params=params,

@@ -19,6 +19,7 @@ from experiments.fair.plan import (
     prepare_out,
 )
 from experiments.fair.report import regenerate, write_report
+from experiments.fair.reuse import check_reuse, parse_reuse, reuse_grid
 from experiments.fair.score import transfer_picks, write_picks, write_transfer_picks
 from experiments.fair.stages import run_stage
 
@@ -67,6 +68,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ENTRY=V1,V2,...",
         help="the points ENTRY's grid runs instead of its own (repeatable); every entry "
         "must keep the same number of points",
+    )
+    p.add_argument(
+        "--reuse-grid",
+        action="append",
+        default=None,
+        metavar="ENTRY=DIR",
+        help="take ENTRY's grid points that the comparison in DIR finished (same task, "
+        "seeds and config) instead of running them again (repeatable)",
     )
     p.add_argument("--out", default=None, help="output directory (default: runs/fair-<task>)")
     p.add_argument(
@@ -117,6 +126,10 @@ def run(
     if transfer_from:
         transfer = transfer_picks(plan, transfer_from, transfer_points)
     if stage in ("grid", "all"):
+        for name, source in plan.record.get("reused_grid", {}).items():
+            done = reuse_grid(plan, name, source)
+            if done:
+                print(f"[grid] {name}: points {done} reused from {source}", flush=True)
         jobs = [
             (e.name, e, e.values, plan.grid_seeds, os.path.join(plan.out, "grid", e.name))
             for e in plan.entries
@@ -174,6 +187,11 @@ def main(argv=None) -> int:
         if args.transfer_points < 1:
             raise ValueError(f"--transfer-points must be >= 1, got {args.transfer_points}")
         plan = make_plan(args)
+        reuse = parse_reuse(args.reuse_grid, plan.record["entries"])
+        for name, source in reuse.items():
+            check_reuse(plan.record, name, source)
+        if reuse:
+            plan.record["reused_grid"] = reuse
         if sources:
             # readable and valid before anything is written
             transfer_picks(plan, sources, args.transfer_points)
