@@ -14,13 +14,15 @@ targets (mean final return over seeds, the deterministic evaluation at the end o
 run) and the SB3 zoo's PPO reference points are printed beside the results, per penalty,
 and written to ``<root>/targets.json``.
 
-``--penalty clip|kl|cim|cim_authors`` runs one penalty of a task in
+``--penalty clip|kl|cim|cim_paper|cim_authors`` runs one penalty of a task in
 ``<root>/<task>-<penalty>``, so that they can run as processes at once (a host-stepped run
-keeps about one core busy). ``cim`` is the paper's CIM (the ``paper`` variant of
-:mod:`cimppo_jax.penalties.cim`); ``cim_authors`` the authors' code's (``--cim-variant authors``),
-which ``all`` does not run. The paper preset's Fig. 5 with the authors' variant added::
+keeps about one core busy). ``cim`` is the default squared CIM, ``cim_paper`` the paper's
+literal square-root CIM (the ``paper`` variant of :mod:`cimppo_jax.penalties.cim`; the
+committed Fig. 5 runs used it under the name ``cim``), ``cim_authors`` the authors' code's
+(``--cim-variant authors``); ``all`` runs the first three. The paper preset's Fig. 5 as
+committed, with the authors' variant added::
 
-    for p in clip kl cim cim_authors; do
+    for p in clip kl cim_paper cim_authors; do
         python -m experiments.gym_targets --task paper --penalty $p &
     done
 
@@ -49,7 +51,7 @@ TASKS = {
 
 #: The penalty labels a task can be split into: the paper's three and CIM variants,
 #: ``cim_<variant>`` (the label the sweep gives a variant's runs) -> ``--cim-variant``.
-VARIANT_PENALTIES = {"cim_authors": "authors"}
+VARIANT_PENALTIES = {"cim_paper": "paper", "cim_authors": "authors"}
 PENALTIES = (*PAPER_PENALTIES, *VARIANT_PENALTIES)
 
 

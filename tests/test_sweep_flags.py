@@ -441,3 +441,18 @@ def test_track_of_gives_each_cell_its_group_and_resumable_ids(tmp_path):
     assert again["id_base"] == track["id_base"] and again["resume"] is True
     (tmp_path / "config.json").write_text(json.dumps({"created": "2026-01-02T00:00:00"}))
     assert sweep.track_of(spec, cell, tmp_path)["id_base"] != track["id_base"]  # a new sweep
+
+
+def test_a_flag_that_names_no_budget_keeps_the_quick_one():
+    from experiments.sweep.cli import QUICK_STEPS
+
+    assert sweep.parse_spec([]).total_steps == QUICK_STEPS
+    card = sweep.parse_spec(["--penalty", "cim", "--kernel", "biweight"])
+    assert card.total_steps == QUICK_STEPS
+    assert sweep.parse_spec(["--budget", "full"]).total_steps is None  # the presets'
+    assert sweep.parse_spec(["--total-steps", "1000", "--budget", "full"]).total_steps == 1000
+    # The headline CIM is the squared form, labelled cim; the paper's keeps its name.
+    assert card.cim_variant == "squared"
+    assert {c.penalty for c in sweep.make_cells(card)} == {"cim"}
+    paper = sweep.parse_spec(["--penalty", "cim", "--cim-variant", "paper"])
+    assert {c.penalty for c in sweep.make_cells(paper)} == {"cim_paper"}

@@ -23,7 +23,21 @@ def policies(scale, key=0):
 
 
 def test_variant_table():
-    assert list(CIM_VARIANTS) == ["paper", "authors", "authors_gap", "authors2", "samples"]
+    assert list(CIM_VARIANTS) == [
+        "squared",
+        "paper",
+        "authors",
+        "authors_gap",
+        "authors2",
+        "samples",
+    ]
+    squared = cim_variant("squared", kernel="biweight")  # the default form
+    assert (squared.penalty, squared.kernel, squared.squared, squared.alpha) == (
+        "cim",
+        "biweight",
+        True,
+        1.0,
+    )
     paper = cim_variant("paper", kernel="biweight")
     assert (paper.penalty, paper.kernel, paper.squared, paper.alpha, paper.sigma) == (
         "cim",

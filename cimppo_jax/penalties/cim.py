@@ -4,7 +4,9 @@ variants: the paper's form and the forms of the authors' public code.
 ===========  ==================================================================  =====
 name         penalty                                                             alpha
 ===========  ==================================================================  =====
-paper        ``sqrt`` CIM (eq. 36) of the task's kernel, ``params`` estimator      1
+squared      CIM^2 of the task's kernel, ``params`` estimator (the default form)   1
+paper        ``sqrt`` CIM (eq. 36) of the task's kernel, ``params`` estimator:     1
+             the paper's literal form
 authors      the authors' ``CIM-1`` literally: ``mean(D^2 / 2)``, unbounded        5
              (:mod:`cimppo_jax.penalties.cim_quadratic`)
 authors_gap  its bounded counterpart: squared gaussian CIM, ``params``              5
@@ -14,6 +16,14 @@ authors2     the authors' ``CIM-2``: the second-order Taylor form               
              (:mod:`cimppo_jax.penalties.cim_taylor`)
 samples      squared gaussian CIM of paired reparameterised samples               5
 ===========  ==================================================================  =====
+
+Why ``squared`` is the default: near ``pi_old`` a smooth kernel's gap is ``c u^2`` (``c``:
+1/2 gaussian, 15/8 biweight, 0.067 epanechnikov), so ``CIM^2`` is a quadratic penalty with
+zero gradient at ``pi_old``, a trust region as KL's, while the paper's ``sqrt`` CIM is
+``sqrt(c) RMS(u)``, a cone: when ``alpha sqrt(c)`` outweighs the surrogate's gradient the
+best update is no update, and the policy never leaves ``pi_old`` (the triangular and
+Laplace gaps are ``|u|``, so their ``sqrt`` CIM has infinite slope there). docs/PAPER.md,
+section 6, has the analysis and docs/RESULTS.md the six kernels in both forms.
 
 ``D = concat(mean, std)_new - concat(mean, std)_old``, ``2d`` entries per state. ``sigma = 1``
 in all of them (Algorithm 2; the authors' code). The authors average per-dimension terms:
@@ -84,8 +94,13 @@ CIM = register_penalty(
     )
 )
 
-#: ``name -> PenaltyConfig fields`` (``kernel`` of ``paper`` is the task's, given by the caller).
+#: The variant the sweep's ``--penalty cim`` runs unless ``--cim-variant`` names another.
+DEFAULT_CIM_VARIANT = "squared"
+
+#: ``name -> PenaltyConfig fields`` (``kernel`` of ``squared`` and ``paper`` is the task's,
+#: given by the caller).
 CIM_VARIANTS = {
+    "squared": dict(penalty="cim", squared=True, estimator="params", alpha=1.0, sigma=1.0),
     "paper": dict(penalty="cim", squared=False, estimator="params", alpha=1.0, sigma=1.0),
     # The quadratic reads alpha only; the other fields make the logged ``cim`` diagnostic
     # the squared gaussian CIM, the quadratic's bounded counterpart.
@@ -110,7 +125,8 @@ CIM_VARIANTS = {
 def cim_variant(name: str, kernel: str = "gaussian", **overrides) -> PenaltyConfig:
     """The :class:`~cimppo_jax.PenaltyConfig` of a named variant (see the module table).
 
-    ``kernel`` is used by variants that do not fix one (``paper``: pass the task's kernel).
+    ``kernel`` is used by variants that do not fix one (``squared``, ``paper``: pass the
+    task's kernel).
     ``overrides`` (e.g. ``alpha=0.1``) replace the variant's fields, as explicit flags do.
     """
     from cimppo_jax.penalties.config import PenaltyConfig  # flax loads with a config only

@@ -22,6 +22,7 @@ from cimppo_jax import compat
 from cimppo_jax.runs.backend import Backend
 from cimppo_jax.runs.checkpoint import Checkpointer
 from cimppo_jax.runs.configio import dict_diff
+from cimppo_jax.runs.frozen import FrozenPolicyNotice, frozen_hint
 from cimppo_jax.runs.guard import check_finite
 from cimppo_jax.runs.loggers import Logger, TensorBoardLogger, default_loggers
 from cimppo_jax.runs.metrics import ROW_KEYS, rows_from_chunk, run_name, to_json
@@ -332,6 +333,7 @@ def _drive(
 
     signals.install()
     recent = float("nan")
+    frozen = FrozenPolicyNotice(frozen_hint(backend.meta))
     try:
         while done < stop:
             signals.check()  # one raised where it was swallowed stops the run here
@@ -349,6 +351,9 @@ def _drive(
             check_finite(
                 metrics, backend.params_of(new_state), done, f"{ckpt.directory} @ {done}", guarded
             )
+            note = frozen.observe(metrics, done)
+            if note:
+                tqdm.write(note)
             shape = (len(seeds), k)
             evaluated = None
             end = done + k

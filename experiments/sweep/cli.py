@@ -15,7 +15,7 @@ from cimppo_jax.brax.trainer import BACKENDS
 from cimppo_jax.divergences.kernels import KERNELS, SIGMA_RULES
 from cimppo_jax.gym.envs import VECTOR_MODES
 from cimppo_jax.penalties import PAPER_PENALTIES
-from cimppo_jax.penalties.cim import CIM_VARIANTS
+from cimppo_jax.penalties.cim import CIM_VARIANTS, DEFAULT_CIM_VARIANT
 from cimppo_jax.penalties.config import PENALTIES
 from cimppo_jax.ppo.grid import grid_points
 from cimppo_jax.runs.configio import field_docs
@@ -24,8 +24,10 @@ from experiments.sweep.plan import DEFAULT_BRAX_KERNEL, grid_of, plan
 from experiments.sweep.run import prepare_out_dir, resume_command, run_cell
 from experiments.sweep.spec import SweepSpec, flag_name, hyperparam_flags, static_flags
 
-#: The budget of the sweep run with no flags at all (a few minutes).
-NO_FLAG_STEPS = 500_000
+#: Env steps per run of ``--budget quick`` (the default): a few minutes a run here.
+QUICK_STEPS = 500_000
+#: The budgets a run can name; ``--total-steps`` names one exactly.
+BUDGETS = ("quick", "full")
 
 
 def _none_or(kind):
@@ -90,8 +92,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--total-steps",
         type=int,
         default=None,
-        help="env steps per run, at least one update (default: the preset's; 500k for the "
-        "no-flag run)",
+        help="env steps per run, at least one update (default: --budget's)",
+    )
+    p.add_argument(
+        "--budget",
+        default="quick",
+        choices=list(BUDGETS),
+        help=f"without --total-steps: quick ({QUICK_STEPS:,} env steps per run, whatever "
+        "other flags are given) or full (each task preset's own budget, e.g. 2M for "
+        "inverted_pendulum, 5M for BipedalWalker-v3)",
     )
     p.add_argument(
         "--preset",
@@ -150,10 +159,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--cim-variant",
-        default="paper",
+        default=DEFAULT_CIM_VARIANT,
         choices=list(CIM_VARIANTS),
-        help="named CIM form (cimppo_jax.penalties.cim): 'paper' (sqrt CIM, the task's kernel, "
-        "alpha 1), 'authors' (their CIM-1 literally: mean(D^2 / 2), alpha 5), 'authors_gap' "
+        help="named CIM form (cimppo_jax.penalties.cim): 'squared' (the default: CIM^2 of the "
+        "task's kernel, alpha 1; runs labelled cim), 'paper' (the paper's literal sqrt CIM, "
+        "alpha 1; a dead zone at pi_old, docs/PAPER.md), 'authors' (their CIM-1 literally: "
+        "mean(D^2 / 2), alpha 5), 'authors_gap' "
         "(its gaussian-gap form, squared gaussian CIM), 'authors2' (their CIM-2), 'samples'; "
         "--kernel, --alpha, --sigma, --squared, --estimator override it",
     )
@@ -295,8 +306,8 @@ def parse_spec(argv, parser: argparse.ArgumentParser | None = None) -> SweepSpec
     flat = vars(parser.parse_args(argv))
     flat.pop("config")
     flat["argv"] = argv
-    if not argv and flat["total_steps"] is None:
-        flat["total_steps"] = NO_FLAG_STEPS
+    if flat.pop("budget") == "quick" and flat["total_steps"] is None:
+        flat["total_steps"] = QUICK_STEPS
     return SweepSpec.from_flat(flat)
 
 

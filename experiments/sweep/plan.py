@@ -16,7 +16,7 @@ from cimppo_jax.gym.envs import PAPER_ALIAS, PAPER_TASKS, env_spec, is_gym_env, 
 from cimppo_jax.gym.envs import expand_envs as expand_gym_envs
 from cimppo_jax.gym.presets import make_config
 from cimppo_jax.penalties import PAPER_PENALTIES
-from cimppo_jax.penalties.cim import CIM_VARIANTS, cim_variant
+from cimppo_jax.penalties.cim import CIM_VARIANTS, DEFAULT_CIM_VARIANT, cim_variant
 from cimppo_jax.penalties.config import PENALTIES, PenaltyConfig
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs.configio import config_to_dict, traced_fields
@@ -120,8 +120,9 @@ def make_cells(spec: SweepSpec) -> list[Cell]:
 
 
 def cim_label(variant: str) -> str:
-    """The penalty column of a CIM variant's runs: ``cim`` (the paper's) or ``cim_<variant>``."""
-    return "cim" if variant == "paper" else f"cim_{variant}"
+    """The penalty column of a CIM variant's runs: ``cim`` (the default form,
+    :data:`~cimppo_jax.penalties.cim.DEFAULT_CIM_VARIANT`) or ``cim_<variant>``."""
+    return "cim" if variant == DEFAULT_CIM_VARIANT else f"cim_{variant}"
 
 
 def penalty_of(spec: SweepSpec, penalty: str, kernel: str) -> PenaltyConfig:

@@ -18,6 +18,7 @@ import dataclasses
 import typing
 from typing import NamedTuple
 
+from cimppo_jax.penalties.cim import DEFAULT_CIM_VARIANT
 from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig, RolloutConfig
 from cimppo_jax.ppo.networks import NetworkConfig
@@ -117,7 +118,7 @@ class SweepSpec:
     num_minibatches: int | None = None
     brax_backend: str | None = None
     env_block: int | None = None
-    cim_variant: str = "paper"
+    cim_variant: str = DEFAULT_CIM_VARIANT
     sigma_rule: str = "fixed"
     estimator: str | None = None
     squared: bool | None = None
@@ -190,6 +191,8 @@ class SweepSpec:
             out += _render(flag, v)
         for name, v in (*self.hparams.items(), *self.static.items()):
             out += _render(flag_name(name), v)
+        if self.total_steps is None:  # the presets' budgets: the command line's is quick
+            out += ["--budget", "full"]
         return out
 
     def comparable(self) -> dict:
