@@ -37,6 +37,7 @@ import os
 import sys
 
 from cimppo_jax import analysis, tasks
+from cimppo_jax.analysis.results import RETURN_RANGES
 from cimppo_jax.penalties import PAPER_PENALTIES
 
 #: ``{short name: (env, target return, at steps, SB3 zoo PPO reference (return, steps))}``
@@ -104,7 +105,9 @@ def _number(v):
 
 
 def check(root) -> list:
-    """Rows ``{task, env, penalty, mean, ci95, steps, target, met, reference}``."""
+    """Rows ``{task, env, penalty, mean, ci95, final, steps, target, met, reference}``;
+    ``final`` is the final return as the sweep's table shows it
+    (:func:`cimppo_jax.analysis.final_return_cell`)."""
     rows = []
     sources = []
     for task in list(TASKS) + ["paper"]:
@@ -137,6 +140,7 @@ def check(root) -> list:
                     "eval_step": eval_step,
                     "mean": mean,
                     "ci95": _number(s["final_return_ci95"]),
+                    "final": analysis.final_return_cell(s, RETURN_RANGES.get(env)),
                     "train_mean": _number(s["final_train_return_mean"]),
                     "target": target,
                     "target_steps": at,
@@ -156,7 +160,6 @@ def print_rows(rows):
     print(head + "\n" + "-" * len(head))
     sentences = {}
     for r in rows:
-        ci = f" ± {r['ci95']:.1f}" if r["ci95"] == r["ci95"] else ""
         tgt = (
             ""
             if r["target"] is None
@@ -166,7 +169,7 @@ def print_rows(rows):
         )
         print(
             f"{r['task']:<9} {r['env']:<26} {r['penalty']:<11} {r['seeds']:>5} "
-            f"{r['steps']:>9} {r['eval_step']:>9}  {r['mean']:>9.1f}{ci:<7}  {tgt}"
+            f"{r['steps']:>9} {r['eval_step']:>9}  {r['final']:>16}  {tgt}"
         )
         if r["comparison"]:
             sentences[(r["task"], r["env"])] = f"[{r['task']}] {r['comparison']}"

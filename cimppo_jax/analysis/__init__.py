@@ -18,7 +18,8 @@ environment registry, so it also works on results copied from another machine::
 - :mod:`~cimppo_jax.analysis.aggregate`: the claim across tasks (rliable's IQM of
   normalised scores and probability of improvement, stratified-bootstrap intervals).
 - :mod:`~cimppo_jax.analysis.results`: rows, final returns, the common evaluated budget,
-  ``summary.json``, merging split runs.
+  ``summary.json``, the table (no t interval under 3 seeds or wider than the task's return
+  range), merging split runs.
 - :mod:`~cimppo_jax.analysis.plots`: mean and 95% band over seeds (clipped to the seeds'
   range; each seed below 5), the evaluation return beside the training return.
 """
@@ -48,6 +49,7 @@ from cimppo_jax.analysis.results import (
     PENALTY_ORDER,
     common_eval_step,
     compare_tasks,
+    final_return_cell,
     final_returns,
     format_table,
     load_json,
@@ -95,6 +97,7 @@ __all__ = [
     "draw_curves",
     "episode_plots",
     "eval_curves",
+    "final_return_cell",
     "final_returns",
     "format_table",
     "grid_curves",

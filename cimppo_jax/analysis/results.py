@@ -46,12 +46,28 @@ MARGINS = column("equivalence_margin")
 #: The penalties in the paper's order of its claim (CIM >= Clip > KL), for sorting.
 PENALTY_ORDER = ("clip", "kl", "cim")
 
+#: Each task's return range (``TaskInfo.return_range``): no table interval is wider.
+RETURN_RANGES = column("return_range")
+
+#: Fewer seeds than this: the table shows the per-seed values, not a t interval (over 2
+#: seeds the 95% t interval is +-12.7 standard errors: on inverted_pendulum, seeds of 1000
+#: and -50 gave "475 +- 6671" on a return bounded by 0..1000).
+MIN_SEEDS_FOR_INTERVAL = 3
+
+#: What the table shows beside a mean (``final_return_display`` in ``summary.json``).
+T_INTERVAL, PER_SEED, MIN_MAX = "t interval", "per-seed values", "min/max"
+
 
 def read_rows(out_dir) -> list[dict]:
     """The rows of ``out_dir/metrics.csv`` as dicts of strings (``[]`` if there is none),
     read by the logger's own reader (:func:`cimppo_jax.runs.loggers.read_rows`): a line
     torn by a run that is writing is dropped."""
     return runs_read_rows(os.path.join(os.fspath(out_dir), "metrics.csv"))
+
+
+def _finite(values):
+    v = np.asarray([np.nan if x is None else x for x in values], float)
+    return v[np.isfinite(v)]
 
 
 def _f(v):
@@ -221,12 +237,19 @@ def claim_of(summary, bounds=None):
     return aggregate_claim(tasks, {**table, **named})
 
 
+def _extreme(values, fn) -> float:
+    v = _finite(values)
+    return float(fn(v)) if v.size else float("nan")
+
+
 def summarize(out_dir, cells, plots: bool = True, bounds=None, swept=None):
     """Writes ``summary.json`` and the curves of ``out_dir``; returns (summary, comparisons).
 
     ``summary`` has one entry per cell of ``cells`` with rows: its per-seed final returns
-    (each at its own last evaluation), their mean and t 95% CI, the training return, and
-    the task's comparison (:func:`compare_tasks`). The returned values keep NaN where a
+    (each at its own last evaluation), their mean, t 95% CI half-width (computed from 2
+    seeds on: the table shows it only where :func:`final_return_display` says so, named in
+    ``final_return_display``), min and max, the training return, and the task's comparison
+    (:func:`compare_tasks`). The returned values keep NaN where a
     number is missing; ``summary.json`` holds ``null`` there. ``claim.json`` holds the
     penalties compared across tasks (:func:`cimppo_jax.analysis.aggregate.aggregate_claim`,
     ``null`` when no task compares two penalties). ``curves.png`` has every cell's
@@ -260,6 +283,11 @@ def summarize(out_dir, cells, plots: bool = True, bounds=None, swept=None):
                     "final_return_ci95": half,
                     "final_return_step": f["eval_step"],
                     "final_return_per_seed": f["eval"],
+                    "final_return_min": _extreme(f["eval"], np.min),
+                    "final_return_max": _extreme(f["eval"], np.max),
+                    "final_return_display": final_return_display(
+                        f["eval"], half, RETURN_RANGES.get(env)
+                    ),
                     "final_train_return_mean": tmean,
                     "final_train_return_ci95": thalf,
                 }
@@ -277,11 +305,68 @@ def summarize(out_dir, cells, plots: bool = True, bounds=None, swept=None):
     return summary, comparisons
 
 
-def format_table(summary, comparisons, bounds=None) -> str:
+def final_return_display(values, half, return_range=None) -> str:
+    """What the table shows beside a mean final return: :data:`T_INTERVAL` (``mean +-
+    half``), :data:`PER_SEED` or :data:`MIN_MAX`.
+
+    Under :data:`MIN_SEEDS_FOR_INTERVAL` finite seeds: the per-seed values. Else the 95% t
+    interval, unless it is wider than ``return_range`` (``(low, high)``; ``None`` or an
+    unbounded side: no such check), then the seeds' min and max.
+    """
+    v = _finite(values)
+    if v.size < MIN_SEEDS_FOR_INTERVAL:
+        return PER_SEED
+    if half is None or not np.isfinite(half):
+        return MIN_MAX
+    if return_range is not None and 2 * half > float(return_range[1]) - float(return_range[0]):
+        return MIN_MAX
+    return T_INTERVAL
+
+
+def _num(x) -> str:
+    return "n/a" if x is None or not np.isfinite(x) else f"{x:.1f}"
+
+
+def _cell(entry, return_range) -> tuple[str, str | None]:
+    # (the table's text, what it shows: T_INTERVAL, PER_SEED, MIN_MAX or None, no spread)
+    mean = entry["final_return_mean"]
+    if mean is None or not np.isfinite(mean):
+        return "n/a", None
+    values = [np.nan if x is None else x for x in entry.get("final_return_per_seed") or []]
+    if not values:  # a summary written before per-seed values were kept: the mean alone
+        return f"{mean:.1f}", None
+    half = entry["final_return_ci95"]
+    shown = final_return_display(values, half, return_range)
+    if shown == T_INTERVAL:
+        return f"{mean:.1f} ± {half:.1f}", shown
+    if shown == MIN_MAX:
+        v = _finite(values)
+        return f"{mean:.1f} [min {v.min():.1f}, max {v.max():.1f}]", shown
+    if len(values) == 1:
+        return f"{mean:.1f} (1 seed)", shown
+    return f"{mean:.1f} (seeds {', '.join(map(_num, values))})", shown
+
+
+def final_return_cell(entry, return_range=None) -> str:
+    """A summary entry's final return as the table prints it: ``"998.2 ± 1.4"`` (a 95% t
+    interval, :data:`MIN_SEEDS_FOR_INTERVAL` seeds or more, no wider than the return range),
+    ``"475.0 (seeds 1000.0, -50.0)"`` (fewer seeds), ``"61.0 [min 2.0, max 1000.0]"`` (a t
+    interval wider than the task's return range), ``"n/a"`` (no evaluation)."""
+    return _cell(entry, return_range)[0]
+
+
+def format_table(summary, comparisons, bounds=None, ranges=None) -> str:
     """The results table of a summary, one sentence per task's comparison, then the claim
     across tasks (:func:`cimppo_jax.analysis.aggregate.aggregate_claim`, as in
     ``claim.json``) where a task compares two penalties. A grid's entries get a column
-    with their point (``alpha=0.1``)."""
+    with their point (``alpha=0.1``).
+
+    A final return is shown by :func:`final_return_cell`: its 95% t interval only with
+    :data:`MIN_SEEDS_FOR_INTERVAL` seeds or more and no wider than the task's return range
+    (``ranges``: ``{env: (low, high)}`` instead of :data:`RETURN_RANGES`), else the seeds'
+    values or min and max; one line under the table says so, and that a comparison
+    needs more seeds."""
+    ranges = RETURN_RANGES if ranges is None else ranges
     labels = [point_label(_entry_point(s)) for s in summary]
     width = max(map(len, labels), default=0)
     width = max(width, len("grid point")) if width else 0
@@ -290,15 +375,23 @@ def format_table(summary, comparisons, bounds=None) -> str:
         f"{'env':<28} {'penalty':<8} {'kernel':<13}{grid} {'seeds':>5} {'steps':>10}  final return"
     )
     lines = [head, "-" * len(head)]
+    shown = set()
     for s, label in zip(summary, labels, strict=True):
-        half = s["final_return_ci95"]
-        ci = "" if half is None or np.isnan(half) else f" ± {half:.1f}"
-        mean = s["final_return_mean"]
-        mean = "n/a" if mean is None or np.isnan(mean) else f"{mean:.1f}"
+        cell, how = _cell(s, ranges.get(s["env"]))
+        shown.add(how)
         point = f" {label:<{width}}" if width else ""
         lines.append(
             f"{s['env']:<28} {s['penalty']:<8} {s['kernel']:<13}{point} {len(s['seeds']):>5} "
-            f"{s['steps']:>10}  {mean}{ci}"
+            f"{s['steps']:>10}  {cell}"
+        )
+    if PER_SEED in shown:
+        lines.append(
+            f"Under {MIN_SEEDS_FOR_INTERVAL} seeds: per-seed values, no interval; "
+            "a comparison of penalties needs more seeds (--seeds 5)."
+        )
+    if MIN_MAX in shown:
+        lines.append(
+            "[min, max]: the seeds' range, where the t interval is wider than the return range."
         )
     lines += [c["sentence"] for c in comparisons.values()]
     claim = claim_of(summary, bounds) if comparisons else None
