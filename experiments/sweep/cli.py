@@ -16,8 +16,9 @@ from cimppo_jax.divergences.kernels import KERNELS, SIGMA_RULES
 from cimppo_jax.gym.envs import VECTOR_MODES
 from cimppo_jax.penalties import PAPER_PENALTIES
 from cimppo_jax.penalties.cim import CIM_VARIANTS
-from cimppo_jax.penalties.config import PENALTIES
+from cimppo_jax.penalties.config import PENALTIES, PenaltyConfig
 from cimppo_jax.ppo.grid import grid_points
+from cimppo_jax.ppo.networks import NetworkConfig
 from cimppo_jax.runs.configio import field_docs
 from experiments.sweep.plan import BACKENDS as SWEEP_BACKENDS
 from experiments.sweep.plan import DEFAULT_BRAX_KERNEL, grid_of, plan
@@ -26,6 +27,19 @@ from experiments.sweep.spec import SweepSpec, flag_name, hyperparam_flags, stati
 
 #: The budget of the sweep run with no flags at all (a few minutes).
 NO_FLAG_STEPS = 500_000
+
+#: The usage line of --help and of an error: the common flags (all of them: --help).
+USAGE = (
+    "%(prog)s [--env ENV ...] [--penalty PENALTY ...]\n"
+    "       [--kernel KERNEL ...] [--seeds N] [--total-steps N] [--out DIR]\n"
+    "       [--resume] [more flags below]"
+)
+
+EPILOG = """examples:
+  python -m experiments.sweep                                  # the main job
+  python -m experiments.sweep --penalty cim --kernel biweight  # the design card
+  python -m experiments.sweep --penalty cim --alpha 0.1 1 10   # 3 grid points
+"""
 
 
 def _none_or(kind):
@@ -59,47 +73,63 @@ def _plain_text(doc: str) -> str:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m experiments.sweep",
-        description="Train PPO variants (clip, kl, cim) over tasks and seeds.",
+        usage=USAGE,
+        description="Train PPO variants (clip, kl, cim) over tasks and seeds.\n\n"
+        "A flag not given keeps the preset's value; a hyper-parameter given several\n"
+        "values is swept as a grid (all points in one compiled program).",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
         allow_abbrev=False,  # a prefix is an error, not another flag (--device is not --devices)
     )
-    p.add_argument(
+    # --help shows the groups in this order, the common ones first; within a group, the
+    # flags in the order they are added below.
+    task = p.add_argument_group("task, budget and seeds")
+    pen = p.add_argument_group("penalty")
+    out = p.add_argument_group("output and tracking")
+    hyper = p.add_argument_group("PPO hyper-parameters (several values: a grid)")
+    ppo = p.add_argument_group("PPO and rollout settings (one value each)")
+    nets = p.add_argument_group("networks (one value each)")
+    evals = p.add_argument_group("evaluation and checkpoints")
+    devices = p.add_argument_group("backends and devices")
+    groups = {PenaltyConfig: pen, NetworkConfig: nets}
+    task.add_argument(
         "--env",
         nargs="+",
         default=["inverted_pendulum"],
         help="Brax env names and/or Gymnasium tasks (e.g. Pendulum-v1, "
         "LunarLanderContinuous-v2); 'paper' = the paper's four tasks",
     )
-    p.add_argument(
+    pen.add_argument(
         "--penalty",
         nargs="+",
         default=["all"],
         help=f"one or more of {list(PENALTIES)}, or 'all' (the paper's {list(PAPER_PENALTIES)})",
     )
-    p.add_argument(
+    pen.add_argument(
         "--kernel",
         nargs="+",
         default=None,
         help=f"CIM kernel(s) from {list(KERNELS)}; default: the paper's kernel "
         f"for Box2D tasks, {DEFAULT_BRAX_KERNEL} for Brax",
     )
-    p.add_argument("--seeds", type=int, default=2, help="number of seeds (S, S+1, ..., S+N-1)")
-    p.add_argument(
+    task.add_argument("--seeds", type=int, default=2, help="number of seeds (S, S+1, ..., S+N-1)")
+    task.add_argument(
         "--seed", "--seed-offset", dest="seed_offset", type=int, default=0, help="first seed S"
     )
-    p.add_argument(
+    task.add_argument(
         "--total-steps",
         type=int,
         default=None,
         help="env steps per run, at least one update (default: the preset's; 500k for the "
         "no-flag run)",
     )
-    p.add_argument(
+    task.add_argument(
         "--preset",
         default="tuned",
         choices=["tuned", "paper"],
         help="hyper-parameter preset of the Box2D tasks",
     )
-    p.add_argument(
+    task.add_argument(
         "--backend",
         default="auto",
         choices=list(SWEEP_BACKENDS),
@@ -107,48 +137,48 @@ def build_parser() -> argparse.ArgumentParser:
         "brax, gym, or envpool (the Gymnasium tasks fused on envpool's C++ ports; "
         'pip install -e ".[envpool]")',
     )
-    p.add_argument(
+    task.add_argument(
         "--config",
         default=None,
         metavar="PATH",
         help="rerun a recorded sweep: its config.json (or its directory) gives every flag's "
         "default, the flags given here go on top (--out is never taken from it)",
     )
-    p.add_argument("--out", default=None, help="output directory (default: runs/sweep-<time>)")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    out.add_argument("--out", default=None, help="output directory (default: runs/sweep-<time>)")
+    out.add_argument("--resume", action="store_true", help="continue the run in --out")
     size_rule = (
         "the preset's minibatch count is kept (a full-batch preset stays full-batch) "
         "unless --num-minibatches is given; it must divide num-envs x unroll-length"
     )
-    p.add_argument(
+    ppo.add_argument(
         "--num-envs", type=int, default=None, help=f"override the preset's env count; {size_rule}"
     )
-    p.add_argument(
+    ppo.add_argument(
         "--unroll-length",
         type=int,
         default=None,
         help=f"override the preset's unroll length; {size_rule}",
     )
-    p.add_argument(
+    ppo.add_argument(
         "--num-minibatches",
         type=int,
         default=None,
         help="override the preset's minibatches per epoch",
     )
-    p.add_argument(
+    devices.add_argument(
         "--brax-backend",
         default=None,
         choices=list(BACKENDS),
         help="Brax physics backend (default: the preset's, cimppo_jax/brax/presets.py)",
     )
-    p.add_argument(
+    devices.add_argument(
         "--env-block",
         type=int,
         default=None,
         help="Brax: the most env rows one physics call steps, seeds included (default: the "
         "measured size for the platform, cimppo_jax/brax/blocking.py; 0: unblocked)",
     )
-    p.add_argument(
+    pen.add_argument(
         "--cim-variant",
         default="paper",
         choices=list(CIM_VARIANTS),
@@ -157,35 +187,35 @@ def build_parser() -> argparse.ArgumentParser:
         "(its gaussian-gap form, squared gaussian CIM), 'authors2' (their CIM-2), 'samples'; "
         "--kernel, --alpha, --sigma, --squared, --estimator override it",
     )
-    p.add_argument("--sigma-rule", default="fixed", choices=list(SIGMA_RULES))
-    p.add_argument(
+    pen.add_argument("--sigma-rule", default="fixed", choices=list(SIGMA_RULES))
+    pen.add_argument(
         "--estimator", default=None, choices=["params", "samples"], help="(default: the variant's)"
     )
-    p.add_argument(
+    pen.add_argument(
         "--squared",
         action=argparse.BooleanOptionalAction,
         default=None,
         help="penalise CIM^2 (default: the variant's)",
     )
-    p.add_argument(
+    evals.add_argument(
         "--chunk-updates",
         type=int,
         default=None,
         help="updates per compiled call / checkpoint (default: about 1%% of the run)",
     )
-    p.add_argument(
+    evals.add_argument(
         "--eval-every",
         type=int,
         default=None,
         help="deterministic evaluation every N updates (default: about 5 per run)",
     )
-    p.add_argument(
+    evals.add_argument(
         "--num-eval-envs",
         type=int,
         default=16,
         help="episodes per deterministic evaluation (Brax tasks)",
     )
-    p.add_argument(
+    out.add_argument(
         "--logger",
         nargs="+",
         default=None,
@@ -193,13 +223,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="also log to these registered loggers (cimppo_jax.runs.loggers.LOGGERS; "
         "register_logger adds one)",
     )
-    p.add_argument(
+    out.add_argument(
         "--tensorboard",
         action="store_true",
         help="also log to TensorBoard (<out>/tensorboard/<run>/seed<k>), with each run's "
         "resolved config as hyper-parameters and as text",
     )
-    p.add_argument(
+    out.add_argument(
         "--track",
         nargs="?",
         const=True,
@@ -210,41 +240,40 @@ def build_parser() -> argparse.ArgumentParser:
         "PROJECT (pip install 'cimppo-jax[track]'; WANDB_MODE=offline works without an "
         "account)",
     )
-    p.add_argument(
+    out.add_argument(
         "--wandb-project",
         default=None,
         metavar="NAME",
         help="with --track: the W&B project (default: $WANDB_PROJECT, else cimppo-jax)",
     )
-    p.add_argument(
+    out.add_argument(
         "--wandb-entity",
         default=None,
         metavar="NAME",
         help="with --track: the W&B entity, a user or team (default: W&B's default)",
     )
-    p.add_argument(
+    devices.add_argument(
         "--devices",
         type=int,
         default=None,
         help="Brax: devices of the mesh to train on (default: all local devices)",
     )
-    p.add_argument(
+    devices.add_argument(
         "--placement",
         default="envs",
         choices=["envs", "seeds"],
         help="Brax, several devices: split each run's envs, or the seeds, over them",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.add_argument(
+    out.add_argument("--no-progress", action="store_true", help="no progress bars")
+    out.add_argument(
         "--video",
         action="store_true",
         help="record one deterministic episode of each run's first row at the end: "
         "Gymnasium tasks as a GIF, Brax envs as an HTML replay, in <out>/videos/",
     )
-    g = p.add_argument_group("hyper-parameters (each defaults to the preset's value)")
     for name, cls, _ in hyperparam_flags():
         doc = field_docs(cls).get(name, f"{cls.__name__}.{name}")
-        g.add_argument(
+        groups.get(cls, hyper).add_argument(
             flag_name(name),
             type=float,
             nargs="+",
@@ -252,23 +281,21 @@ def build_parser() -> argparse.ArgumentParser:
             metavar="X",
             help=f"{_plain_text(doc)} ({cls.__name__}.{name}; several values: a grid)",
         )
-    g = p.add_argument_group("PPO settings (each defaults to the preset's value; one value each)")
     for name, cls, _, hint in static_flags():
         doc = field_docs(cls).get(name, f"{cls.__name__}.{name}")
-        g.add_argument(
+        groups.get(cls, ppo).add_argument(
             flag_name(name),
             default=None,
             help=f"{_plain_text(doc)} ({cls.__name__}.{name})",
             **_argument_of(hint),
         )
-    g = p.add_argument_group("Gymnasium tasks")
-    g.add_argument(
+    devices.add_argument(
         "--gym-vector",
         default="sync",
         choices=list(VECTOR_MODES),
         help="step the Gymnasium envs in this process (sync) or in worker processes (async)",
     )
-    g.add_argument(
+    evals.add_argument(
         "--eval-episodes",
         type=int,
         default=10,
