@@ -41,6 +41,23 @@ def test_every_traced_field_has_a_flag_defaulting_to_the_preset():
         assert static in actions
 
 
+def test_help_groups_the_flags_common_ones_first():
+    parser = sweep.build_parser()
+    groups = {g.title: [a.dest for a in g._group_actions] for g in parser._action_groups}
+    titles = [t for t, dests in groups.items() if dests]
+    assert titles[:4] == ["options", "task, budget and seeds", "penalty", "output and tracking"]
+    assert groups["options"] == ["help"]  # every flag sits in a named group
+    assert groups["task, budget and seeds"][:4] == ["env", "seeds", "seed_offset", "total_steps"]
+    assert groups["penalty"][:3] == ["penalty", "kernel", "cim_variant"]
+    assert "alpha" in groups["penalty"] and "epsilon" in groups["penalty"]
+    assert "actor_lr" in groups["PPO hyper-parameters (several values: a grid)"]
+    assert "actor_widths" in groups["networks (one value each)"]
+    assert groups["output and tracking"][:2] == ["out", "resume"]
+    text = parser.format_help()
+    assert len(parser.format_usage().splitlines()) <= 3
+    assert "--penalty cim --kernel biweight" in text  # the design card, as an example
+
+
 def test_a_field_added_later_gets_its_flag(monkeypatch):
     @struct.dataclass
     class Extra:
