@@ -83,6 +83,16 @@ def test_a_chunk_compiles_once_however_often_it_runs():
     assert backend._chunk_of(2)._cache_size() == 1
 
 
+def test_every_penalty_shares_one_compiled_evaluation():
+    # The evaluation reads no penalty: a sweep over penalties compiles it once.
+    backends = [BraxBackend(tiny_config(penalty=p), [0, 1]) for p in ("cim", "clip", "kl")]
+    assert len({id(b._evaluate) for b in backends}) == 1
+    assert len({id(b._chunk_of) for b in backends}) == 3
+    for b in backends:
+        b.evaluate(b.init_state(), 0)
+    assert backends[0]._evaluate._cache_size() == 1
+
+
 def test_brax_backend_settings():
     config = tiny_config()
     backend = BraxBackend(config, [3, 4], ids={"run": "x"})

@@ -111,8 +111,27 @@ def _build_programs(config, num_seeds, mesh, placement, stacked):
             out_shardings=(state_sharding, per_seed),
         )
 
-    evaluate = training_jit(jax.vmap(make_evaluate(config)), out_shardings=per_seed)
-    return init, chunk_of, evaluate
+    return init, chunk_of, _evaluation(config, mesh, placement)
+
+
+_EVALUATIONS: dict = {}
+
+
+def _evaluation(config: TrainConfig, mesh, placement: str):
+    # The evaluation reads the env, the network and the episode settings only, so every
+    # penalty and hyper-parameter of a sweep shares one program (each run compiled its own).
+    key = (
+        env_args(config),
+        config.ppo.network,
+        config.ppo.normalize_obs,
+        config.num_eval_episodes,
+        mesh,
+        placement,
+    )
+    if key not in _EVALUATIONS:
+        per_seed = parallel.seed_sharding(mesh, placement)
+        _EVALUATIONS[key] = training_jit(jax.vmap(make_evaluate(config)), out_shardings=per_seed)
+    return _EVALUATIONS[key]
 
 
 class BraxBackend:
