@@ -3,7 +3,9 @@
 A :class:`~cimppo_jax.runs.backend.Backend` supplies the training (``advance``) and the
 evaluation; :func:`run_loop` does the rest: progress bar, rows to the loggers, periodic
 evaluation, checkpoints after every chunk (atomic), exact resume, Ctrl-C or SIGTERM
-(checkpoint, then stop) and the stop on a non-finite guarded metric or parameter.
+(checkpoint, then stop), the stop on a non-finite guarded metric or parameter, and the
+stall watchdog (:mod:`cimppo_jax.runs.watchdog`: a phase that overruns ends the process
+with :data:`~cimppo_jax.runs.watchdog.STALL_EXIT_CODE` and every thread's stack on disk).
 """
 
 from __future__ import annotations
@@ -25,6 +27,15 @@ from cimppo_jax.runs.configio import dict_diff
 from cimppo_jax.runs.guard import check_finite
 from cimppo_jax.runs.loggers import Logger, TensorBoardLogger, default_loggers
 from cimppo_jax.runs.metrics import ROW_KEYS, rows_from_chunk, run_name, to_json
+from cimppo_jax.runs.watchdog import (
+    DEFAULT_STALL_FACTOR,
+    DEFAULT_STALL_TIMEOUT,
+    Rates,
+    Watchdog,
+    allowed_seconds,
+    check_stall_options,
+    injected_stall,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,6 +56,11 @@ class RunOptions:
         :class:`~cimppo_jax.runs.loggers.TensorBoardLogger` on ``out_dir/tensorboard``
         (a directory per seed and grid point, the backend's ``meta``, its resolved config,
         as hyper-parameters) unless the loggers already hold one.
+      stall_timeout: the watchdog's floor, seconds: the least time the start (init,
+        restore), a chunk, an evaluation or a checkpoint may take before the run is
+        declared stalled (see :mod:`cimppo_jax.runs.watchdog`); ``None`` turns it off.
+      stall_factor: a chunk or evaluation may also take this many times its expected time
+        (the rate measured so far in the run), when that is longer than the floor.
     """
 
     chunk_updates: int = 10
@@ -54,6 +70,8 @@ class RunOptions:
     progress: bool = True
     tensorboard: bool = False
     write_policies: bool = True
+    stall_timeout: float | None = DEFAULT_STALL_TIMEOUT
+    stall_factor: float = DEFAULT_STALL_FACTOR
 
     def __post_init__(self):
         for name in ("chunk_updates", "checkpoint_every"):
@@ -66,6 +84,7 @@ class RunOptions:
             not isinstance(self.stop_after, int) or self.stop_after < 1
         ):
             raise ValueError(f"stop_after must be a positive int or None, got {self.stop_after!r}")
+        check_stall_options(self.stall_timeout, self.stall_factor)
 
 
 @dataclasses.dataclass
@@ -243,11 +262,25 @@ def _run(backend, out_dir, resume, options, loggers, signals) -> RunResult:
     num_updates, guarded = int(backend.num_updates), tuple(backend.guarded_metrics)
     name = run_name(ids)
     ckpt = Checkpointer(os.path.join(out_dir, "checkpoints", name))
+    watchdog = None if options.stall_timeout is None else Watchdog(out_dir)
     try:
         result = _drive(
-            backend, ckpt, ids, seeds, num_updates, guarded, name, resume, options, loggers, signals
+            backend,
+            ckpt,
+            ids,
+            seeds,
+            num_updates,
+            guarded,
+            name,
+            resume,
+            options,
+            loggers,
+            signals,
+            watchdog,
         )
     finally:
+        if watchdog is not None:
+            watchdog.close()
         ckpt.close()
     if options.write_policies:
         _write_policies(backend, out_dir, name, ids, seeds, result)
@@ -273,14 +306,65 @@ def _write_policies(backend, out_dir, name, ids, seeds, result) -> None:
     )
 
 
+def _watcher(watchdog, options):
+    """``watch(what, expected, resume_from)``: the watchdog armed for a block (or not)."""
+    rates = Rates()
+
+    def watch(what, expected, resume_from):
+        if watchdog is None:
+            return contextlib.nullcontext()
+        limit = allowed_seconds(expected, options.stall_timeout, options.stall_factor)
+        return watchdog.watch(what, limit, resume_from=resume_from)
+
+    return watch, rates
+
+
 def _drive(
-    backend, ckpt, ids, seeds, num_updates, guarded, name, resume, options, loggers, signals
+    backend,
+    ckpt,
+    ids,
+    seeds,
+    num_updates,
+    guarded,
+    name,
+    resume,
+    options,
+    loggers,
+    signals,
+    watchdog=None,
 ) -> RunResult:
     meta = to_json(dict(backend.meta, chunk_updates=options.chunk_updates, seeds=seeds))
     versions = compat.versions()
+    watch, rates = _watcher(watchdog, options)
+    on_disk = ckpt.latest_step()
+    with watch("the start (init, restore)", None, on_disk):
+        state, done, wall_offset, saved_step = _start(
+            backend, ckpt, ids, resume, meta, loggers, on_disk
+        )
+    return _chunks(
+        backend,
+        ckpt,
+        ids,
+        seeds,
+        num_updates,
+        guarded,
+        name,
+        options,
+        loggers,
+        signals,
+        watch,
+        rates,
+        meta,
+        versions,
+        (state, done, wall_offset, saved_step),
+    )
+
+
+def _start(backend, ckpt, ids, resume, meta, loggers, on_disk):
+    """``(state, done, wall_offset, saved_step)``: fresh, or the checkpoint restored."""
     init_state = backend.init_state()
     state, done, wall_offset, saved_step = init_state, 0, 0.0, None
-    if ckpt.latest_step() is not None:
+    if on_disk is not None:
         if not resume:
             raise FileExistsError(
                 f"{ckpt.directory} already holds a checkpoint of this run; pass resume=True "
@@ -302,7 +386,27 @@ def _drive(
     elif resume:
         for g in loggers:  # stopped before its first checkpoint: it starts over
             g.truncate(ids, 0)
+    return state, done, wall_offset, saved_step
 
+
+def _chunks(
+    backend,
+    ckpt,
+    ids,
+    seeds,
+    num_updates,
+    guarded,
+    name,
+    options,
+    loggers,
+    signals,
+    watch,
+    rates,
+    meta,
+    versions,
+    start_at,
+) -> RunResult:
+    state, done, wall_offset, saved_step = start_at
     stop = num_updates if options.stop_after is None else min(num_updates, options.stop_after)
     rows: list = []
     final_eval = None
@@ -321,7 +425,10 @@ def _drive(
         nonlocal saved_step
         if update == saved_step:
             return  # never twice: orbax refuses an existing step
-        with signals.held():  # a signal now is raised once the checkpoint is complete
+        with (
+            watch(f"the checkpoint of update {update}", None, saved_step),
+            signals.held(),  # a signal now is raised once the checkpoint is complete
+        ):
             ckpt.save(
                 update,
                 state,
@@ -336,26 +443,33 @@ def _drive(
         while done < stop:
             signals.check()  # one raised where it was swallowed stops the run here
             k = min(options.chunk_updates, num_updates - done)
+            end = done + k
             t0 = time.perf_counter()
-            new_state, metrics = backend.advance(state, k)
-            metrics = {key: np.asarray(v) for key, v in metrics.items()}
-            dt = time.perf_counter() - t0
-            missing = [g for g in guarded if g not in metrics]
-            if missing:
-                raise ValueError(
-                    f"guarded metrics {missing} are not among the metrics the backend "
-                    f"returned: {sorted(metrics)}"
-                )
-            check_finite(
-                metrics, backend.params_of(new_state), done, f"{ckpt.directory} @ {done}", guarded
-            )
+            what = f"the chunk of updates {done + 1}-{end}"
+            with watch(what, rates.expected("chunk", k), saved_step):
+                injected_stall(done, end)  # tests only; unset, an environment lookup
+                new_state, metrics = backend.advance(state, k)
+                metrics = {key: np.asarray(v) for key, v in metrics.items()}
+                dt = time.perf_counter() - t0
+                missing = [g for g in guarded if g not in metrics]
+                if missing:
+                    raise ValueError(
+                        f"guarded metrics {missing} are not among the metrics the backend "
+                        f"returned: {sorted(metrics)}"
+                    )
+                params = backend.params_of(new_state)
+                check_finite(metrics, params, done, f"{ckpt.directory} @ {done}", guarded)
+            rates.add("chunk", k, time.perf_counter() - t0)
             shape = (len(seeds), k)
             evaluated = None
-            end = done + k
             every = options.eval_every
             if end == num_updates or (every and (end // every) > (done // every)):
-                evaluated = backend.evaluate(new_state, end)
-                evaluated = {key: np.asarray(v) for key, v in evaluated.items()}
+                t1 = time.perf_counter()
+                what = f"the evaluation after update {end}"
+                with watch(what, rates.expected("eval", 1), saved_step):
+                    evaluated = backend.evaluate(new_state, end)
+                    evaluated = {key: np.asarray(v) for key, v in evaluated.items()}
+                rates.add("eval", 1, time.perf_counter() - t1)
                 for key, v in evaluated.items():
                     col = np.full(shape, np.nan)
                     col[:, -1] = v
