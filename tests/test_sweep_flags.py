@@ -441,3 +441,30 @@ def test_track_of_gives_each_cell_its_group_and_resumable_ids(tmp_path):
     assert again["id_base"] == track["id_base"] and again["resume"] is True
     (tmp_path / "config.json").write_text(json.dumps({"created": "2026-01-02T00:00:00"}))
     assert sweep.track_of(spec, cell, tmp_path)["id_base"] != track["id_base"]  # a new sweep
+
+
+def test_the_stall_flags_reach_the_run_and_never_block_a_resume(tmp_path, capsys):
+    spec = sweep.parse_spec(["--env", "Pendulum-v1", "--stall-timeout", "off"])
+    assert spec.stall_timeout is None and spec.stall_factor == 10
+    options = sweep.run_options(spec, 100)
+    assert options.stall_timeout is None and options.stall_factor == 10
+    spec = sweep.parse_spec(["--stall-timeout", "60", "--stall-factor", "4"])
+    options = sweep.run_options(spec, 100)
+    assert (options.stall_timeout, options.stall_factor) == (60, 4)
+    # not among what a resume compares: a stalled run resumes under another timeout
+    assert "stall_timeout" not in spec.comparable() and "stall_factor" not in spec.comparable()
+    cell = sweep.make_cells(spec)[0]
+    record = sweep.cell_record(spec, cell, sweep.cell_config(spec, cell))
+    assert "stall_timeout" not in record["options"] and "stall_factor" not in record["options"]
+    # a spec built in code renders "off" as the flag's word
+    coded = sweep.SweepSpec(env=["Pendulum-v1"], stall_timeout=None)
+    assert coded.to_argv()[-2:] == ["--stall-timeout", "off"]
+    assert sweep.parse_spec(coded.to_argv()).stall_timeout is None
+    with pytest.raises(ValueError, match=r"stall factor must be a number >= 1, got 0"):
+        sweep.SweepSpec(stall_factor=0)
+    for bad in (["--stall-timeout", "-3"], ["--stall-timeout", "later"]):
+        with pytest.raises(SystemExit):
+            sweep.main([*bad, "--out", str(tmp_path / "never")])
+        err = capsys.readouterr().err.strip().splitlines()[-1]
+        assert f"got '{bad[1]}'" in err and "'off'" in err
+    assert not (tmp_path / "never").exists()

@@ -19,6 +19,7 @@ from cimppo_jax.runs import RunOptions, read_rows, run_loop
 from cimppo_jax.runs.watchdog import (
     STALL_ENV,
     STALL_EXIT_CODE,
+    STALL_MIN_SECONDS,
     Rates,
     Watchdog,
     allowed_seconds,
@@ -32,8 +33,10 @@ TESTS = os.path.dirname(os.path.abspath(__file__))
 
 def test_a_phase_may_take_the_floor_or_k_times_its_expected_time():
     assert allowed_seconds(None, 900, 10) == 900  # nothing measured yet: the floor
-    assert allowed_seconds(5.0, 900, 10) == 900
+    assert allowed_seconds(20.0, 900, 10) == 200
     assert allowed_seconds(200.0, 900, 10) == 2000
+    assert allowed_seconds(0.5, 900, 10) == STALL_MIN_SECONDS  # a load spike is no stall
+    assert allowed_seconds(0.01, 2, 10) == 2  # ... unless the floor is lower still
 
 
 def test_rates_skip_the_compiling_chunk_and_scale_with_its_length():

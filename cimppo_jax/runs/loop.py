@@ -56,11 +56,12 @@ class RunOptions:
         :class:`~cimppo_jax.runs.loggers.TensorBoardLogger` on ``out_dir/tensorboard``
         (a directory per seed and grid point, the backend's ``meta``, its resolved config,
         as hyper-parameters) unless the loggers already hold one.
-      stall_timeout: the watchdog's floor, seconds: the least time the start (init,
-        restore), a chunk, an evaluation or a checkpoint may take before the run is
-        declared stalled (see :mod:`cimppo_jax.runs.watchdog`); ``None`` turns it off.
-      stall_factor: a chunk or evaluation may also take this many times its expected time
-        (the rate measured so far in the run), when that is longer than the floor.
+      stall_timeout: the watchdog's floor, seconds: what the start (init, restore), a
+        chunk that compiles (the first of its length) and a checkpoint may take before the
+        run is declared stalled (see :mod:`cimppo_jax.runs.watchdog`); ``None``: no
+        watchdog.
+      stall_factor: a chunk or evaluation with a measured rate may take this many times
+        its expected time (at least ``watchdog.STALL_MIN_SECONDS``, or the floor if lower).
     """
 
     chunk_updates: int = 10

@@ -3,8 +3,9 @@
 A hang inside XLA's CPU runtime (every thread idle, forever) blocks the main thread where
 no Python code runs, so the check lives in a thread of its own. :func:`run_loop
 <cimppo_jax.runs.loop.run_loop>` tells it each phase it enters (the start, a chunk, an
-evaluation, a checkpoint) with the time the phase may take: :func:`allowed_seconds`, the
-larger of a floor and ``factor`` times the time expected from the rates measured so far in
+evaluation, a checkpoint) with the time the phase may take (:func:`allowed_seconds`): a
+generous floor where nothing is expected yet (the start, a chunk that compiles, a
+checkpoint), else ``factor`` times the time expected from the rates measured so far in
 the run (:class:`Rates`). A phase that overruns is a stall: the thread writes every
 thread's Python stack (:mod:`faulthandler`) and, where ``py-spy`` or ``gdb`` is
 installed, the native ones to ``<out>/stall-<time>.txt``, prints one line naming the file,
@@ -32,11 +33,13 @@ import time
 
 #: The exit status of a run stopped by the watchdog (sysexits' EX_TEMPFAIL: try again).
 STALL_EXIT_CODE = 75
-#: The floor of every phase's allowed time, seconds (compilation of the largest programs
-#: here takes minutes on 2 busy cores; no healthy chunk took 900 s).
+#: The time allowed where nothing is expected yet, seconds: the start, the first chunk
+#: (it compiles: minutes for the largest programs here on 2 busy cores), a checkpoint.
 DEFAULT_STALL_TIMEOUT = 900.0
-#: A phase may take this many times its expected time (when that is above the floor).
+#: A chunk or evaluation with a measured rate may take this many times its expected time.
 DEFAULT_STALL_FACTOR = 10.0
+#: ... but at least this long, seconds (or the floor, if lower).
+STALL_MIN_SECONDS = 60.0
 #: Test only: the chunk that computes this update (1-based) stalls (see injected_stall).
 STALL_ENV = "CIMPPO_TEST_STALL_AT_UPDATE"
 #: Test only: how long the injected stall sleeps, seconds (default an hour).
@@ -76,9 +79,13 @@ def check_stall_options(timeout, factor) -> None:
 
 
 def allowed_seconds(expected: float | None, floor: float, factor: float) -> float:
-    """The time a phase may take: ``max(floor, factor * expected)`` (the floor alone when
-    nothing is expected yet: the first chunk, a chunk that compiles)."""
-    return floor if expected is None else max(floor, factor * expected)
+    """The time a phase may take: the floor when nothing is expected yet (the start, the
+    first chunk of a length: it compiles, a checkpoint), else ``factor * expected``, but at
+    least :data:`STALL_MIN_SECONDS` (or the floor, if lower: a load spike on a busy machine
+    must not stop a healthy run of sub-second chunks)."""
+    if expected is None:
+        return floor
+    return max(min(floor, STALL_MIN_SECONDS), factor * expected)
 
 
 class Rates:

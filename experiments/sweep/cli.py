@@ -19,6 +19,13 @@ from cimppo_jax.penalties.cim import CIM_VARIANTS
 from cimppo_jax.penalties.config import PENALTIES
 from cimppo_jax.ppo.grid import grid_points
 from cimppo_jax.runs.configio import field_docs
+from cimppo_jax.runs.watchdog import (
+    DEFAULT_STALL_FACTOR,
+    DEFAULT_STALL_TIMEOUT,
+    STALL_EXIT_CODE,
+    STALL_MIN_SECONDS,
+    parse_stall_timeout,
+)
 from experiments.sweep.plan import BACKENDS as SWEEP_BACKENDS
 from experiments.sweep.plan import DEFAULT_BRAX_KERNEL, grid_of, plan
 from experiments.sweep.run import prepare_out_dir, resume_command, run_cell
@@ -48,6 +55,13 @@ def _argument_of(hint) -> dict:
     if typing.get_origin(hint) in (Sequence, tuple, list):
         return {"type": args[0], "nargs": "+", "metavar": args[0].__name__.upper()}
     return {"type": hint, "metavar": hint.__name__.upper()}
+
+
+def _stall_timeout(text: str):
+    try:
+        return parse_stall_timeout(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _plain_text(doc: str) -> str:
@@ -235,6 +249,25 @@ def build_parser() -> argparse.ArgumentParser:
         help="Brax, several devices: split each run's envs, or the seeds, over them",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--stall-timeout",
+        type=_stall_timeout,
+        default=DEFAULT_STALL_TIMEOUT,
+        metavar="SECONDS|off",
+        help="the stall watchdog's floor: the start, a chunk that compiles or a checkpoint "
+        "that makes no progress for this long (a later chunk: --stall-factor times its "
+        "expected time) stops the run with every thread's stack in <out>/stall-<time>.txt "
+        f"and exit status {STALL_EXIT_CODE}; --resume continues it (default %(default)g s; "
+        "off: no watchdog)",
+    )
+    p.add_argument(
+        "--stall-factor",
+        type=float,
+        default=DEFAULT_STALL_FACTOR,
+        metavar="K",
+        help="a chunk may take K times its expected time (the rate measured so far in the "
+        f"run), at least {STALL_MIN_SECONDS:g} s, before it is a stall (default %(default)g)",
+    )
     p.add_argument(
         "--video",
         action="store_true",

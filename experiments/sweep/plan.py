@@ -289,6 +289,8 @@ def run_options(spec: SweepSpec, num_updates: int) -> RunOptions:
         eval_every=every,
         progress=not spec.no_progress,
         tensorboard=spec.tensorboard,
+        stall_timeout=spec.stall_timeout,
+        stall_factor=spec.stall_factor,
     )
 
 
@@ -296,7 +298,8 @@ def cell_record(spec: SweepSpec, cell: Cell, config) -> dict:
     """What ``config.json`` holds of one run: its ids, seeds, options and resolved config."""
     kind, env, penalty, kernel = cell
     options = dataclasses.asdict(run_options(spec, config.num_updates))
-    for key in ("progress", "tensorboard", "write_policies"):  # what is shown, not what runs
+    # What is shown or watched, not what runs: a resume may change them.
+    for key in ("progress", "tensorboard", "write_policies", "stall_timeout", "stall_factor"):
         options.pop(key)
     record = {
         "name": cell.name,

@@ -22,6 +22,11 @@ from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig, RolloutConfig
 from cimppo_jax.ppo.networks import NetworkConfig
 from cimppo_jax.runs.configio import traced_fields
+from cimppo_jax.runs.watchdog import (
+    DEFAULT_STALL_FACTOR,
+    DEFAULT_STALL_TIMEOUT,
+    check_stall_options,
+)
 
 #: The config classes whose traced numbers get a flag each, and where a run's config holds
 #: them (``config.hparams``, ``config.hparams.penalty``).
@@ -38,7 +43,7 @@ STATIC = (
 #: Flags that do not change results: a resumed run may differ in them.
 RUN_ONLY = (
     "resume", "no_progress", "tensorboard", "track", "wandb_project", "wandb_entity",
-    "logger", "devices", "placement", "argv",
+    "logger", "devices", "placement", "argv", "stall_timeout", "stall_factor",
 )  # fmt: skip
 
 
@@ -135,6 +140,8 @@ class SweepSpec:
     gym_vector: str = "sync"
     eval_episodes: int = 10
     video: bool = False
+    stall_timeout: float | None = DEFAULT_STALL_TIMEOUT
+    stall_factor: float = DEFAULT_STALL_FACTOR
     hparams: dict = dataclasses.field(default_factory=dict)
     static: dict = dataclasses.field(default_factory=dict)
     argv: list[str] = dataclasses.field(default_factory=list)
@@ -148,6 +155,7 @@ class SweepSpec:
                 )
             self.wandb_project, self.track = self.track, True
         self.track = bool(self.track)
+        check_stall_options(self.stall_timeout, self.stall_factor)
         for name in ("wandb_project", "wandb_entity"):
             if getattr(self, name) is not None and not self.track:
                 raise ValueError(f"{flag_name(name)} needs --track")
@@ -187,7 +195,7 @@ class SweepSpec:
             if v == d:
                 continue
             flag = "--seed" if f.name == "seed_offset" else flag_name(f.name)
-            out += _render(flag, v)
+            out += [flag, "off"] if f.name == "stall_timeout" and v is None else _render(flag, v)
         for name, v in (*self.hparams.items(), *self.static.items()):
             out += _render(flag_name(name), v)
         return out
