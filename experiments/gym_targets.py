@@ -24,6 +24,10 @@ which ``all`` does not run. The paper preset's Fig. 5 with the authors' variant 
         python -m experiments.gym_targets --task paper --penalty $p &
     done
 
+A run that stalls (a hang in XLA: :mod:`cimppo_jax.runs.watchdog`, ``--stall-timeout``)
+ends this command with exit status 75 and every thread's stack in
+``<root>/<task>/stall-<time>.txt``; the same command resumes it (and says it stalled before).
+
 The results step (also ``--check``) merges such split runs into ``<root>/<task>-merged``
 (``metrics.csv``, ``summary.json``, curves), after checking that they differ in nothing but
 the penalty (and the CIM variant); the comparison there is taken at the budget all of them reached.
@@ -38,6 +42,14 @@ import sys
 
 from cimppo_jax import analysis, tasks
 from cimppo_jax.penalties import PAPER_PENALTIES
+from cimppo_jax.runs.watchdog import (
+    DEFAULT_STALL_FACTOR,
+    DEFAULT_STALL_TIMEOUT,
+    STALL_EXIT_CODE,
+    check_stall_options,
+    stall_reports,
+    stall_timeout_type,
+)
 
 #: ``{short name: (env, target return, at steps, SB3 zoo PPO reference (return, steps))}``
 TASKS = {
@@ -68,6 +80,8 @@ def sweep_spec(task, args):
         gym_vector=args.gym_vector,
         no_progress=args.no_progress,
         resume=os.path.exists(os.path.join(out, "config.json")),
+        stall_timeout=getattr(args, "stall_timeout", DEFAULT_STALL_TIMEOUT),
+        stall_factor=getattr(args, "stall_factor", DEFAULT_STALL_FACTOR),
     )
     if args.penalty in VARIANT_PENALTIES:
         spec.update(penalty=["cim"], cim_variant=VARIANT_PENALTIES[args.penalty])
@@ -197,8 +211,21 @@ def main(argv=None):
     p.add_argument("--root", default=os.path.join("runs", "gym-targets"))
     p.add_argument("--gym-vector", default="sync", choices=["sync", "async"])
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--stall-timeout",
+        type=stall_timeout_type,
+        default=DEFAULT_STALL_TIMEOUT,
+        metavar="SECONDS|off",
+        help="the sweep's stall watchdog floor (default %(default)g s); a stall exits with "
+        f"status {STALL_EXIT_CODE}, the same command resumes",
+    )
+    p.add_argument("--stall-factor", type=float, default=DEFAULT_STALL_FACTOR, metavar="K")
     p.add_argument("--check", action="store_true", help="only read and print the results")
     args = p.parse_args(argv)
+    try:
+        check_stall_options(args.stall_timeout, args.stall_factor)
+    except ValueError as e:
+        p.error(str(e))
     tasks = list(TASKS) + ["paper"] if "all" in args.task else args.task
     if args.check and not os.path.isdir(args.root):
         p.error(f"--check: no results in {args.root!r} (no such directory); give --root")
@@ -208,6 +235,12 @@ def main(argv=None):
         for task in tasks:
             spec, out = sweep_spec(task, args)
             print(f"== {task}: python -m experiments.sweep {' '.join(spec.to_argv())}")
+            stalled = stall_reports(out)
+            if stalled:  # the watchdog ended an earlier try (exit 75): this one resumes it
+                print(
+                    f"== {task}: stalled before ({len(stalled)}x, the last: {stalled[-1]}); "
+                    "resuming from its last checkpoint"
+                )
             code = sweep.run_sweep(spec)
             if code:
                 return code

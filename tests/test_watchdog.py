@@ -153,3 +153,46 @@ def test_a_stalled_process_writes_its_stacks_exits_with_its_code_and_resumes(tmp
     ref = tmp_path / "ref"
     run_loop(CounterBackend(), out_dir=ref, options=one)
     assert plain(read_rows(out / "metrics.csv")) == plain(read_rows(ref / "metrics.csv"))
+
+
+def test_the_fair_comparison_passes_the_watchdog_on_and_says_a_run_stalled(
+    tmp_path, monkeypatch, capsys
+):
+    from experiments.fair import stages
+    from experiments.fair.cli import build_parser
+    from experiments.fair.plan import make_plan
+
+    out = tmp_path / "fair"
+    args = build_parser().parse_args(
+        ["--task", "Pendulum-v1", "--stall-timeout", "30", "--stall-factor", "3", "--out", str(out)]
+    )
+    plan = make_plan(args)
+    entry = plan.entries[0]
+    run_dir = out / "grid" / entry.name
+    point = run_dir / "points" / "x=1"
+    point.mkdir(parents=True)
+    (point / "stall-20260101-000000.txt").write_text("stalled: ...")
+    seen = []
+    monkeypatch.setattr(stages, "_run_entry", lambda *a: seen.append(a[-1]))
+    stages.run_stage(plan, "grid", [(entry.name, entry, entry.values, [0], str(run_dir))], False)
+    (options,) = seen
+    assert (options.stall_timeout, options.stall_factor) == (30, 3)
+    printed = capsys.readouterr().out
+    assert "stalled before (1x, the last: " in printed and "resuming from its last" in printed
+    assert "resumed after 1 stall(s)" in printed
+    # what the comparison records (and a resume compares) holds no watchdog setting
+    assert "stall" not in str(plan.record)
+
+
+def test_gym_targets_passes_the_watchdog_on_and_says_a_task_stalled(tmp_path, monkeypatch, capsys):
+    from experiments import gym_targets, sweep
+
+    (tmp_path / "pendulum").mkdir()
+    (tmp_path / "pendulum" / "stall-20260101-000000.txt").write_text("stalled: ...")
+    specs = []
+    monkeypatch.setattr(sweep, "run_sweep", lambda spec: specs.append(spec) or 0)
+    argv = ["--task", "pendulum", "--root", str(tmp_path), "--stall-timeout", "off"]
+    assert gym_targets.main(argv) == 0
+    (spec,) = specs
+    assert spec.stall_timeout is None and "--stall-timeout off" in " ".join(spec.to_argv())
+    assert "== pendulum: stalled before (1x" in capsys.readouterr().out

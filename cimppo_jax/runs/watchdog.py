@@ -63,6 +63,16 @@ def parse_stall_timeout(text) -> float | None:
     return value
 
 
+def stall_timeout_type(text: str) -> float | None:
+    """``--stall-timeout``'s argparse type: :func:`parse_stall_timeout`, its error kept."""
+    import argparse
+
+    try:
+        return parse_stall_timeout(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def check_stall_options(timeout, factor) -> None:
     """Raises a one-line ``ValueError`` on a bad floor (``None`` or seconds > 0) or factor
     (a number >= 1)."""

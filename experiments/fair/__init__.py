@@ -55,6 +55,13 @@ rows its program logged before it stopped stay where they were, superseded.
 Resuming: the same command again continues. A finished run is skipped (its rows hold every
 point and seed at the last update); a stopped one continues from its checkpoint (the run
 loop's resume). An ``--out`` whose ``config.json`` holds other settings is refused.
+
+Stalls: a run that makes no progress (a hang in XLA, see :mod:`cimppo_jax.runs.watchdog`;
+``--stall-timeout``, ``--stall-factor``) ends the command with exit status 75
+(:data:`~cimppo_jax.runs.watchdog.STALL_EXIT_CODE`) and every thread's stack in
+``<run dir>/stall-<time>.txt``. The same command resumes it from its last checkpoint; its
+stage line says that it ``stalled before`` and, when it finishes, ``resumed after`` the
+stalls.
 """
 
 from __future__ import annotations

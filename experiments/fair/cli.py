@@ -8,6 +8,12 @@ import sys
 
 from cimppo_jax import compat
 from cimppo_jax.brax.trainer import BACKENDS
+from cimppo_jax.runs.watchdog import (
+    DEFAULT_STALL_FACTOR,
+    DEFAULT_STALL_TIMEOUT,
+    STALL_EXIT_CODE,
+    stall_timeout_type,
+)
 from experiments import sweep
 from experiments.fair.plan import (
     DEFAULT_STEPS,
@@ -115,6 +121,23 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--num-eval-envs", type=int, default=16, help="Brax: evaluation episodes")
     g.add_argument("--eval-episodes", type=int, default=10, help="Gymnasium: evaluation episodes")
     p.add_argument("--no-progress", action="store_true", help="no per-run progress bars")
+    g = p.add_argument_group("the stall watchdog (cimppo_jax.runs.watchdog)")
+    g.add_argument(
+        "--stall-timeout",
+        type=stall_timeout_type,
+        default=DEFAULT_STALL_TIMEOUT,
+        metavar="SECONDS|off",
+        help="as the sweep's: a run that makes no progress stops the comparison with its "
+        f"stacks in <run dir>/stall-<time>.txt and exit status {STALL_EXIT_CODE}; the same "
+        "command resumes it (default %(default)g s; off: no watchdog)",
+    )
+    g.add_argument(
+        "--stall-factor",
+        type=float,
+        default=DEFAULT_STALL_FACTOR,
+        metavar="K",
+        help="a chunk may take K times its expected time (default %(default)g)",
+    )
     return p
 
 

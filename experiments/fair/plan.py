@@ -17,6 +17,11 @@ from cimppo_jax.penalties.cim import CIM_VARIANTS
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs.configio import config_to_dict, dict_diff
 from cimppo_jax.runs.loop import RunOptions
+from cimppo_jax.runs.watchdog import (
+    DEFAULT_STALL_FACTOR,
+    DEFAULT_STALL_TIMEOUT,
+    check_stall_options,
+)
 from experiments import sweep
 
 #: The CIM variants that are entries of their own (``cim_<variant>``).
@@ -130,6 +135,9 @@ class Plan:
     record: dict  # what config.json holds
     #: The order the entries run in (``--entries``'s); not part of the comparison.
     run_order: list = dataclasses.field(default_factory=list)
+    #: The stall watchdog's floor (``None``: off) and factor; not part of the comparison.
+    stall_timeout: float | None = DEFAULT_STALL_TIMEOUT
+    stall_factor: float = DEFAULT_STALL_FACTOR
 
     def entry(self, name) -> Entry:
         return next(e for e in self.entries if e.name == name)
@@ -165,13 +173,21 @@ def _sweep_config(env, name, args):
     return cell.kernel, sweep.cell_config(spec, cell)
 
 
-def run_options(num_updates: int, progress: bool = False) -> RunOptions:
-    """About 100 chunks (checkpoints) and :data:`EVALS_PER_RUN` evaluations per run."""
+def run_options(
+    num_updates: int,
+    progress: bool = False,
+    stall_timeout: float | None = DEFAULT_STALL_TIMEOUT,
+    stall_factor: float = DEFAULT_STALL_FACTOR,
+) -> RunOptions:
+    """About 100 chunks (checkpoints) and :data:`EVALS_PER_RUN` evaluations per run; the
+    stall watchdog's floor and factor (:mod:`cimppo_jax.runs.watchdog`)."""
     chunk = max(1, num_updates // 100)
     return RunOptions(
         chunk_updates=chunk,
         eval_every=max(chunk, num_updates // EVALS_PER_RUN),
         progress=progress,
+        stall_timeout=stall_timeout,
+        stall_factor=stall_factor,
     )
 
 
@@ -239,13 +255,19 @@ def make_plan(args) -> Plan:
             e.name: {
                 k: v
                 for k, v in dataclasses.asdict(run_options(e.config.num_updates)).items()
-                if k not in ("progress", "write_policies")  # not what runs
+                # not what runs (a stalled comparison resumes under another timeout)
+                if k not in ("progress", "write_policies", "stall_timeout", "stall_factor")
             }
             for e in entries
         },
     }
     record = json.loads(json.dumps(record))
-    return Plan(env, kind, entries, grid_seeds, fresh_seeds, out, record, run_order)
+    stall = (
+        getattr(args, "stall_timeout", DEFAULT_STALL_TIMEOUT),
+        getattr(args, "stall_factor", DEFAULT_STALL_FACTOR),
+    )
+    check_stall_options(*stall)
+    return Plan(env, kind, entries, grid_seeds, fresh_seeds, out, record, run_order, *stall)
 
 
 def prepare_out(plan: Plan, resume: bool, argv) -> None:

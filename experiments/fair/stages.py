@@ -3,6 +3,7 @@ diverges, with a line per run and the stage's ETA."""
 
 from __future__ import annotations
 
+import glob
 import os
 import time
 
@@ -89,6 +90,13 @@ def _run_entry(kind, config, seeds, field, values, run_dir, ids, options):
             print(f"{field}={value:g} diverged at update {r['update']}: {e}", flush=True)
 
 
+def stalls(run_dir) -> list[str]:
+    """The stall reports of a run's directory and its point directories, oldest first: the
+    watchdog wrote one each time it stopped a run there (``stall-<time>.txt``)."""
+    found = glob.glob(os.path.join(run_dir, "**", "stall-*.txt"), recursive=True)
+    return sorted(found, key=os.path.basename)
+
+
 def _eta(seconds: float) -> str:
     if not np.isfinite(seconds):
         return "unknown"
@@ -117,6 +125,13 @@ def run_stage(plan: Plan, stage: str, jobs, progress: bool) -> dict:
             f"{num_updates * entry.config.steps_per_update:,} steps each -> {run_dir}",
             flush=True,
         )
+        stalled = stalls(run_dir)
+        if stalled:  # the watchdog ended an earlier try (exit 75): this one resumes it
+            print(
+                f"{tag}: stalled before ({len(stalled)}x, the last: {stalled[-1]}); "
+                "resuming from its last checkpoint",
+                flush=True,
+            )
         os.makedirs(run_dir, exist_ok=True)
         t0 = time.perf_counter()
         _run_entry(
@@ -127,7 +142,7 @@ def run_stage(plan: Plan, stage: str, jobs, progress: bool) -> dict:
             values,
             run_dir,
             entry.ids,
-            run_options(num_updates, progress),
+            run_options(num_updates, progress, plan.stall_timeout, plan.stall_factor),
         )
         dt = time.perf_counter() - t0
         done_steps, busy = done_steps + steps, busy + dt
@@ -139,6 +154,8 @@ def run_stage(plan: Plan, stage: str, jobs, progress: bool) -> dict:
             if diverged
             else ""
         )
+        if stalled:
+            note += f"; resumed after {len(stalled)} stall(s)"
         print(
             f"{tag}: done in {dt:.0f} s, {steps / dt:,.0f} env-steps/s "
             f"(compile included){note}; stage ETA {_eta(left)}",

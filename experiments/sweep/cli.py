@@ -24,7 +24,7 @@ from cimppo_jax.runs.watchdog import (
     DEFAULT_STALL_TIMEOUT,
     STALL_EXIT_CODE,
     STALL_MIN_SECONDS,
-    parse_stall_timeout,
+    stall_timeout_type,
 )
 from experiments.sweep.plan import BACKENDS as SWEEP_BACKENDS
 from experiments.sweep.plan import DEFAULT_BRAX_KERNEL, grid_of, plan
@@ -55,13 +55,6 @@ def _argument_of(hint) -> dict:
     if typing.get_origin(hint) in (Sequence, tuple, list):
         return {"type": args[0], "nargs": "+", "metavar": args[0].__name__.upper()}
     return {"type": hint, "metavar": hint.__name__.upper()}
-
-
-def _stall_timeout(text: str):
-    try:
-        return parse_stall_timeout(text)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _plain_text(doc: str) -> str:
@@ -251,7 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument(
         "--stall-timeout",
-        type=_stall_timeout,
+        type=stall_timeout_type,
         default=DEFAULT_STALL_TIMEOUT,
         metavar="SECONDS|off",
         help="the stall watchdog's floor: the start, a chunk that compiles or a checkpoint "
