@@ -193,6 +193,14 @@ def test_harness_checks_can_fail(tmp_path):
     assert found["rows_duplicated"] == 1 and found["rows_glued"] == 1 and found["rows_lost"] == 2
     assert not found["ordered"]
     rng = random.Random(0)
-    assert len(schedule(7, rng)) == 7 and set(schedule(5, rng)) == set(KINDS)
+    assert len(schedule(7, rng)) == 7 and set(schedule(len(KINDS), rng)) == set(KINDS)
     with pytest.raises(ValueError, match="invalid fault tear@saving"):
         run_trial("gym", "tear@saving", tmp_path / "x", cache_dir(), ref, rng)
+
+
+def test_a_stalled_run_is_caught_with_its_stacks_and_resumes(tmp_path):
+    # a real child hangs inside a compiled program; the watchdog ends it (exit 75)
+    records = campaign("gym", 0, tmp_path, cache_dir(), seed=2, kinds=["stall"], log=print)
+    assert_recovered(records)
+    (fault,) = [r["fault"] for r in records]
+    assert fault["detected"] and fault["returncode"] == 75

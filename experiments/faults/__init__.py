@@ -16,7 +16,10 @@ fault at a moment drawn from a seeded RNG (the seed is printed):
   checkpointed yet (as a kill mid-write would); the last line of ``metrics.csv`` or
   ``metrics.jsonl`` is then cut at a random byte;
 * ``damage``: a run stops cleanly; one file of its latest checkpoint (a data file,
-  ``_METADATA``, the JSON metadata, ...) is truncated to a random length or deleted.
+  ``_METADATA``, the JSON metadata, ...) is truncated to a random length or deleted;
+* ``stall``: a real run in a subprocess hangs inside a compiled program in the chunk of a
+  random update (the watchdog's test injection); it must exit with the stall code and
+  leave its stacks (``stall-<time>.txt``) before it is resumed.
 
 Every trial then resumes to the end (``resume=True``, no hand edit) and is checked: the
 ``(seed, update)`` keys of both log files are contiguous, none missing, none twice, no
@@ -35,6 +38,7 @@ from experiments.faults.harness import (
     REPO,
     RUNNERS,
     SEEDS,
+    STALL_TIMEOUT,
     TIMING,
     check_logs,
     checkpoint_dir,
@@ -55,6 +59,7 @@ from experiments.faults.inject import (
     fallback_ok,
     inject_damage,
     inject_signal,
+    inject_stall,
     inject_tear,
     resume,
     run_trial,
@@ -73,6 +78,7 @@ __all__ = [
     "NUM_UPDATES",
     "TIMING",
     "REPO",
+    "STALL_TIMEOUT",
     "set_cache",
     "make_config",
     "train",
@@ -88,6 +94,7 @@ __all__ = [
     "inject_signal",
     "Crash",
     "CrashAfter",
+    "inject_stall",
     "inject_tear",
     "inject_damage",
     "resume",

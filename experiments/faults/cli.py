@@ -79,6 +79,7 @@ def table(records) -> list:
                     rows_duplicated=sum(r["rows_duplicated"] for r in rs),
                     rows_glued=sum(r["rows_glued"] for r in rs),
                     during_save=sum(r["fault"].get("during_save", False) for r in rs),
+                    stalls_caught=sum(bool(r["fault"].get("detected")) for r in rs),
                     fallbacks=sum(bool(r["resume"].get("fallback_warnings")) for r in rs),
                     exact=sum(r["exact"] is True for r in rs) if runner == "brax" else None,
                 )
@@ -97,6 +98,7 @@ def format_table(rows) -> str:
         "rows_duplicated",
         "rows_glued",
         "during_save",
+        "stalls_caught",
         "fallbacks",
         "exact",
     ]
@@ -121,6 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="RNG seed (default: drawn, printed)")
     p.add_argument("--cache-dir", default=None, help="compilation cache (default: OUT/jax-cache)")
     p.add_argument("--child", choices=RUNNERS, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--child-stall-timeout", type=float, default=None, help=argparse.SUPPRESS)
     return p
 
 
@@ -132,7 +135,7 @@ def main(argv=None) -> int:
     cache_dir = args.cache_dir or os.path.join(args.out, "jax-cache")
     set_cache(cache_dir)
     if args.child:  # one run, to be stopped by the parent
-        train(args.child, args.out)
+        train(args.child, args.out, stall_timeout=args.child_stall_timeout)
         return 0
     seed = args.seed if args.seed is not None else random.SystemRandom().randrange(2**31)
     runners = RUNNERS if args.runner == "both" else (args.runner,)

@@ -4,6 +4,7 @@ without the library's tolerant readers, and checked against a reference."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import glob
 import io
 import json
@@ -15,10 +16,14 @@ import cimppo_jax  # noqa: F401  (first: sets the XLA flags before any computati
 from cimppo_jax.runs import RunOptions
 
 RUNNERS = ("brax", "gym")
-KINDS = ("sigkill", "sigterm", "sigint", "tear", "damage")
+KINDS = ("sigkill", "sigterm", "sigint", "tear", "damage", "stall")
 SEEDS = (0, 1)
 NUM_UPDATES = {"brax": 16, "gym": 10}
 TIMING = ("sps", "wall_time")
+#: The watchdog's floor in a stall trial's child, seconds: its first chunk loads from the
+#: campaign's compilation cache (25 s for Brax on 2 busy cores); a later chunk is allowed
+#: the minimum, 60 s.
+STALL_TIMEOUT = 120.0
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
@@ -79,10 +84,13 @@ def make_config(runner: str):
     raise ValueError(f"unknown runner {runner!r}; valid choices are {list(RUNNERS)}")
 
 
-def train(runner: str, out_dir, resume=False, stop_after=None, loggers=None):
+def train(runner: str, out_dir, resume=False, stop_after=None, loggers=None, stall_timeout=None):
     """One run of ``runner``'s tiny config into ``out_dir`` (a chunk and a checkpoint an
-    update, an evaluation every 4 updates)."""
+    update, an evaluation every 4 updates; the stall watchdog's floor ``stall_timeout``,
+    default the library's)."""
     options = RunOptions(chunk_updates=1, eval_every=4, stop_after=stop_after, progress=False)
+    if stall_timeout is not None:
+        options = dataclasses.replace(options, stall_timeout=stall_timeout)
     common = dict(out_dir=out_dir, resume=resume, options=options, loggers=loggers)
     if runner == "brax":
         from cimppo_jax.brax.runner import run_brax

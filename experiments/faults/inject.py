@@ -11,10 +11,12 @@ import time
 import warnings
 
 from cimppo_jax.runs import DamagedCheckpointWarning, default_loggers
+from cimppo_jax.runs.watchdog import STALL_ENV, STALL_EXIT_CODE, stall_reports
 from experiments.faults.harness import (
     KINDS,
     NUM_UPDATES,
     REPO,
+    STALL_TIMEOUT,
     check_logs,
     checkpoint_dir,
     saved_steps,
@@ -25,7 +27,8 @@ from experiments.faults.harness import (
 SIGNALS = {"sigkill": signal.SIGKILL, "sigterm": signal.SIGTERM, "sigint": signal.SIGINT}
 
 
-def child_command(runner: str, out_dir, cache_dir) -> list:
+def child_command(runner: str, out_dir, cache_dir, stall_timeout=None) -> list:
+    stall = [] if stall_timeout is None else ["--child-stall-timeout", str(stall_timeout)]
     return [
         sys.executable,
         "-m",
@@ -36,7 +39,51 @@ def child_command(runner: str, out_dir, cache_dir) -> list:
         os.fspath(out_dir),
         "--cache-dir",
         os.fspath(cache_dir),
+        *stall,
     ]
+
+
+def inject_stall(runner, out_dir, cache_dir, rng, timeout=900) -> dict:
+    """A real run in a subprocess whose chunk of a random update hangs inside a compiled
+    program (the watchdog's test injection, :data:`~cimppo_jax.runs.watchdog.STALL_ENV`);
+    ``detected``: it exited with the stall code and left its report (the stacks)."""
+    at = rng.randint(2, NUM_UPDATES[runner])  # 2: no rate measured yet, the floor applies
+    env = dict(
+        os.environ,
+        PYTHONPATH=os.pathsep.join([REPO, os.environ.get("PYTHONPATH", "")]),
+        **{STALL_ENV: str(at)},
+    )
+    t0 = time.monotonic()
+    with open(os.path.join(out_dir, "child.log"), "w") as log:
+        try:
+            code = subprocess.call(
+                child_command(runner, out_dir, cache_dir, STALL_TIMEOUT),
+                cwd=REPO,
+                env=env,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                timeout=timeout,
+            )
+        except subprocess.TimeoutExpired:
+            code = None  # not caught: the finding (the child was killed)
+    reports = stall_reports(out_dir)
+    header = {}
+    if reports:
+        with open(reports[-1]) as f:
+            for line in f:
+                if not line.strip():
+                    break
+                key, _, value = line.partition(": ")
+                header[key] = value.strip()
+    return dict(
+        stalled_at=at,
+        returncode=code,
+        detected=code == STALL_EXIT_CODE and bool(reports),
+        seconds=header.get("seconds"),
+        last_checkpoint=header.get("last checkpoint"),
+        child_seconds=round(time.monotonic() - t0, 1),
+        sent_at_update=max(saved_steps(out_dir), default=0),
+    )
 
 
 MOMENTS = ("startup", "running", "saving")
@@ -189,6 +236,8 @@ def run_trial(runner, kind, trial_dir, cache_dir, reference, rng) -> dict:
         record["fault"] = inject_tear(runner, trial_dir, rng)
     elif kind == "damage":
         record["fault"] = inject_damage(runner, trial_dir, rng)
+    elif kind == "stall":
+        record["fault"] = inject_stall(runner, trial_dir, cache_dir, rng)
     else:
         raise ValueError(f"unknown fault kind {kind!r}; valid choices are {list(KINDS)}")
     # A signal counts once it reached a running child and stopped it (a run that ends
@@ -209,6 +258,7 @@ def run_trial(runner, kind, trial_dir, cache_dir, reference, rng) -> dict:
         and record["ordered"]
         and record["exact"] is not False
         and record["fallback_ok"]
+        and record["fault"].get("detected", True)  # a stall: caught, its stacks on disk
     )
     record["seconds"] = round(time.monotonic() - t0, 2)
     return record
