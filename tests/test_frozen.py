@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 from test_gym_grid import CONFIG as GRID_CONFIG
 
+from cimppo_jax import PenaltyConfig
 from cimppo_jax.gym.runner import run_gym
+from cimppo_jax.penalties.cim import cim_variant, frozen_hint
 from cimppo_jax.runs import RunOptions, frozen
-from cimppo_jax.runs.frozen import FrozenPolicyNotice, frozen_hint
+from cimppo_jax.runs.frozen import FrozenPolicyNotice
 
 
 def test_the_notice_comes_once_after_the_streak():
@@ -25,14 +26,13 @@ def test_the_notice_comes_once_after_the_streak():
 
 
 def test_the_hint_names_the_square_root_cims_dead_zone():
-    def meta(**penalty):
-        return {"config": {"hparams": {"penalty": penalty}}}
-
-    assert "dead zone" in frozen_hint(meta(penalty="cim", squared=False))
-    assert "--squared" in frozen_hint(meta(penalty="cim", squared=False))
-    assert "dead zone" not in frozen_hint(meta(penalty="cim", squared=True))
-    assert "coefficient" in frozen_hint(meta(penalty="clip"))
-    assert frozen_hint({}) and frozen_hint({"config": None})
+    sqrt = frozen_hint(PenaltyConfig(penalty="cim", squared=False))
+    assert "dead zone" in sqrt and "--squared" in sqrt
+    assert "dead zone" not in frozen_hint(PenaltyConfig(penalty="cim", squared=True))
+    assert "coefficient" in frozen_hint(PenaltyConfig(penalty="clip"))
+    for kernel in ("biweight", "gaussian"):
+        assert "dead zone" in frozen_hint(cim_variant("paper", kernel=kernel))
+        assert "dead zone" not in frozen_hint(cim_variant("squared", kernel=kernel))
 
 
 def test_a_run_that_does_not_learn_prints_it(tmp_path, capsys, monkeypatch):
@@ -42,18 +42,6 @@ def test_a_run_that_does_not_learn_prints_it(tmp_path, capsys, monkeypatch):
     opts = RunOptions(chunk_updates=1, eval_every=0, progress=False, write_policies=False)
     run_gym(config, [0], out_dir=tmp_path / "still", options=opts)
     lines = [x for x in capsys.readouterr().out.splitlines() if "has not moved" in x]
-    assert len(lines) == 1 and "approx KL <" in lines[0]
+    assert len(lines) == 1 and "approx KL <" in lines[0] and "coefficient" in lines[0]
     run_gym(GRID_CONFIG, [0], out_dir=tmp_path / "moving", options=opts)
     assert "has not moved" not in capsys.readouterr().out
-
-
-@pytest.mark.parametrize("kernel", ["biweight", "gaussian"])
-def test_the_hint_reads_the_cim_form_of_a_real_config(kernel):
-    from cimppo_jax.penalties.cim import cim_variant
-    from cimppo_jax.runs.configio import config_to_dict
-
-    for variant, dead in (("paper", True), ("squared", False)):
-        pen = cim_variant(variant, kernel=kernel)
-        config = GRID_CONFIG.replace(hparams=GRID_CONFIG.hparams.replace(penalty=pen))
-        hint = frozen_hint({"config": config_to_dict(config)})
-        assert ("dead zone" in hint) == dead

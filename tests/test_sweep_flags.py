@@ -473,3 +473,31 @@ def test_a_flag_that_names_no_budget_keeps_the_quick_one():
     assert {c.penalty for c in sweep.make_cells(card)} == {"cim"}
     paper = sweep.parse_spec(["--penalty", "cim", "--cim-variant", "paper"])
     assert {c.penalty for c in sweep.make_cells(paper)} == {"cim_paper"}
+
+
+def test_the_stall_flags_reach_the_run_and_never_block_a_resume(tmp_path, capsys):
+    spec = sweep.parse_spec(["--env", "Pendulum-v1", "--stall-timeout", "off"])
+    assert spec.stall_timeout is None and spec.stall_factor == 10
+    options = sweep.run_options(spec, 100)
+    assert options.stall_timeout is None and options.stall_factor == 10
+    spec = sweep.parse_spec(["--stall-timeout", "60", "--stall-factor", "4"])
+    options = sweep.run_options(spec, 100)
+    assert (options.stall_timeout, options.stall_factor) == (60, 4)
+    # not among what a resume compares: a stalled run resumes under another timeout
+    assert "stall_timeout" not in spec.comparable() and "stall_factor" not in spec.comparable()
+    cell = sweep.make_cells(spec)[0]
+    record = sweep.cell_record(spec, cell, sweep.cell_config(spec, cell))
+    assert "stall_timeout" not in record["options"] and "stall_factor" not in record["options"]
+    # a spec built in code renders "off" as the flag's word
+    coded = sweep.SweepSpec(env=["Pendulum-v1"], stall_timeout=None)
+    argv = coded.to_argv()
+    assert argv[argv.index("--stall-timeout") + 1] == "off"
+    assert sweep.parse_spec(coded.to_argv()).stall_timeout is None
+    with pytest.raises(ValueError, match=r"stall factor must be a number >= 1, got 0"):
+        sweep.SweepSpec(stall_factor=0)
+    for bad in (["--stall-timeout", "-3"], ["--stall-timeout", "later"]):
+        with pytest.raises(SystemExit):
+            sweep.main([*bad, "--out", str(tmp_path / "never")])
+        err = capsys.readouterr().err.strip().splitlines()[-1]
+        assert f"got '{bad[1]}'" in err and "'off'" in err
+    assert not (tmp_path / "never").exists()

@@ -24,6 +24,7 @@ from cimppo_jax.brax.trainer import (
     make_train_step,
 )
 from cimppo_jax.compat import training_jit
+from cimppo_jax.penalties.cim import frozen_hint
 from cimppo_jax.policy import PolicySpec
 from cimppo_jax.ppo.rows import (  # re-exported: these names were defined here first
     GUARDED_METRICS,
@@ -172,6 +173,7 @@ class BraxBackend:
         self.steps_per_update = config.steps_per_update
         # The resolved settings, stored with every checkpoint and checked on resume.
         self.meta = {"backend": "brax", "config": config_to_dict(config), "grid": points}
+        self.frozen_hint = frozen_hint(config.hparams.penalty)
         self.mesh = parallel.make_mesh(devices)
         parallel.check_divides(placement, len(self.seeds), config.num_envs, self.mesh.size)
         # Host (NumPy) keys: the same in every process of a multi-process job.

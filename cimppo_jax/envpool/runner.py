@@ -27,6 +27,7 @@ from cimppo_jax.envpool.trainer import (
     init_carry,
     make_chunk,
 )
+from cimppo_jax.penalties.cim import frozen_hint
 from cimppo_jax.policy import PolicySpec
 from cimppo_jax.ppo.rows import (
     GUARDED_METRICS,
@@ -72,6 +73,7 @@ class EnvpoolBackend:
         self.num_updates = config.num_updates
         self.steps_per_update = config.steps_per_update
         self.meta = {"backend": "envpool", "config": config_to_dict(config)}
+        self.frozen_hint = frozen_hint(config.hparams.penalty)
         if grid:
             self.meta["grid"] = self.points
         self.num_threads = num_threads

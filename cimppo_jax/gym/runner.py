@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from cimppo_jax.gym.trainer import GymTrainConfig, GymTrainer
+from cimppo_jax.penalties.cim import frozen_hint
 from cimppo_jax.policy import PolicySpec
 from cimppo_jax.ppo.rows import GUARDED_METRICS, PROGRESS_METRIC, default_ids
 from cimppo_jax.runs.configio import config_to_dict
@@ -75,6 +76,7 @@ class GymBackend:
         self.steps_per_update = config.steps_per_update
         # The resolved settings, stored with every checkpoint and checked on resume.
         self.meta = {"backend": "gymnasium", "config": config_to_dict(config)}
+        self.frozen_hint = frozen_hint(config.hparams.penalty)
         if grid:  # only then, so checkpoints written before grids existed still resume
             self.meta["grid"] = self.trainer.points
         self.video_path = video_path

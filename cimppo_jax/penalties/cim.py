@@ -142,3 +142,13 @@ def variant_of(config: PenaltyConfig) -> str | None:
         if all(getattr(config, k) == v for k, v in fields.items()):
             return name
     return None
+
+
+def frozen_hint(config: PenaltyConfig) -> str:
+    """What to change when a run's policy does not move (:mod:`cimppo_jax.runs.frozen`)."""
+    if config.penalty == "cim" and not config.squared:
+        return (
+            "The square-root CIM (the paper's form) has a dead zone there (docs/PAPER.md): "
+            "use the squared CIM (--squared, the default form) or a smaller --alpha."
+        )
+    return "Lower the penalty's coefficient or raise the learning rate."

@@ -30,7 +30,8 @@ class Backend(Protocol):
 
     Optional: ``writes_logs`` (default ``True``): ``False`` in all but one process of a
     multi-process job, whose loop then writes no rows (checkpoints are still written by
-    every process together).
+    every process together); ``frozen_hint`` (default ``""``): what to change, appended to
+    the one-line note of a policy that stopped moving (:mod:`cimppo_jax.runs.frozen`).
     """
 
     num_updates: int

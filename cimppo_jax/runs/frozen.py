@@ -1,11 +1,12 @@
 """A one-line notice when a run's policy stops moving.
 
-A penalty with a kink at ``pi_new == pi_old`` (the paper's square-root CIM, whose slope at
+A surrogate with a kink at ``pi_new == pi_old`` (the paper's square-root CIM, whose slope at
 zero is finite and non-zero for the smooth kernels and infinite for the triangular and
 Laplace ones) has a dead zone: when ``alpha`` times that slope exceeds the surrogate's
 gradient, the best update is no update, and the policy stays where it started while the
 run goes on for hours. The per-update ``approx_kl`` (CleanRL's ``(r - 1) - log r``) shows
-it: it sits at float noise. This watches it and says so once.
+it: it sits at float noise. This watches it and says so once; what to change comes from
+the backend (its ``frozen_hint``, e.g. :func:`cimppo_jax.penalties.cim.frozen_hint`).
 """
 
 from __future__ import annotations
@@ -46,16 +47,5 @@ class FrozenPolicyNotice:
         return (
             f"note: the policy has not moved for {self.streak} updates (approx KL < "
             f"{self.threshold:g} on every row, updates {done + k - self.streak + 1}-{done + k}): "
-            f"the penalty holds it at pi_old.{(' ' + self.hint) if self.hint else ''}"
+            f"the objective holds it at pi_old.{(' ' + self.hint) if self.hint else ''}"
         )
-
-
-def frozen_hint(meta: dict) -> str:
-    """What to change, from a backend's ``meta`` (its resolved config)."""
-    penalty = ((meta.get("config") or {}).get("hparams") or {}).get("penalty") or {}
-    if penalty.get("penalty") == "cim" and not penalty.get("squared", True):
-        return (
-            "The square-root CIM (the paper's form) has a dead zone there (docs/PAPER.md): "
-            "use the squared CIM (--squared, the default form) or a smaller --alpha."
-        )
-    return "Lower the penalty's coefficient or raise the learning rate."
