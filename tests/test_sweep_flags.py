@@ -95,7 +95,9 @@ def test_every_flag_value_reaches_the_config_a_cell_runs_with(env, cls):
     # Not given: the preset's values.
     preset = _config(["--env", env, "--penalty", "kl"])
     if cls is TrainConfig:
-        expected = brax_config(env, PenaltyConfig(penalty="kl", kernel="gaussian"))
+        # The Brax presets' KL target and kernel (DEFAULT_BRAX_KERNEL).
+        kl = PenaltyConfig(penalty="kl", kernel="biweight", d_targ=0.01)
+        expected = brax_config(env, kl)
     else:
         expected = make_config("tuned", env, "kl")
     assert preset.hparams == expected.hparams
@@ -501,3 +503,19 @@ def test_the_stall_flags_reach_the_run_and_never_block_a_resume(tmp_path, capsys
         err = capsys.readouterr().err.strip().splitlines()[-1]
         assert f"got '{bad[1]}'" in err and "'off'" in err
     assert not (tmp_path / "never").exists()
+
+
+def test_brax_cells_take_the_presets_kl_target_and_biweight():
+    from cimppo_jax.brax.presets import KL_TARGET
+
+    spec = sweep.parse_spec(["--penalty", "kl", "cim"])
+    cells = sweep.make_cells(spec)
+    assert {c.kernel for c in cells} == {"biweight"}  # DEFAULT_BRAX_KERNEL
+    configs = [sweep.cell_config(spec, c) for c in cells]
+    assert [c.hparams.penalty.d_targ for c in configs] == [KL_TARGET, KL_TARGET] == [0.01, 0.01]
+    given = sweep.parse_spec(["--penalty", "kl", "--d-targ", "0.05"])
+    (cell,) = sweep.make_cells(given)
+    assert sweep.cell_config(given, cell).hparams.penalty.d_targ == 0.05  # a flag wins
+    gym = sweep.parse_spec(["--env", "Pendulum-v1", "--penalty", "kl"])
+    (cell,) = sweep.make_cells(gym)
+    assert sweep.cell_config(gym, cell).hparams.penalty.d_targ == 0.1  # Table III's

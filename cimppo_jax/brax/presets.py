@@ -14,6 +14,11 @@ from cimppo_jax.ppo.networks import NetworkConfig
 
 #: The physics pipeline of a preset that names none.
 DEFAULT_BACKEND = "generalized"
+#: KL-PPO's target on the Brax tasks: Schulman et al.'s 0.01, not Table III's 0.1, at which
+#: KL-PPO did not learn inverted_pendulum (a mean final return of 369 at 1M steps over 3
+#: seeds, against 1000 at every other point of its grid, 0.003 to 0.3:
+#: docs/results/fair-inverted_pendulum).
+KL_TARGET = 0.01
 
 _DEFAULT = dict(
     num_envs=2048,

@@ -9,7 +9,7 @@ import dataclasses
 import json
 
 from cimppo_jax import compat
-from cimppo_jax.brax.presets import brax_config
+from cimppo_jax.brax.presets import KL_TARGET, brax_config
 from cimppo_jax.brax.trainer import brax_env_names
 from cimppo_jax.divergences.kernels import KERNELS
 from cimppo_jax.gym.envs import PAPER_ALIAS, PAPER_TASKS, env_spec, is_gym_env, paper_kernel
@@ -32,7 +32,10 @@ from experiments.sweep.spec import (
     static_flags,
 )
 
-DEFAULT_BRAX_KERNEL = "gaussian"
+#: The CIM kernel of a Brax env when --kernel names none: the smooth kernel of Table I with
+#: the largest curvature at pi_old (15/8), whose squared CIM learned inverted_pendulum on every
+#: seed at alpha 1 where the gaussian's and epanechnikov's oscillated (docs/RESULTS.md).
+DEFAULT_BRAX_KERNEL = "biweight"
 #: ``--backend``: which trainer runs a task (see :func:`trainer_of`).
 BACKENDS = ("auto", "brax", "gym", "envpool")
 
@@ -211,6 +214,7 @@ def cell_config(spec: SweepSpec, cell: Cell):
     kind, env, penalty, kernel = cell
     pen = penalty_of(spec, penalty, kernel)
     if kind == "brax":
+        pen = pen.replace(d_targ=KL_TARGET)  # the Brax presets' (a --d-targ flag still wins)
         config = brax_config(
             env,
             pen,
