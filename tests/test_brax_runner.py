@@ -88,8 +88,9 @@ def test_every_penalty_shares_one_compiled_evaluation():
     backends = [BraxBackend(tiny_config(penalty=p), [0, 1]) for p in ("cim", "clip", "kl")]
     assert len({id(b._evaluate) for b in backends}) == 1
     assert len({id(b._chunk_of) for b in backends}) == 3
+    state = backends[0].init_state()  # the same network and params for every penalty
     for b in backends:
-        b.evaluate(b.init_state(), 0)
+        b.evaluate(state, 0)
     assert backends[0]._evaluate._cache_size() == 1
 
 
