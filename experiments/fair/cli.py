@@ -83,6 +83,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="take ENTRY's grid points that the comparison in DIR finished (same task, "
         "seeds and config) instead of running them again (repeatable)",
     )
+    p.add_argument(
+        "--seed-batch",
+        type=int,
+        default=None,
+        metavar="N",
+        help="run the fresh and transfer stages' seeds N at a time, each batch a run of its "
+        "own (seeds=<first>-<last>/) that can be committed when it finishes",
+    )
     p.add_argument("--out", default=None, help="output directory (default: runs/fair-<task>)")
     p.add_argument(
         "--stage", default="all", choices=list(STAGES), help="what to run (then the report)"

@@ -138,6 +138,10 @@ class Plan:
     #: The stall watchdog's floor (``None``: off) and factor; not part of the comparison.
     stall_timeout: float | None = DEFAULT_STALL_TIMEOUT
     stall_factor: float = DEFAULT_STALL_FACTOR
+    #: Fresh and transfer seeds per program (``--seed-batch``; ``None``: all in one): each
+    #: batch is a run of its own, committable when it finishes. Rows depend on their own
+    #: seed only, so it is not part of the comparison either.
+    seed_batch: int | None = None
 
     def entry(self, name) -> Entry:
         return next(e for e in self.entries if e.name == name)
@@ -267,7 +271,10 @@ def make_plan(args) -> Plan:
         getattr(args, "stall_factor", DEFAULT_STALL_FACTOR),
     )
     check_stall_options(*stall)
-    return Plan(env, kind, entries, grid_seeds, fresh_seeds, out, record, run_order, *stall)
+    batch = getattr(args, "seed_batch", None)
+    if batch is not None and batch < 1:
+        raise ValueError(f"--seed-batch must be >= 1, got {batch}")
+    return Plan(env, kind, entries, grid_seeds, fresh_seeds, out, record, run_order, *stall, batch)
 
 
 def prepare_out(plan: Plan, resume: bool, argv) -> None:

@@ -13,6 +13,9 @@ from cimppo_jax import analysis
 SPLIT_FILE = "split.json"
 #: In a one-point run directory whose run diverged: the point's outcome (never rerun).
 DIVERGED_FILE = "diverged.json"
+#: In a run directory whose seeds run in batches (``--seed-batch``): the batches, each a run
+#: directory of its own (:func:`batch_dir`) that can be committed when it finishes.
+BATCHES_FILE = "batches.json"
 
 
 def _f(v):
@@ -50,12 +53,35 @@ def is_split(run_dir) -> bool:
     return os.path.exists(os.path.join(run_dir, SPLIT_FILE))
 
 
+def batch_dir(run_dir, seeds) -> str:
+    """The run directory of one batch of seeds: ``run_dir/seeds=<first>-<last>``."""
+    return os.path.join(run_dir, f"seeds={seeds[0]}-{seeds[-1]}")
+
+
+def batches_of(run_dir) -> list[list[int]] | None:
+    """The seed batches ``run_dir`` runs in (:data:`BATCHES_FILE`), else ``None``."""
+    path = os.path.join(run_dir, BATCHES_FILE)
+    if not os.path.exists(path):
+        return None
+    return [list(map(int, b)) for b in analysis.load_json(path)["batches"]]
+
+
+def seed_batches(seeds, size: int) -> list[list[int]]:
+    """``seeds`` in consecutive batches of at most ``size``."""
+    seeds = list(seeds)
+    return [seeds[i : i + size] for i in range(0, len(seeds), size)]
+
+
 def runs_of(run_dir, field, values) -> list[tuple[str, list]]:
     """``[(directory, values)]``: where the rows of ``values`` are (see :func:`_run_entry`).
 
     The one program of ``run_dir``; once it is split, a run per point instead (the rows the
-    program logged before it stopped are superseded, and kept).
+    program logged before it stopped are superseded, and kept); when its seeds run in
+    batches, each batch's (each of them a program, or split).
     """
+    batches = batches_of(run_dir)
+    if batches is not None:
+        return [r for b in batches for r in runs_of(batch_dir(run_dir, b), field, values)]
     if is_split(run_dir):
         return [(point_dir(run_dir, field, v), [v]) for v in values]
     return [(run_dir, list(values))]

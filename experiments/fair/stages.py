@@ -12,12 +12,16 @@ import numpy as np
 from cimppo_jax import analysis
 from experiments.fair.plan import Plan, run_options
 from experiments.fair.rows import (
+    BATCHES_FILE,
     DIVERGED_FILE,
     SPLIT_FILE,
+    batch_dir,
+    batches_of,
     diverged_points,
     is_split,
     point_dir,
     run_complete,
+    seed_batches,
 )
 
 
@@ -60,6 +64,14 @@ def _run_entry(kind, config, seeds, field, values, run_dir, ids, options):
     A finished or diverged point is not rerun.
     """
     num_updates = config.num_updates
+    batches = batches_of(run_dir)
+    if batches is not None:  # each batch of seeds a run of its own (--seed-batch)
+        for batch in batches:
+            d = batch_dir(run_dir, batch)
+            if not run_complete(d, field, values, batch, num_updates):
+                os.makedirs(d, exist_ok=True)
+                _run_entry(kind, config, batch, field, values, d, ids, options)
+        return
     if not is_split(run_dir):
         if os.path.exists(os.path.join(run_dir, DIVERGED_FILE)):
             return
@@ -95,6 +107,14 @@ def stalls(run_dir) -> list[str]:
     watchdog wrote one each time it stopped a run there (``stall-<time>.txt``)."""
     found = glob.glob(os.path.join(run_dir, "**", "stall-*.txt"), recursive=True)
     return sorted(found, key=os.path.basename)
+
+
+def _batch(run_dir, seeds, size) -> None:
+    # Seeds in batches, each run (and committable) on its own; a run directory that already
+    # holds rows of one program keeps its layout, so a resumed stage never mixes the two.
+    if batches_of(run_dir) is not None or os.listdir(run_dir):
+        return
+    analysis.write_json(os.path.join(run_dir, BATCHES_FILE), {"batches": seed_batches(seeds, size)})
 
 
 def _eta(seconds: float) -> str:
@@ -133,6 +153,8 @@ def run_stage(plan: Plan, stage: str, jobs, progress: bool) -> dict:
                 flush=True,
             )
         os.makedirs(run_dir, exist_ok=True)
+        if plan.seed_batch and stage != "grid":
+            _batch(run_dir, seeds, plan.seed_batch)
         t0 = time.perf_counter()
         _run_entry(
             plan.kind,
