@@ -198,7 +198,7 @@ def test_run_writes_json_and_doc_and_from_json_renders_the_same(bench_run, tmp_p
     assert set(back["section_times"]) == {"matmul_peak", *cli.SECTIONS}
     assert back["fused"][TINY.label]["comparisons"]["ours_vs_brax"]["ratio_vs_brax"] > 0
     names = {row["target"].split(" (")[0] for row in back["targets"]}
-    assert names >= {"fused >= 3x Brax", "training >= 0.85x rollout-only"}
+    assert names >= {"fused >= 3.5x Brax", "training >= 0.9x rollout-only"}
     for row in back["targets"]:
         assert row["value"] is None or math.isfinite(row["value"])
     text = bench_run["doc"].read_text()
@@ -241,7 +241,7 @@ def test_fused_section_compares_ours_with_brax(bench_run):
     # Brax's trainer ran on this jax; its stand-in for device_put_replicated is gone again
     assert hasattr(jax, "device_put_replicated") == HAD_DEVICE_PUT_REPLICATED
     assert [row["target"] for row in fused.targets(bench_run["results"]["fused"])] == [
-        f"fused >= 3x Brax ({TINY.label})"
+        f"fused >= 3.5x Brax ({TINY.label})"
     ]
 
 
@@ -366,3 +366,42 @@ def test_devices_section_runs_one_process_per_count(bench_run):
     assert r["rows"][0]["ratio_vs_first"] == 1.0
     md = "\n".join(t.render(devices.report(r, {})))
     assert "not a speed-up" in md
+
+
+def test_update_section_times_the_update_beside_its_floor_and_env():
+    from experiments.bench import update
+    from experiments.bench.section import Context
+
+    sizes = tiny_sizes(
+        update_envs=("Pendulum-v1",),
+        update_rows=(1, 2),
+        update_unroll=16,  # 4 envs x 16: one minibatch of 64, the preset's 10 epochs
+        update_repeats=2,
+        update_env_steps=4,
+        update_train_envs=("Pendulum-v1",),
+        update_train_repeats=1,
+    )
+    data = update.measure(sizes, Context())
+    one, grid = data.values()
+    assert (one["shape"]["rows"], grid["shape"]["rows"]) == (1, 2)
+    for r in (one, grid):
+        assert r["shape"]["sgd_steps"] == 10 and r["shape"]["minibatch_size"] == 64
+        assert r["step_s"] == pytest.approx(r["update_s"] / 10)
+        assert finite_positive(r["floor_s"]) and finite_positive(r["update_over_floor"])
+        assert finite_positive(r["compile_s"])
+        if "env_s" in r:  # envpool installed
+            assert 0 < r["env_share_bound"] < 1
+    # a grid's update does every row's matmuls
+    assert grid["matmul_flops_per_update"] == 2 * one["matmul_flops_per_update"]
+    text = "\n".join(t.render(update.report(data, {})))
+    assert "### 7. The update alone" in text and "envpool Pendulum-v1 4x16 x2 rows" in text
+    if "training" not in one:  # no envpool here: no training, no targets
+        return
+    for r in (one, grid):
+        check_comparison(r["training"]["train_vs_raw"], "raw", "ratio_vs_raw")
+    names = [row["target"].split(" (")[0] for row in update.targets(data)]
+    assert names == [
+        "envpool training >= 0.7x raw stepping",
+        "envpool training >= 0.7x raw stepping",
+        "2-row envpool program compiles in <= 2x one row",
+    ]

@@ -14,7 +14,17 @@ from pathlib import Path
 
 import jax
 
-from experiments.bench import backends, cliff, devices, fused, host, limits, report, scaling
+from experiments.bench import (
+    backends,
+    cliff,
+    devices,
+    fused,
+    host,
+    limits,
+    report,
+    scaling,
+    update,
+)
 from experiments.bench.machine import machine_info, to_jsonable
 from experiments.bench.memory import max_rss_bytes
 from experiments.bench.section import Context, Section
@@ -31,13 +41,14 @@ REGISTRY: tuple[Section, ...] = (
     host.SECTION,
     backends.SECTION,
     devices.SECTION,
+    update.SECTION,
 )
 SECTIONS = tuple(s.name for s in REGISTRY if s.part_of is None)
 DEFAULT_DOC = Path(__file__).resolve().parents[2] / "docs" / "BENCHMARKS.md"
 DESCRIPTION = (
     "Throughput benchmark: Brax's batch-size cliff, the fused trainer against Brax's PPO, "
     "its limits, its scaling, "
-    "the host adapter, Brax's physics backends, forced host devices."
+    "the host adapter, Brax's physics backends, forced host devices, the update alone."
 )
 
 

@@ -15,7 +15,7 @@ from experiments.bench.settings import PENALTIES, Sizes
 from experiments.bench.stats import compare, median, penalty_cost, target_row
 from experiments.bench.timing import log, summary
 
-TARGET_VS_BRAX = 3.0
+TARGET_VS_BRAX = 3.5  # issue 31 (3.0 before)
 
 
 def measure(sizes: Sizes, ctx: Context) -> dict:

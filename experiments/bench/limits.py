@@ -15,7 +15,7 @@ from experiments.bench.settings import Sizes
 from experiments.bench.stats import compare, median, pair_ratios, target_row
 from experiments.bench.timing import interleaved, log, summary
 
-TARGET_VS_ROLLOUT = 0.85
+TARGET_VS_ROLLOUT = 0.9  # issue 31 (0.85 before)
 
 
 def measure_peak(sizes: Sizes, ctx: Context) -> dict:

@@ -11,6 +11,13 @@ import dataclasses
 import jax
 
 PENALTIES = ("clip", "kl", "cim")
+# the Box2D tasks whose envpool updates the update section times
+UPDATE_ENVS = (
+    "Pendulum-v1",
+    "LunarLanderContinuous-v3",
+    "BipedalWalker-v3",
+    "BipedalWalkerHardcore-v3",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -139,6 +146,15 @@ class Sizes:
     )
     cliff_blocks: tuple = (128, 256, 512, 1024, 2048)  # below rows; rows itself is "all"
     cliff_repeats: int = 3
+    # the update section: Brax settings, envpool tasks (``tuned`` preset), grid sizes
+    update_brax: tuple = ()
+    update_envs: tuple = ()
+    update_rows: tuple = (1, 16)
+    update_unroll: int | None = None  # a shorter unroll than the presets' (same minibatches)
+    update_repeats: int = 5
+    update_env_steps: int = 64  # envpool steps per timed call (the rate for the batch)
+    update_train_envs: tuple = ()  # envpool tasks whose whole training step is timed too
+    update_train_repeats: int = 5
 
 
 def quick_sizes() -> Sizes:
@@ -168,6 +184,11 @@ def quick_sizes() -> Sizes:
         host_repeats=3,
         host_unroll={"BipedalWalker-v3": 256},  # 32 envs x 256, minibatches of 64 as tuned
         backend_num_envs=256,  # the presets' 512-2048 envs of ant take minutes on a CPU
+        update_brax=(ip,),
+        update_envs=UPDATE_ENVS,
+        update_unroll=256,  # BipedalWalker's 2048 would make one 16-row update ~30 s here
+        update_train_envs=("BipedalWalker-v3",),
+        update_train_repeats=3,
     )
 
 
@@ -207,4 +228,9 @@ def full_sizes() -> Sizes:
         ),
         cliff_blocks=(512, 1024, 2048, 4096, 8192),
         cliff_repeats=5,
+        update_brax=(ip,),
+        update_envs=UPDATE_ENVS,
+        update_repeats=10,
+        update_env_steps=256,
+        update_train_envs=("BipedalWalker-v3",),
     )
