@@ -249,32 +249,3 @@ def test_carried_old_policy_equals_recomputed():
     # What is carried is used: a wrong value changes the advantages and the step.
     c, _ = update(learner, carried.replace(value=value + 1.0), hp)
     assert not tree_equal(a.params.network, c.params.network)
-
-
-# --- the flat optimizer -------------------------------------------------------------------
-
-
-@pytest.mark.parametrize(
-    "penalty, ppo_changes, masked",
-    [
-        ("clip", {}, False),
-        ("kl", {"grad_clip": "global"}, True),
-        ("cim", {"max_grad_norm": None, "normalize_reward": True}, False),
-    ],
-)
-def test_flat_adam_equals_adam_on_the_parameter_tree(penalty, ppo_changes, masked):
-    # The flat optimizer (make_update's default) against optax on the tree: the same
-    # numbers to float rounding, over two updates (the second starts from Adam's moments).
-    ppo = dataclasses.replace(PPO, **ppo_changes)
-    hparams = Hyperparams(penalty=PenaltyConfig(penalty=penalty))
-    data = batch(jax.random.PRNGKey(3))
-    if masked:
-        data = data.replace(valid=(jax.random.uniform(jax.random.PRNGKey(4), (T, N)) > 0.2))
-    network, learner = learner_for(ppo, hparams)
-    out = {}
-    for flat in (True, False):
-        update = jax.jit(make_update(network, ppo, flat_adam=flat))
-        state, first = update(learner, data, hparams)
-        out[flat] = (*update(state, data, hparams), first)
-    assert jax.tree.structure(out[True]) == jax.tree.structure(out[False])
-    chex.assert_trees_all_close(out[True], out[False], rtol=1e-5, atol=1e-6)

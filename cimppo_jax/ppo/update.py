@@ -31,7 +31,6 @@ from flax import struct
 from cimppo_jax.penalties import get_penalty
 from cimppo_jax.ppo.agent import AgentParams, apply_agent, init_agent
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
-from cimppo_jax.ppo.flat import flatten_groups, flatten_state, unflatten_groups, unflatten_state
 from cimppo_jax.ppo.gae import gae
 from cimppo_jax.ppo.losses import gaussian_entropy, policy_loss, value_loss
 from cimppo_jax.ppo.networks import param_labels, policy_distribution
@@ -184,7 +183,7 @@ def scale_rewards(reward_stats, return_acc, reward, done, gamma, axis_name=None,
     return reward_stats, return_acc, reward / jnp.sqrt(reward_stats.var + 1e-8)
 
 
-def make_update(network, config: PPOConfig, axis_name=None, *, flat_adam=True):
+def make_update(network, config: PPOConfig, axis_name=None):
     """Builds ``update(learner, batch, hparams) -> (learner, metrics)``.
 
     One call is one iteration of Algorithm 1 / Algorithm 2 (and of Clip-PPO):
@@ -203,11 +202,6 @@ def make_update(network, config: PPOConfig, axis_name=None, *, flat_adam=True):
 
     ``axis_name`` (optional) names the mapped axis of a data-parallel caller (see the
     module docstring); ``None`` is the single-device update.
-
-    ``flat_adam`` (default): the clip and Adam run on the actor's and the critic's
-    parameters raveled into one vector each (:mod:`cimppo_jax.ppo.flat`), fewer small
-    kernels per minibatch step on a CPU; ``False`` runs optax on the parameter tree, the
-    same numbers to float rounding (the reference ``tests/test_update.py`` compares with).
 
     ``metrics`` are scalars: means over all minibatches of the loss diagnostics, plus
     explained variance, the updated coefficient and the penalty's adaptation statistic.
@@ -313,13 +307,8 @@ def make_update(network, config: PPOConfig, axis_name=None, *, flat_adam=True):
                 net, params, mb, learner.beta, hparams, loss_key
             )
             grads = pmean(grads)
-            if flat_adam:
-                updates, opt_state = optimizer.update(flatten_groups(grads, labels), opt_state)
-                updates = {g: -lrs[g] * u for g, u in updates.items()}
-                updates = unflatten_groups(updates, labels, net)
-            else:
-                updates, opt_state = optimizer.update(grads, opt_state, net)
-                updates = jax.tree.map(lambda u, lab: -lrs[lab] * u, updates, labels)
+            updates, opt_state = optimizer.update(grads, opt_state, net)
+            updates = jax.tree.map(lambda u, lab: -lrs[lab] * u, updates, labels)
             return (optax.apply_updates(net, updates), opt_state, key), diag
 
         def epoch(carry, _):
@@ -332,14 +321,9 @@ def make_update(network, config: PPOConfig, axis_name=None, *, flat_adam=True):
             return jax.lax.scan(minibatch_step, (net, opt_state, key), shuffled)
 
         key, sgd_key = jax.random.split(learner.key)
-        opt_state = learner.opt_state
-        if flat_adam:  # the state leaves the update in its usual tree (checkpoints)
-            opt_state = flatten_state(opt_state, labels)
         (net, opt_state, _), diags = jax.lax.scan(
-            epoch, (params.network, opt_state, sgd_key), None, length=config.num_epochs
+            epoch, (params.network, learner.opt_state, sgd_key), None, length=config.num_epochs
         )
-        if flat_adam:
-            opt_state = unflatten_state(opt_state, labels, params.network)
         metrics = jax.tree.map(lambda x: pmean(jnp.mean(x)), diags)
         new_params = params.replace(network=net)
 
