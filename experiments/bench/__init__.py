@@ -30,6 +30,11 @@ skips it). Sections, one module each:
     compile time for every env of the Brax presets.
 ``devices`` (:mod:`.devices`)
     The fused train step on 1, 2, 4 forced CPU host devices, one subprocess per count.
+``update`` (:mod:`.update`)
+    The PPO update alone at each preset's shapes (Brax ``inverted_pendulum``, the envpool
+    ``tuned`` Box2D presets with one row and a 16-row grid) on synthetic batches: one
+    update, one Adam step, its FLOP floor at the ``jnp.dot`` rate and the env's time for
+    the batch; envpool BipedalWalker's training chunk against raw stepping.
 
 Each section is a :class:`.section.Section`: a ``measure`` function that returns its
 results, a ``report`` function that describes its tables declaratively
