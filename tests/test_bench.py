@@ -156,7 +156,16 @@ def test_generated_section_keeps_hand_written_text(tmp_path):
 def test_parse_args_validates_sections():
     args = cli.parse_args(["--quick", "--sections", "fused,host", "--out", "x"])
     assert args.sections == ["fused", "host"] and args.quick
-    assert cli.SECTIONS == ("cliff", "fused", "limits", "scaling", "host", "backends", "devices")
+    assert cli.SECTIONS == (
+        "cliff",
+        "fused",
+        "limits",
+        "scaling",
+        "host",
+        "backends",
+        "devices",
+        "update",
+    )
     with pytest.raises(SystemExit):
         cli.parse_args(["--sections", "fused,nope"])
     with pytest.raises(SystemExit):
