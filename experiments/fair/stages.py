@@ -128,8 +128,14 @@ def run_stage(plan: Plan, stage: str, jobs, progress: bool) -> dict:
     run started and finished (env-steps/s, the stage's ETA). Returns ``{label: rate}``."""
     if plan.run_order:  # --entries's order (a stable sort: sources stay in theirs)
         jobs = sorted(jobs, key=lambda j: plan.run_order.index(j[1].name))
+    # Steps still to run: a point finished earlier (or reused, --reuse-grid) costs nothing,
+    # so the rates and the ETA count only what runs here.
     total = [
-        len(v) * len(s) * e.config.num_updates * e.config.steps_per_update for _, e, v, s, _ in jobs
+        sum(not run_complete(d, e.field, [x], s, e.config.num_updates) for x in v)
+        * len(s)
+        * e.config.num_updates
+        * e.config.steps_per_update
+        for _, e, v, s, d in jobs
     ]
     done_steps, busy, rates = 0, 0.0, {}
     for n, ((label, entry, values, seeds, run_dir), steps) in enumerate(
