@@ -13,8 +13,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
-import signal
-import threading
 import time
 
 import numpy as np
@@ -28,6 +26,7 @@ from cimppo_jax.runs.frozen import FrozenPolicyNotice
 from cimppo_jax.runs.guard import check_finite
 from cimppo_jax.runs.loggers import Logger, TensorBoardLogger, default_loggers
 from cimppo_jax.runs.metrics import ROW_KEYS, rows_from_chunk, run_name, to_json
+from cimppo_jax.runs.signals import Signals
 from cimppo_jax.runs.watchdog import (
     DEFAULT_STALL_FACTOR,
     DEFAULT_STALL_TIMEOUT,
@@ -105,63 +104,6 @@ class RunResult:
         return self.updates_done >= self.num_updates
 
 
-class _Signals:
-    """Ctrl-C and SIGTERM as ``KeyboardInterrupt``, held back while a checkpoint is written.
-
-    A signal that arrives inside :meth:`held` is raised when the block ends, so a save is
-    never cut short (which would leave an orbax temporary directory and no checkpoint).
-    After :meth:`quiet`, signals are only recorded: the loop is already stopping. Every
-    signal is also recorded, and :meth:`check` raises one not yet handled: an exception
-    raised inside a garbage-collector callback (JAX has one) is printed and dropped, and
-    the stop must not be dropped with it.
-    """
-
-    def __init__(self):
-        self._pending = self._depth = 0
-        self._quiet = False
-        self._previous = {}
-
-    def _handler(self, signum, frame):
-        self._pending = signum
-        if self._depth or self._quiet:
-            return
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    def check(self):
-        """Raises the ``KeyboardInterrupt`` of a signal recorded and not yet handled."""
-        if self._pending and not self._depth and not self._quiet:
-            signum, self._pending = self._pending, 0
-            raise KeyboardInterrupt(f"signal {signum}")
-
-    def install(self):
-        if threading.current_thread() is not threading.main_thread():
-            return  # signal handlers can only be set from the main thread
-        # SIGINT only where Python's default handler is in place (not where it is ignored,
-        # e.g. a background job, or owned by someone else).
-        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-            self._previous[signal.SIGINT] = signal.signal(signal.SIGINT, self._handler)
-        self._previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, self._handler)
-
-    def uninstall(self):
-        for signum, previous in self._previous.items():
-            signal.signal(signum, previous if previous is not None else signal.SIG_DFL)
-        self._previous.clear()
-
-    @contextlib.contextmanager
-    def held(self):
-        self._depth += 1
-        try:
-            yield
-        finally:
-            self._depth -= 1
-        if not self._depth and self._pending and not self._quiet:
-            signum, self._pending = self._pending, 0
-            raise KeyboardInterrupt(f"signal {signum}")
-
-    def quiet(self):
-        self._quiet = True
-
-
 def _check_backend(backend) -> None:
     if not isinstance(backend, Backend):
         missing = [
@@ -223,7 +165,7 @@ def run_loop(
       NonFiniteError: on a non-finite guarded metric or parameter.
     """
     options = options or RunOptions()
-    signals = _Signals()
+    signals = Signals()
     given, loggers = loggers, []
     try:
         _check_backend(backend)
