@@ -13,6 +13,9 @@ Table III's constants (docs/PAPER.md, section 9). Here every entry gets the same
 budget instead: five points of its own coefficient (:data:`GRIDS`), everything else the
 task's preset (:func:`experiments.sweep.cell_config`), identical across entries.
 ``--grid ENTRY=V1,V2,...`` gives an entry other points; every entry keeps the same count.
+``--reuse-grid ENTRY=DIR`` takes the points an earlier comparison with the same settings
+finished (:mod:`experiments.fair.reuse`); ``--seed-batch N`` runs the fresh and transfer
+seeds N at a time, each batch a committable run of its own.
 
 Entries (:data:`ENTRIES`, from the penalty table's ``Penalty.tuning``): ``clip``
 (epsilon), ``kl`` (the KL target ``d_targ``), ``cim_paper`` and ``cim_authors`` (alpha; the
