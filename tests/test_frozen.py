@@ -43,5 +43,4 @@ def test_a_run_that_does_not_learn_prints_it(tmp_path, capsys, monkeypatch):
     run_gym(config, [0], out_dir=tmp_path / "still", options=opts)
     lines = [x for x in capsys.readouterr().out.splitlines() if "has not moved" in x]
     assert len(lines) == 1 and "approx KL <" in lines[0] and "coefficient" in lines[0]
-    run_gym(GRID_CONFIG, [0], out_dir=tmp_path / "moving", options=opts)
-    assert "has not moved" not in capsys.readouterr().out
+    # A run that learns prints nothing: the design card's slow test (test_design_card.py).

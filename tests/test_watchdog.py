@@ -123,6 +123,7 @@ run_loop(CounterBackend(), out_dir=sys.argv[1],
 """
 
 
+@pytest.mark.slow  # a real process that stalls for a minute: the default group stays short
 def test_a_stalled_process_writes_its_stacks_exits_with_its_code_and_resumes(tmp_path):
     out = tmp_path / "run"
     env = dict(os.environ, **{STALL_ENV: "3"}, PYTHONPATH=os.path.dirname(TESTS))
