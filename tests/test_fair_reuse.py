@@ -7,32 +7,15 @@ import csv
 import json
 
 import pytest
+from test_fair_comparison import TINY as COMPARISON_TINY
 
 from experiments import fair
 from experiments.fair import plan as fair_plan
 from experiments.fair.reuse import parse_reuse
 
-TINY = [
-    "--task",
-    "inverted_pendulum",
-    "--entries",
-    "clip",
-    "--num-envs",
-    "8",
-    "--unroll-length",
-    "8",
-    "--num-minibatches",
-    "2",
-    "--num-eval-envs",
-    "2",
-    "--no-progress",
-    "--total-steps",
-    "128",
-    "--grid-seeds",
-    "0",
-    "--stage",
-    "grid",
-]
+# test_fair_comparison's tiny Brax comparison, clip alone, its grid stage only.
+TINY = [*COMPARISON_TINY, "--total-steps", "128", "--grid-seeds", "0", "--stage", "grid"]
+TINY[TINY.index("--entries") + 1] = "clip"
 
 
 def _csv(path):
