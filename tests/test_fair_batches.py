@@ -41,3 +41,36 @@ def test_fresh_seeds_in_batches(tmp_path, capsys):
         capsys.readouterr()
         assert fair.main(argv) == 0  # the same command: everything finished, nothing reruns
         assert "finished earlier, skipped" in capsys.readouterr().out
+
+
+def test_batches_run_batch_major_across_entries(tmp_path, monkeypatch, capsys):
+    # Every entry's first batch before any entry's second: a stage cut short leaves every
+    # entry with the same seeds finished. The training itself is recorded, not run.
+    from types import SimpleNamespace
+
+    from experiments.fair import stages
+
+    calls = []
+    monkeypatch.setattr(stages, "run_complete", lambda *a: False)
+    monkeypatch.setattr(stages, "diverged_points", lambda *a: {})
+    monkeypatch.setattr(
+        stages, "_run_entry", lambda kind, cfg, seeds, f, v, d, ids, o: calls.append((d, seeds))
+    )
+    config = SimpleNamespace(num_updates=2, steps_per_update=8)
+    entries = [SimpleNamespace(name=n, field="x", config=config, ids={}) for n in ("clip", "kl")]
+    plan = SimpleNamespace(run_order=["kl", "clip"], seed_batch=2, kind="gym")
+    plan.stall_timeout, plan.stall_factor = None, 10.0
+    jobs = [(e.name, e, (0.1,), [5, 6, 7], str(tmp_path / e.name)) for e in entries]
+    stages.run_stage(plan, "fresh", jobs, progress=False)
+    order = [(d.split("/")[-2], d.split("/")[-1], s) for d, s in calls]
+    assert order == [
+        ("kl", "seeds=5-6", [5, 6]),
+        ("clip", "seeds=5-6", [5, 6]),
+        ("kl", "seeds=7-7", [7]),
+        ("clip", "seeds=7-7", [7]),
+    ]
+    assert "[fresh 1/4] kl seeds=5-6" in capsys.readouterr().out
+    # The grid stage is never batched.
+    calls.clear()
+    stages.run_stage(plan, "grid", [jobs[0]], progress=False)
+    assert calls == [(jobs[0][4], [5, 6, 7])]

@@ -123,11 +123,33 @@ def _eta(seconds: float) -> str:
     return f"{seconds / 60:.1f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
 
 
+def _batch_major(plan: Plan, stage: str, jobs) -> list:
+    # With --seed-batch, every entry's first batch runs before any entry's second: a stage
+    # cut short (a session ends) leaves every entry with the same seeds finished.
+    if not plan.seed_batch or stage == "grid":
+        return jobs
+    split = []
+    for label, entry, values, seeds, run_dir in jobs:
+        os.makedirs(run_dir, exist_ok=True)
+        _batch(run_dir, seeds, plan.seed_batch)
+        batches = batches_of(run_dir)
+        if batches is None:  # rows of one program already there: it keeps its layout
+            split.append((0, (label, entry, values, seeds, run_dir)))
+            continue
+        for i, b in enumerate(batches):
+            job = (f"{label} seeds={b[0]}-{b[-1]}", entry, values, b, batch_dir(run_dir, b))
+            split.append((i, job))
+    return [job for _, job in sorted(split, key=lambda x: x[0])]
+
+
 def run_stage(plan: Plan, stage: str, jobs, progress: bool) -> dict:
     """Runs ``jobs`` (``[(label, entry, values, seeds, run_dir)]``), one stage-level line per
-    run started and finished (env-steps/s, the stage's ETA). Returns ``{label: rate}``."""
+    run started and finished (env-steps/s, the stage's ETA). Returns ``{label: rate}``.
+    With ``plan.seed_batch`` the fresh and transfer jobs run batch by batch, each batch of
+    every entry before the next batch of any."""
     if plan.run_order:  # --entries's order (a stable sort: sources stay in theirs)
         jobs = sorted(jobs, key=lambda j: plan.run_order.index(j[1].name))
+    jobs = _batch_major(plan, stage, jobs)
     # Steps still to run: a point finished earlier (or reused, --reuse-grid) costs nothing,
     # so the rates and the ETA count only what runs here.
     total = [
@@ -159,8 +181,6 @@ def run_stage(plan: Plan, stage: str, jobs, progress: bool) -> dict:
                 flush=True,
             )
         os.makedirs(run_dir, exist_ok=True)
-        if plan.seed_batch and stage != "grid":
-            _batch(run_dir, seeds, plan.seed_batch)
         t0 = time.perf_counter()
         _run_entry(
             plan.kind,
