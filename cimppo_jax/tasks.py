@@ -41,6 +41,10 @@ class TaskInfo:
         random level (a random policy falls within a few steps). Fixed by this rule, not by
         the results: the same 5% on every task, set after the committed runs (which
         predate it) without choosing it per task.
+      fall_below: on a task whose runs end in two modes (a walker that walks or falls), a
+        run whose final return is below this *fell*; the equal-budget comparison reports
+        each entry's fall rate against clip's (``experiments.fair.falls``). ``None``: no
+        fall rate.
     """
 
     name: str
@@ -54,6 +58,7 @@ class TaskInfo:
     reference: tuple[float, int] | None = None
     short: str | None = None
     equivalence_margin: float | None = None
+    fall_below: float | None = None
 
 
 #: The equivalence margin's share of a task's return range (``TaskInfo.equivalence_margin``).
@@ -113,6 +118,7 @@ TASKS = {
             reference=(288.0, 5_000_000),
             short="bipedal",
             equivalence_margin=20.0,
+            fall_below=0.0,  # between the modes: about 260 (walks), -70 to -110 (falls)
         ),
         TaskInfo(
             "BipedalWalkerHardcore-v3",
@@ -123,6 +129,7 @@ TASKS = {
             reference=(122.0, 100_000_000),
             short="hardcore",
             equivalence_margin=20.0,
+            fall_below=0.0,
         ),
     )
 }

@@ -29,7 +29,14 @@ ROOT = os.path.join(os.path.dirname(__file__), "..", "docs", "results")
 FAIR = sorted(d for d in glob.glob(os.path.join(ROOT, "fair-*")) if _has(d, "report.json"))
 
 #: What :func:`decide` computes from the points; a committed report must not need them.
-DERIVED = ("differences", "auc_differences", "transfer_differences", "family", "verdict")
+DERIVED = (
+    "differences",
+    "auc_differences",
+    "transfer_differences",
+    "falls",
+    "family",
+    "verdict",
+)
 
 
 def test_committed_reports_are_found():

@@ -71,6 +71,23 @@ def _difference_table(final: dict, auc: dict) -> list[str]:
     return lines
 
 
+def _falls_table(falls) -> list[str]:
+    if not falls:
+        return []
+    lines = [
+        "",
+        f"Fall rate (a final return below {falls['below']:g}; {falls['method']}):",
+        "",
+        "| entry | falls / seeds | against clip: p | Holm p |",
+        "|---|---:|---:|---:|",
+    ]
+    for n, r in falls["rates"].items():
+        t = falls["tests"].get(f"{n}-clip")
+        ps = f"{_p(t['p'])} | {_p(t['p_holm'])}" if t else "n/a | n/a"
+        lines.append(f"| {n} | {r['falls']} / {r['seeds']} | {ps} |")
+    return lines
+
+
 def report_markdown(report) -> str:
     task = report["task"]
     lines = [
@@ -114,6 +131,7 @@ def report_markdown(report) -> str:
                 f"{_fmt(f['approx_kl_mean'], 4)} |"
             )
         lines += _difference_table(report["differences"], report.get("auc_differences", {}))
+        lines += _falls_table(report.get("falls", {}).get("fresh"))
     for source, entries in report["transfer"].items():
         name = _safe(source)
         k = max(len(t["points"]) for t in entries.values())
@@ -129,6 +147,7 @@ def report_markdown(report) -> str:
         if diffs.get("final"):
             lines += ["", f"Each entry at {source}'s best point (the first row above):"]
             lines += _difference_table(diffs["final"], diffs["auc"])
+        lines += _falls_table(report.get("falls", {}).get(source))
     if report["rates"]:
         lines += [
             "",

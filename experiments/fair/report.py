@@ -11,6 +11,7 @@ from cimppo_jax import analysis
 from cimppo_jax.analysis.aggregate import TASK_BOUNDS
 from cimppo_jax.analysis.stats import ALPHA, TIE_TOLERANCE, difference, holm_decisions
 from cimppo_jax.tasks import column
+from experiments.fair.falls import fall_rates
 from experiments.fair.markdown import report_markdown
 from experiments.fair.plots import write_plots
 from experiments.fair.rows import _f, diverged_points, is_split, runs_of, stage_rows
@@ -69,6 +70,8 @@ def _stage_points(run_dir, field, values, seeds, num_updates) -> list[dict]:
 
 #: ``{task: margin}`` of the equivalence tests (:data:`cimppo_jax.tasks.TASKS`).
 MARGINS = column("equivalence_margin")
+#: ``{task: return}`` below which a run fell (:mod:`experiments.fair.falls`).
+FALL_LINES = column("fall_below")
 
 
 def versus_clip(points: dict, task_max, tol, names, margin=None) -> tuple[dict, dict]:
@@ -178,6 +181,7 @@ KEYS = (
     "auc_differences",
     "transfer",
     "transfer_differences",
+    "falls",
     "rates",
     "family",
     "verdict",
@@ -188,7 +192,8 @@ def decide(report) -> dict:
     """The comparisons of ``report`` from its points, their Holm decisions, its verdict.
 
     Fills ``differences`` and ``auc_differences`` (the fresh stage's entries against clip),
-    ``transfer_differences`` (each transfer's first points against clip's), ``family``
+    ``transfer_differences`` (each transfer's first points against clip's), ``falls``
+    (where the task has a fall line: the fall rates of the same points), ``family``
     (what was adjusted together) and ``verdict``, and returns it with its keys in the order
     of :data:`KEYS`; reads only the ``fresh`` and
     ``transfer`` points, so a committed ``report.json`` decides again (:func:`regenerate`).
@@ -211,6 +216,15 @@ def decide(report) -> dict:
         final, auc = versus_clip(first, task_max, tol, [n for n in first if n != "clip"], margin)
         report["transfer_differences"][source] = {"final": final, "auc": auc}
         tests += [*final.values(), *auc.values()]
+    # The fall rates (a secondary family of their own), where the task has a fall line.
+    below = FALL_LINES.get(task)
+    falls = {"fresh": fall_rates(report["fresh"], below, names)}
+    for source, entries in report["transfer"].items():
+        first = _first_points(entries)
+        falls[source] = fall_rates(first, below, [n for n in first if n != "clip"])
+    report.pop("falls", None)
+    if any(falls.values()):
+        report["falls"] = {k: v for k, v in falls.items() if v}
     report.pop("verdict", None)
     report["family"] = {
         "method": "Holm",

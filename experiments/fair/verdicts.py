@@ -101,8 +101,21 @@ def verdict(report) -> str:
     parts = [tuning_verdict(report)] if _grid_ran(report) or not report["transfer"] else []
     for source, entries in report["transfer"].items():
         parts.append(transfer_verdict(report, source, entries))
+    parts += [falls_said(f) for f in (report.get("falls") or {}).values()]
     said = family_said(report)
     return " ".join(parts + ([said] if said else []))
+
+
+def falls_said(falls) -> str:
+    """``"Fall rate (final return below 0): clip 1/5, kl 0/5 (Fisher p 1, Holm 1); ..."``."""
+    rates = []
+    for n, r in falls["rates"].items():
+        t = falls["tests"].get(f"{n}-clip")
+        test = f" (Fisher p {_p(t['p'])}, Holm {_p(t['p_holm'])})" if t else ""
+        rates.append(f"{n} {r['falls']}/{r['seeds']}{test}")
+    decided = [p.split("-")[0] for p, t in falls["tests"].items() if t["decided_holm"]]
+    outcome = f"decided for {', '.join(decided)}" if decided else "no fall rate differs from clip's"
+    return f"Fall rate (final return below {falls['below']:g}): {', '.join(rates)}: {outcome}."
 
 
 def _best(k: int) -> str:
