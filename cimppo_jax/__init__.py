@@ -15,17 +15,7 @@ checkpoints), ``analysis/`` (results of run directories).
 
 from __future__ import annotations
 
-from cimppo_jax import _moved
 from cimppo_jax._lazy import lazy_exports
-
-_moved.install()
-# ``cim`` and ``gae`` name both a function and an old module path: the package attribute is
-# the function, and the old path is bound now so that importing it cannot replace it.
-from cimppo_jax.divergences.cim import cim as cim  # noqa: E402
-from cimppo_jax.ppo.gae import gae as gae  # noqa: E402
-
-_moved.alias("cimppo_jax.cim")
-_moved.alias("cimppo_jax.gae")
 
 __version__ = "0.1.0"
 

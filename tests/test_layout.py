@@ -6,14 +6,11 @@ another; module-level imports form no circle.
 """
 
 import ast
-import importlib
 import os
 import subprocess
 import sys
 
 import pytest
-
-from cimppo_jax import _moved
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 PACKAGE = os.path.join(ROOT, "cimppo_jax")
@@ -100,26 +97,20 @@ def test_module_level_imports_form_no_circle():
             visit(node, [])
 
 
-def test_old_module_paths_import_the_moved_module():
+def test_importing_the_package_loads_nothing_heavy():
+    # Every public name is loaded on first use: ``import cimppo_jax`` loads no jax.
     code = (
-        "import importlib, json; from cimppo_jax import _moved; "
-        "print(json.dumps([importlib.import_module(o) is importlib.import_module(n) "
-        "for o, n in _moved.MOVED.items()]))"
+        "import sys, cimppo_jax; heavy = [m for m in ('jax', 'flax', 'scipy') if m in "
+        "sys.modules]; print(heavy, callable(cimppo_jax.cim), callable(cimppo_jax.gae))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.strip() == str([True] * len(_moved.MOVED)).replace("True", "true")
-    import cimppo_jax
-
-    assert callable(cimppo_jax.cim) and callable(cimppo_jax.gae)  # functions, not modules
-    assert importlib.import_module("cimppo_jax.cim") is importlib.import_module(
-        "cimppo_jax.divergences.cim"
-    )
+    assert out.stdout.strip() == "[] True True"
 
 
 def test_no_source_file_is_longer_than_the_limit():
     long = {}
-    for top in ("cimppo_jax", "experiments"):
+    for top in ("cimppo_jax", "experiments", "tests"):
         for dirpath, _, files in os.walk(os.path.join(ROOT, top)):
             for name in files:
                 if name.endswith(".py"):
