@@ -37,14 +37,14 @@ def speed(env: str, calls: int) -> dict:
     import numpy as np
 
     from cimppo_jax import PenaltyConfig
-    from cimppo_jax.brax import mesh as parallel
+    from cimppo_jax.brax.mesh import make_mesh
     from cimppo_jax.brax.presets import brax_config
     from cimppo_jax.brax.runner import _programs
 
     programs, compile_s = {}, {}
     for backend in BACKENDS:
         config = brax_config(env, PenaltyConfig(penalty="clip"), backend=backend)
-        init, chunk_of, _ = _programs(config, 1, parallel.make_mesh(None), "envs")
+        init, chunk_of, _ = _programs(config, 1, make_mesh(None), "envs")
         keys = np.asarray(jax.random.PRNGKey(0))[None]
         state = init(keys, config.hparams)
         start = time.perf_counter()

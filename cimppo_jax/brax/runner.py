@@ -13,7 +13,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cimppo_jax.brax import mesh as parallel
+from cimppo_jax.brax.mesh import (
+    check_divides,
+    make_mesh,
+    replicated,
+    seed_sharding,
+    to_host,
+    train_state_sharding,
+)
 from cimppo_jax.brax.trainer import (
     TrainConfig,
     env_args,
@@ -96,13 +103,11 @@ def _build_programs(config, num_seeds, mesh, placement, stacked):
         lambda x: jax.ShapeDtypeStruct((num_seeds,) if stacked else (), jnp.float32),
         config.hparams,
     )
-    state_sharding = parallel.train_state_sharding(
-        jax.eval_shape(init, keys, hp_shapes), mesh, placement
-    )
-    per_seed = parallel.seed_sharding(mesh, placement)
+    state_sharding = train_state_sharding(jax.eval_shape(init, keys, hp_shapes), mesh, placement)
+    per_seed = seed_sharding(mesh, placement)
     init = training_jit(init, out_shardings=state_sharding)
     chunk = make_chunk(config)
-    hp_sharding = per_seed if stacked else parallel.replicated(mesh)
+    hp_sharding = per_seed if stacked else replicated(mesh)
 
     @functools.cache
     def chunk_of(length):
@@ -130,7 +135,7 @@ def _evaluation(config: TrainConfig, mesh, placement: str):
         placement,
     )
     if key not in _EVALUATIONS:
-        per_seed = parallel.seed_sharding(mesh, placement)
+        per_seed = seed_sharding(mesh, placement)
         _EVALUATIONS[key] = training_jit(jax.vmap(make_evaluate(config)), out_shardings=per_seed)
     return _EVALUATIONS[key]
 
@@ -174,8 +179,8 @@ class BraxBackend:
         # The resolved settings, stored with every checkpoint and checked on resume.
         self.meta = {"backend": "brax", "config": config_to_dict(config), "grid": points}
         self.frozen_hint = frozen_hint(config.hparams.penalty)
-        self.mesh = parallel.make_mesh(devices)
-        parallel.check_divides(placement, len(self.seeds), config.num_envs, self.mesh.size)
+        self.mesh = make_mesh(devices)
+        check_divides(placement, len(self.seeds), config.num_envs, self.mesh.size)
         # Host (NumPy) keys: the same in every process of a multi-process job.
         self._keys = np.asarray(seed_keys(self.seeds))
         self.writes_logs = jax.process_index() == 0
@@ -187,18 +192,18 @@ class BraxBackend:
 
     def advance(self, state, k):
         state, metrics = self._chunk_of(k)(state, self._hparams)
-        metrics = parallel.to_host(metrics)
+        metrics = to_host(metrics)
         for name, values in self.grid_columns.items():  # a column per swept field
             metrics[name] = np.repeat(values[:, None], k, axis=1)
         return state, metrics
 
     def evaluate(self, state, update):
         keys = np.asarray(_fold(self._keys, EVAL_KEY_SALT + update))
-        return parallel.to_host(self._evaluate(state.learner.params, keys))
+        return to_host(self._evaluate(state.learner.params, keys))
 
     def params_of(self, state):
         params = state.learner.params
-        return params if jax.process_count() == 1 else parallel.to_host(params)
+        return params if jax.process_count() == 1 else to_host(params)
 
     def policy_spec(self) -> PolicySpec:
         """What a policy file of this run needs besides the weights (:mod:`cimppo_jax.policy`):

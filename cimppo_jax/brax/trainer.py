@@ -25,8 +25,8 @@ with contextlib.redirect_stdout(io.StringIO()):
     from brax.envs.base import Wrapper
     from brax.envs.wrappers.training import EpisodeWrapper
 
-from cimppo_jax.brax import mesh as parallel
 from cimppo_jax.brax.blocking import blocked_vmap, default_env_block
+from cimppo_jax.brax.mesh import process_local_env
 from cimppo_jax.compat import check_brax_backend
 from cimppo_jax.ppo.agent import act, make_network, sample_action
 from cimppo_jax.ppo.config import Hyperparams, RolloutConfig
@@ -175,7 +175,7 @@ def _load_env(name: str, backend: str):
     # Envs are cached and may first be built inside a jit trace: their arrays must be
     # concrete constants, not tracers of that trace, and on this process's devices.
     with jax.ensure_compile_time_eval():
-        return parallel.process_local_env(envs.get_environment(name, backend=backend))
+        return process_local_env(envs.get_environment(name, backend=backend))
 
 
 @functools.cache

@@ -213,8 +213,6 @@ _VECTOR_MODES: dict[str, Callable] = {"sync": _sync_vector_env, "async": _async_
 #: (a live, read-only view; add one with :func:`register_vector_mode`). "Backend" in this
 #: project means a trainer (``brax``, ``gym``, ``envpool``); these are its vector modes.
 VECTOR_MODES: Mapping[str, Callable] = MappingProxyType(_VECTOR_MODES)
-#: The former name of :data:`VECTOR_MODES`, kept for code that imports it.
-VECTOR_BACKENDS = VECTOR_MODES
 
 
 def register_vector_mode(name: str, factory: Callable, *, replace: bool = False) -> None:
@@ -225,10 +223,6 @@ def register_vector_mode(name: str, factory: Callable, *, replace: bool = False)
     if name in _VECTOR_MODES and not replace:
         raise ValueError(f"vector mode {name!r} is already registered; pass replace=True")
     _VECTOR_MODES[name] = factory
-
-
-#: The former name of :func:`register_vector_mode`, kept for code that calls it.
-register_vector_backend = register_vector_mode
 
 
 def make_vector_env(

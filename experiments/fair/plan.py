@@ -238,11 +238,11 @@ def make_plan(args) -> Plan:
 
         env_spec(env, entries[0].config.max_episode_steps)  # a bounded Box action space
     elif kind == "brax":
-        from cimppo_jax.brax import mesh as parallel
+        from cimppo_jax.brax.mesh import check_divides, make_mesh
 
-        devices = parallel.make_mesh().size
+        devices = make_mesh().size
         for e in entries:  # the runs place each row's envs over the devices
-            parallel.check_divides("envs", len(fresh_seeds), e.config.num_envs, devices)
+            check_divides("envs", len(fresh_seeds), e.config.num_envs, devices)
             sweep.build_brax_envs(e.config)  # loads on this install, before --out exists
     out = args.out or os.path.join("runs", f"fair-{env}")
     record = {

@@ -332,12 +332,12 @@ def plan(spec: SweepSpec):
         if cell.kind == "gym":  # a Box action space, bounded: checked before --out exists
             env_spec(config.env, config.max_episode_steps)
     if any(c.kind == "brax" for c in cells):
-        from cimppo_jax.brax import mesh as parallel
+        from cimppo_jax.brax.mesh import check_divides, make_mesh
 
-        num_devices = parallel.make_mesh(spec.devices).size
+        num_devices = make_mesh(spec.devices).size
         for cell, config in zip(cells, configs, strict=True):
             if cell.kind == "brax":
-                parallel.check_divides(spec.placement, rows, config.num_envs, num_devices)
+                check_divides(spec.placement, rows, config.num_envs, num_devices)
                 build_brax_envs(config)
     records = [cell_record(spec, c, cfg) for c, cfg in zip(cells, configs, strict=True)]
     return cells, configs, json.loads(json.dumps(records))

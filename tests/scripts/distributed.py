@@ -16,7 +16,7 @@ import jax
 import numpy as np
 
 from cimppo_jax import PenaltyConfig
-from cimppo_jax.brax import mesh as parallel
+from cimppo_jax.brax.mesh import initialize_distributed, to_host
 from cimppo_jax.brax.runner import run_brax
 from cimppo_jax.brax.trainer import TrainConfig
 from cimppo_jax.compat import avoid_cpu_scheduler_stall
@@ -34,7 +34,7 @@ if sys.argv[1] == "single":
     out = sys.argv[2]
 else:
     port, process_id, out = sys.argv[1:]
-    parallel.initialize_distributed(f"127.0.0.1:{port}", 2, int(process_id))
+    initialize_distributed(f"127.0.0.1:{port}", 2, int(process_id))
 assert len(jax.devices()) == 2, jax.devices()
 
 #: updates of the run (one per chunk, so two checkpoints)
@@ -58,7 +58,7 @@ result = run_brax(
     config, [0], out_dir=out, options=RunOptions(chunk_updates=1, eval_every=0, progress=False)
 )
 assert result.updates_done == NUM_UPDATES, result.updates_done
-params = parallel.to_host(result.state.learner.params)
+params = to_host(result.state.learner.params)
 leaves = {jax.tree_util.keystr(p): v for p, v in jax.tree_util.tree_leaves_with_path(params)}
 np.savez(os.path.join(out, f"params-{jax.process_index()}.npz"), **leaves)
 if jax.process_count() > 1:
