@@ -142,11 +142,9 @@ def test_host_policy_is_validated():
         GymTrainer(pendulum_config(), host_policy="torch")
 
 
-def test_save_frames_keeps_its_old_import_path(tmp_path):
-    from cimppo_jax.gym import episodes
-    from cimppo_jax.gym.trainer import save_frames
+def test_save_frames_writes_a_gif(tmp_path):
+    from cimppo_jax.gym.episodes import save_frames
 
-    assert save_frames is episodes.save_frames
     frames = [np.full((4, 4, 3), v, np.uint8) for v in (0, 255)]
     path = save_frames(frames, tmp_path / "two.gif", fps=10)
     assert (tmp_path / "two.gif").stat().st_size > 0 and path.endswith("two.gif")

@@ -33,7 +33,7 @@ from cimppo_jax.brax.trainer import (
 from cimppo_jax.compat import training_jit
 from cimppo_jax.penalties.cim import frozen_hint
 from cimppo_jax.policy import PolicySpec
-from cimppo_jax.ppo.rows import (  # re-exported: these names were defined here first
+from cimppo_jax.ppo.rows import (
     GUARDED_METRICS,
     PROGRESS_METRIC,
     default_ids,

@@ -24,7 +24,6 @@ from types import MappingProxyType
 import gymnasium as gym
 import numpy as np
 
-from cimppo_jax.ppo.rows import sub_env_seeds  # noqa: F401  (in the core: envpool uses it too)
 from cimppo_jax.validation import check_choice
 
 AUTORESET = gym.vector.AutoresetMode.SAME_STEP

@@ -41,17 +41,13 @@ from cimppo_jax.gym.envs import (
     env_spec,
     make_vector_env,
     resolve_env,
-    sub_env_seeds,
     true_next_obs,
 )
-from cimppo_jax.gym.episodes import (
-    record_episode,
-    save_frames,  # noqa: F401 (its old home: re-exported)
-)
+from cimppo_jax.gym.episodes import record_episode
 from cimppo_jax.gym.numpy_policy import actor_forward, gaussian_log_prob, host_actor
 from cimppo_jax.ppo.agent import act, apply_agent, make_network
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig, RolloutConfig
-from cimppo_jax.ppo.rows import grid_rows, seed_keys  # seed_keys: re-exported
+from cimppo_jax.ppo.rows import grid_rows, seed_keys, sub_env_seeds
 from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
 from cimppo_jax.validation import check_choice, check_positive_int
 
