@@ -39,8 +39,7 @@ class TaskInfo:
         inverted_double_pendulum, which has no ``bounds``, 5% of 9,360, the return of a
         balanced 1000-step episode (every run that solves it ends there), with 0 as the
         random level (a random policy falls within a few steps). Fixed by this rule, not by
-        the results: the same 5% on every task, set after the committed runs (which
-        predate it) without choosing it per task.
+        the results: the same 5% on every task, not chosen per task.
       fall_below: on a task whose runs end in two modes (a walker that walks or falls), a
         run whose final return is below this *fell*; the equal-budget comparison reports
         each entry's fall rate against clip's (``experiments.fair.falls``). ``None``: no

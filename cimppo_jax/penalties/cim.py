@@ -10,8 +10,8 @@ paper        ``sqrt`` CIM (eq. 36) of the task's kernel, ``params`` estimator:  
 authors      the authors' ``CIM-1`` literally: ``mean(D^2 / 2)``, unbounded        5
              (:mod:`cimppo_jax.penalties.cim_quadratic`)
 authors_gap  its bounded counterpart: squared gaussian CIM, ``params``              5
-             (``-expm1(-D^2 / 2)``, ``= D^2 / 2`` to first order; ``authors`` until
-             issue 22, the form of the committed results under docs/results/)
+             (``-expm1(-D^2 / 2)``, ``= D^2 / 2`` to first order; the form of the
+             gaussian-gap results under docs/results/)
 authors2     the authors' ``CIM-2``: the second-order Taylor form                 5
              (:mod:`cimppo_jax.penalties.cim_taylor`)
 samples      squared gaussian CIM of paired reparameterised samples               5

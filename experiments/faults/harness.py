@@ -12,7 +12,6 @@ import os
 
 import jax
 
-import cimppo_jax  # noqa: F401  (first: sets the XLA flags before any computation)
 from cimppo_jax.runs import RunOptions
 
 RUNNERS = ("brax", "gym")

@@ -170,7 +170,7 @@ class SweepSpec:
             raise ValueError(f"unknown PPO setting {unknown[0]!r}; valid: {sorted(known_static)}")
         # JSON and argparse give lists; a static config field is hashed, so a tuple.
         self.static = {k: tuple(v) if isinstance(v, list) else v for k, v in self.static.items()}
-        # One value as a number (as recorded before grids existed), several as a list.
+        # One value as a number (the form older config.json files hold), several as a list.
         for name, v in list(self.hparams.items()):
             values = [float(x) for x in v] if isinstance(v, (list, tuple)) else [float(v)]
             self.hparams[name] = values[0] if len(values) == 1 else values
