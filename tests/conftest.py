@@ -24,6 +24,8 @@ _CACHE = os.environ.get("CIMPPO_TEST_JAX_CACHE") or os.path.join(
     os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".jax-test-cache"
 )
 jax.config.update("jax_compilation_cache_dir", _CACHE)
+# The scripts the tests start share it too (experiments.xla_cache), never the user's.
+os.environ["CIMPPO_XLA_CACHE"] = _CACHE
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 

@@ -28,6 +28,7 @@ from experiments.fair.report import regenerate, write_report
 from experiments.fair.reuse import check_reuse, parse_reuse, reuse_grid
 from experiments.fair.score import transfer_picks, write_picks, write_transfer_picks
 from experiments.fair.stages import run_stage
+from experiments.xla_cache import enable_compilation_cache
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -229,6 +230,7 @@ def main(argv=None) -> int:
         prepare_out(plan, args.resume, argv)
     except (ValueError, OSError, compat.IncompatibleVersionsError) as e:
         parser.error(str(e))
+    enable_compilation_cache()  # the next batch or a resume reads what this one compiled
     print(
         f"fair comparison on {plan.task}: entries {plan.record['entries']}, "
         f"{len(plan.grid_seeds)} grid seeds, {len(plan.fresh_seeds)} fresh seeds -> {plan.out}",

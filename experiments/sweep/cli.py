@@ -31,6 +31,7 @@ from experiments.sweep.plan import BACKENDS as SWEEP_BACKENDS
 from experiments.sweep.plan import DEFAULT_BRAX_KERNEL, grid_of, plan
 from experiments.sweep.run import prepare_out_dir, resume_command, run_cell
 from experiments.sweep.spec import SweepSpec, flag_name, hyperparam_flags, static_flags
+from experiments.xla_cache import enable_compilation_cache
 
 #: Env steps per run of ``--budget quick`` (the default): a few minutes a run here.
 QUICK_STEPS = 500_000
@@ -48,6 +49,9 @@ EPILOG = """examples:
   python -m experiments.sweep                                  # the main job
   python -m experiments.sweep --penalty cim --kernel biweight  # the design card
   python -m experiments.sweep --penalty cim --alpha 0.1 1 10   # 3 grid points
+
+compiled XLA programs are cached in ~/.cache/cimppo-jax/xla, so a second run compiles
+nothing again (CIMPPO_XLA_CACHE=DIR elsewhere, CIMPPO_XLA_CACHE=off: no cache)
 """
 
 
@@ -398,4 +402,5 @@ def main(argv=None) -> int:
         spec = parse_spec(argv, parser)
     except (ValueError, OSError) as e:
         parser.error(str(e))
+    enable_compilation_cache()  # a second run of the same sweep compiles nothing again
     return run_sweep(spec, error=parser.error)
