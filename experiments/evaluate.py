@@ -35,24 +35,15 @@ from cimppo_jax import analysis
 from cimppo_jax.compat import training_jit
 from cimppo_jax.ppo.grid import grid_points
 from cimppo_jax.runs.configio import config_from_dict
+from cimppo_jax.trainers import TRAINERS, get_trainer
 
 #: Offset of the evaluation rounds here from the sweep's (which use the update number).
 EVAL_ROUND = 10**6
 
 
 def config_classes() -> dict:
-    """``{kind: config class}`` of the recorded runs."""
-    from cimppo_jax.brax.trainer import TrainConfig
-    from cimppo_jax.gym.trainer import GymTrainConfig
-
-    classes = {"brax": TrainConfig, "gym": GymTrainConfig}
-    try:
-        from cimppo_jax.envpool import EnvpoolTrainConfig
-
-        classes["envpool"] = EnvpoolTrainConfig
-    except ImportError:  # pragma: no cover - envpool's package always imports
-        pass
-    return classes
+    """``{kind: config class}`` of the recorded runs (:mod:`cimppo_jax.trainers`)."""
+    return {name: t.config_class() for name, t in TRAINERS.items()}
 
 
 def row_policies(out_dir, cell) -> list:
@@ -143,7 +134,7 @@ def evaluate_cell(out_dir, cell, config, episodes, video=None, seed_index=0) -> 
     policies = row_policies(out_dir, cell)
     update = int(policies[0].info["update"])
     result = {k: cell[k] for k in ("name", "kind", "env", "penalty", "kernel")}
-    if cell["kind"] == "brax":
+    if not get_trainer(cell["kind"]).host_episodes:  # a Brax policy plays in Brax
         per_seed = evaluate_brax(config, policies, episodes, update)
     else:
         returns, lengths = evaluate_gym(config, policies, episodes)
@@ -192,7 +183,7 @@ def select(record, out_dir, envs, penalties, kinds):
         known = list(dict.fromkeys(c["env"] for c in cells))
         wanted = []
         for name in envs:
-            if name not in known and "gym" in kinds:
+            if name not in known and any(get_trainer(k).host_episodes for k in kinds):
                 from cimppo_jax.gym.envs import is_gym_env, resolve_env
 
                 name = resolve_env(name, notify=None) if is_gym_env(name) else name
@@ -227,7 +218,7 @@ def select(record, out_dir, envs, penalties, kinds):
     return cells, configs
 
 
-def main(argv=None, kinds=("brax", "gym", "envpool"), prog="python -m experiments.evaluate"):
+def main(argv=None, kinds=tuple(TRAINERS), prog="python -m experiments.evaluate"):
     p = argparse.ArgumentParser(
         allow_abbrev=False,
         prog=prog,
@@ -252,8 +243,8 @@ def main(argv=None, kinds=("brax", "gym", "envpool"), prog="python -m experiment
         earlier = analysis.load_json(path) if os.path.exists(path) else []
     except ValueError as e:
         p.error(str(e))
-    if a.video and any(c["kind"] == "brax" for c in cells):
-        brax = [c["name"] for c in cells if c["kind"] == "brax"]
+    brax = [c["name"] for c in cells if not get_trainer(c["kind"]).host_episodes]
+    if a.video and brax:
         p.error(f"--video renders Gymnasium runs only; leave out the Brax runs {brax} with --env")
     results = []
     for cell, config in zip(cells, configs, strict=True):

@@ -58,7 +58,7 @@ from cimppo_jax.runs.watchdog import (
 TASKS = {
     t.short: (t.name, *(t.target or (None, None)), t.reference)
     for t in tasks.TASKS.values()
-    if t.kind == "gym"
+    if t.short is not None  # the Gymnasium tasks (a Brax env has no short name)
 }
 
 

@@ -120,3 +120,37 @@ def test_no_source_file_is_longer_than_the_limit():
                     if n > MAX_LINES:
                         long[os.path.relpath(path, ROOT)] = n
     assert not long, f"over {MAX_LINES} lines: {long}"
+
+
+def _trainer_dispatch(tree, names) -> list[int]:
+    # Lines comparing something with a trainer's name: `kind == "brax"`, `k in ("gym", ...)`.
+    lines = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Compare):
+            continue
+        for op, right in zip(node.ops, node.comparators, strict=True):
+            sides = [node.left, right]
+            if isinstance(op, (ast.In, ast.NotIn)) and isinstance(right, (ast.Tuple, ast.List)):
+                sides = [node.left, *right.elts]
+            if any(isinstance(x, ast.Constant) and x.value in names for x in sides):
+                lines.append(node.lineno)
+    return lines
+
+
+def test_no_trainer_dispatch_outside_the_trainer_table():
+    from cimppo_jax.trainers import TRAINERS
+
+    found = {}
+    for top in ("cimppo_jax", "experiments"):
+        for dirpath, _, files in os.walk(os.path.join(ROOT, top)):
+            for name in files:
+                path = os.path.join(dirpath, name)
+                if not name.endswith(".py") or path.endswith(
+                    os.path.join("cimppo_jax", "trainers.py")
+                ):
+                    continue
+                with open(path) as f:
+                    lines = _trainer_dispatch(ast.parse(f.read()), set(TRAINERS))
+                if lines:
+                    found[os.path.relpath(path, ROOT)] = lines
+    assert not found, f"trainer names compared outside cimppo_jax/trainers.py: {found}"

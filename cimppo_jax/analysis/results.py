@@ -39,6 +39,7 @@ from cimppo_jax.analysis.grouping import cell_key, key_point, point_label, point
 from cimppo_jax.analysis.plots import episode_plots, plot_curves
 from cimppo_jax.runs.loggers import read_rows as runs_read_rows
 from cimppo_jax.tasks import column
+from cimppo_jax.trainers import get_trainer
 
 #: Each task's equivalence margin (``TaskInfo.equivalence_margin``).
 MARGINS = column("equivalence_margin")
@@ -254,7 +255,7 @@ def summarize(out_dir, cells, plots: bool = True, bounds=None, swept=None):
     penalties compared across tasks (:func:`cimppo_jax.analysis.aggregate.aggregate_claim`,
     ``null`` when no task compares two penalties). ``curves.png`` has every cell's
     deterministic evaluation return beside its training return against steps;
-    ``curves_episodes.png`` the Gymnasium (``kind == "gym"``) cells' training return
+    ``curves_episodes.png`` the host adapter's (Gymnasium) cells' training return
     against episodes (:func:`cimppo_jax.analysis.plots.episode_plots`). ``bounds``:
     ``{env: (random, max)}`` instead of :data:`cimppo_jax.analysis.aggregate.TASK_BOUNDS`.
     ``swept``: the fields of a hyper-parameter grid (default: those ``out_dir/config.json``
@@ -301,7 +302,8 @@ def summarize(out_dir, cells, plots: bool = True, bounds=None, swept=None):
     write_json(os.path.join(out_dir, "claim.json"), claim_of(summary, bounds))
     if rows and plots:
         plot_curves(rows, os.path.join(out_dir, "curves.png"), swept=swept)
-        episode_plots(rows, out_dir, {c[1] for c in cells if c[0] == "gym"}, swept=swept)
+        counted = {c[1] for c in cells if get_trainer(c[0]).episode_curves}
+        episode_plots(rows, out_dir, counted, swept=swept)
     return summary, comparisons
 
 

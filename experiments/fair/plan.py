@@ -22,6 +22,7 @@ from cimppo_jax.runs.watchdog import (
     DEFAULT_STALL_TIMEOUT,
     check_stall_options,
 )
+from cimppo_jax.trainers import get_trainer
 from experiments import sweep
 
 #: The CIM variants that are entries of their own (``cim_<variant>``).
@@ -233,17 +234,8 @@ def make_plan(args) -> Plan:
         values = grids.get(name) or tuple(float(v) for v in GRIDS[name])
         stack_hparams(config.hparams, grid_points({field: values}))  # every point is valid
         entries.append(Entry(name, field, values, kernel, config))
-    if kind == "gym":
-        from cimppo_jax.gym.envs import env_spec
-
-        env_spec(env, entries[0].config.max_episode_steps)  # a bounded Box action space
-    elif kind == "brax":
-        from cimppo_jax.brax.mesh import check_divides, make_mesh
-
-        devices = make_mesh().size
-        for e in entries:  # the runs place each row's envs over the devices
-            check_divides("envs", len(fresh_seeds), e.config.num_envs, devices)
-            sweep.build_brax_envs(e.config)  # loads on this install, before --out exists
+    for e in entries:  # before --out exists; the runs place each row's envs on the devices
+        get_trainer(kind).preflight(e.config, len(fresh_seeds))
     out = args.out or os.path.join("runs", f"fair-{env}")
     record = {
         "task": env,

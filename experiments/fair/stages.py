@@ -10,6 +10,7 @@ import time
 import numpy as np
 
 from cimppo_jax import analysis
+from cimppo_jax.trainers import get_trainer
 from experiments.fair.plan import Plan, run_options
 from experiments.fair.rows import (
     BATCHES_FILE,
@@ -27,13 +28,9 @@ from experiments.fair.rows import (
 
 def _train(kind, config, seeds, grid, run_dir, ids, options) -> None:
     # One program: every point of ``grid`` x seed a row, resumed from its checkpoint.
-    if kind == "brax":
-        from cimppo_jax.brax.runner import run_brax as run
-    elif kind == "envpool":
-        from cimppo_jax.envpool import run_envpool as run
-    else:
-        from cimppo_jax.gym.runner import run_gym as run
-    run(config, seeds, out_dir=run_dir, ids=ids, resume=True, options=options, grid=grid)
+    get_trainer(kind).run(
+        config, seeds, out_dir=run_dir, ids=ids, resume=True, options=options, grid=grid
+    )
 
 
 def _record_divergence(run_dir, field, value, error) -> dict:

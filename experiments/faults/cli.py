@@ -11,7 +11,7 @@ import shutil
 import sys
 import time
 
-from experiments.faults.harness import KINDS, RUNNERS, read_logs, set_cache, train
+from experiments.faults.harness import EXACT_RESUME, KINDS, RUNNERS, read_logs, set_cache, train
 from experiments.faults.inject import run_trial
 
 
@@ -81,7 +81,7 @@ def table(records) -> list:
                     during_save=sum(r["fault"].get("during_save", False) for r in rs),
                     stalls_caught=sum(bool(r["fault"].get("detected")) for r in rs),
                     fallbacks=sum(bool(r["resume"].get("fallback_warnings")) for r in rs),
-                    exact=sum(r["exact"] is True for r in rs) if runner == "brax" else None,
+                    exact=sum(r["exact"] is True for r in rs) if EXACT_RESUME[runner] else None,
                 )
             )
     return out

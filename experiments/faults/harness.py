@@ -13,6 +13,7 @@ import os
 import jax
 
 from cimppo_jax.runs import RunOptions
+from cimppo_jax.trainers import get_trainer
 
 RUNNERS = ("brax", "gym")
 KINDS = ("sigkill", "sigterm", "sigint", "tear", "damage", "stall")
@@ -33,54 +34,67 @@ def set_cache(cache_dir) -> None:
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
-def make_config(runner: str):
-    """The tiny config of ``runner`` (seconds to compile, well under a second an update)."""
+def _brax_config(n: int):
+    from cimppo_jax.brax.trainer import TrainConfig
+    from cimppo_jax.ppo.config import Hyperparams, PPOConfig
+    from cimppo_jax.ppo.networks import NetworkConfig
+
+    return TrainConfig(
+        env="inverted_pendulum",
+        num_envs=16,
+        unroll_length=8,
+        total_steps=16 * 8 * n,
+        max_episode_steps=50,
+        num_eval_episodes=4,
+        ppo=PPOConfig(
+            num_minibatches=2,
+            num_epochs=1,
+            network=NetworkConfig(actor_widths=(32, 32), critic_widths=(32, 32)),
+        ),
+        hparams=Hyperparams(gamma=0.97, actor_lr=1e-3, critic_lr=1e-3),
+    )
+
+
+def _gym_config(n: int):
+    from cimppo_jax.gym.trainer import GymTrainConfig
     from cimppo_jax.penalties.config import PenaltyConfig
     from cimppo_jax.ppo.config import Hyperparams, PPOConfig
     from cimppo_jax.ppo.networks import NetworkConfig
 
-    n = NUM_UPDATES[runner]
-    if runner == "brax":
-        from cimppo_jax.brax.trainer import TrainConfig
+    return GymTrainConfig(
+        env="Pendulum-v1",
+        num_envs=2,
+        unroll_length=32,
+        total_steps=64 * n,
+        max_episode_steps=50,
+        num_eval_episodes=1,
+        ppo=PPOConfig(
+            num_epochs=2,
+            num_minibatches=4,
+            normalize_reward=True,
+            network=NetworkConfig(actor_widths=(16,), critic_widths=(16,)),
+        ),
+        hparams=Hyperparams(
+            actor_lr=1e-3,
+            critic_lr=1e-3,
+            gamma=0.9,
+            penalty=PenaltyConfig(penalty="cim", kernel="triangular"),
+        ),
+    )
 
-        return TrainConfig(
-            env="inverted_pendulum",
-            num_envs=16,
-            unroll_length=8,
-            total_steps=16 * 8 * n,
-            max_episode_steps=50,
-            num_eval_episodes=4,
-            ppo=PPOConfig(
-                num_minibatches=2,
-                num_epochs=1,
-                network=NetworkConfig(actor_widths=(32, 32), critic_widths=(32, 32)),
-            ),
-            hparams=Hyperparams(gamma=0.97, actor_lr=1e-3, critic_lr=1e-3),
-        )
-    if runner == "gym":
-        from cimppo_jax.gym.trainer import GymTrainConfig
 
-        return GymTrainConfig(
-            env="Pendulum-v1",
-            num_envs=2,
-            unroll_length=32,
-            total_steps=64 * n,
-            max_episode_steps=50,
-            num_eval_episodes=1,
-            ppo=PPOConfig(
-                num_epochs=2,
-                num_minibatches=4,
-                normalize_reward=True,
-                network=NetworkConfig(actor_widths=(16,), critic_widths=(16,)),
-            ),
-            hparams=Hyperparams(
-                actor_lr=1e-3,
-                critic_lr=1e-3,
-                gamma=0.9,
-                penalty=PenaltyConfig(penalty="cim", kernel="triangular"),
-            ),
-        )
-    raise ValueError(f"unknown runner {runner!r}; valid choices are {list(RUNNERS)}")
+#: Each runner's tiny config (seconds to compile, well under a second an update), and
+#: whether its resumed rows must equal an uninterrupted run's exactly (the host adapter's
+#: checkpoint holds no Gymnasium env: a resume restarts them, seeded from the update).
+TINY = {"brax": _brax_config, "gym": _gym_config}
+EXACT_RESUME = {"brax": True, "gym": False}
+
+
+def make_config(runner: str):
+    """The tiny config of ``runner``."""
+    if runner not in TINY:
+        raise ValueError(f"unknown runner {runner!r}; valid choices are {list(RUNNERS)}")
+    return TINY[runner](NUM_UPDATES[runner])
 
 
 def train(runner: str, out_dir, resume=False, stop_after=None, loggers=None, stall_timeout=None):
@@ -91,13 +105,7 @@ def train(runner: str, out_dir, resume=False, stop_after=None, loggers=None, sta
     if stall_timeout is not None:
         options = dataclasses.replace(options, stall_timeout=stall_timeout)
     common = dict(out_dir=out_dir, resume=resume, options=options, loggers=loggers)
-    if runner == "brax":
-        from cimppo_jax.brax.runner import run_brax
-
-        return run_brax(make_config(runner), SEEDS, **common)
-    from cimppo_jax.gym.runner import run_gym
-
-    return run_gym(make_config(runner), SEEDS, **common)
+    return get_trainer(runner).run(make_config(runner), SEEDS, **common)
 
 
 def checkpoint_dir(out_dir) -> str:
@@ -166,12 +174,12 @@ def check_logs(runner: str, out_dir, reference) -> dict:
         duplicated += len(keys) - len(set(keys))
         glued += bad
         ordered &= keys == expected
-        if runner == "brax":
+        if EXACT_RESUME[runner]:
             exact &= plain(rows) == plain(reference[name][0])
     return dict(
         rows_lost=lost,
         rows_duplicated=duplicated,
         rows_glued=glued,
         ordered=ordered,
-        exact=exact if runner == "brax" else None,
+        exact=exact if EXACT_RESUME[runner] else None,
     )

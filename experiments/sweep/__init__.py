@@ -42,7 +42,6 @@ from experiments.sweep.cli import build_parser, main, parse_spec, run_sweep
 from experiments.sweep.plan import (
     BACKENDS,
     DEFAULT_BRAX_KERNEL,
-    build_brax_envs,
     cell_config,
     cell_record,
     cim_label,
@@ -77,7 +76,6 @@ __all__ = [
     "TRACED",
     "Cell",
     "SweepSpec",
-    "build_brax_envs",
     "build_parser",
     "cell_config",
     "cell_record",

@@ -27,7 +27,7 @@ from cimppo_jax.runs.watchdog import (
     STALL_MIN_SECONDS,
     stall_timeout_type,
 )
-from experiments.sweep.plan import BACKENDS as SWEEP_BACKENDS
+from cimppo_jax.trainers import TRAINERS
 from experiments.sweep.plan import DEFAULT_BRAX_KERNEL, grid_of, plan
 from experiments.sweep.run import prepare_out_dir, resume_command, run_cell
 from experiments.sweep.spec import SweepSpec, flag_name, hyperparam_flags, static_flags
@@ -152,7 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     task.add_argument(
         "--backend",
         default="auto",
-        choices=list(SWEEP_BACKENDS),
+        choices=["auto", *TRAINERS],
         help="the trainer: auto (Brax envs fused, Gymnasium tasks on the host adapter), "
         "brax, gym, or envpool (the Gymnasium tasks fused on envpool's C++ ports; "
         'pip install -e ".[envpool]")',

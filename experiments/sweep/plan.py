@@ -8,13 +8,10 @@ from __future__ import annotations
 import dataclasses
 import json
 
-from cimppo_jax import compat
-from cimppo_jax.brax.presets import KL_TARGET, brax_config
 from cimppo_jax.brax.trainer import brax_env_names
 from cimppo_jax.divergences.kernels import KERNELS
-from cimppo_jax.gym.envs import PAPER_ALIAS, PAPER_TASKS, env_spec, is_gym_env, paper_kernel
+from cimppo_jax.gym.envs import PAPER_ALIAS, PAPER_TASKS, is_gym_env, paper_kernel
 from cimppo_jax.gym.envs import expand_envs as expand_gym_envs
-from cimppo_jax.gym.presets import make_config
 from cimppo_jax.penalties import PAPER_PENALTIES
 from cimppo_jax.penalties.cim import CIM_VARIANTS, DEFAULT_CIM_VARIANT, cim_variant
 from cimppo_jax.penalties.config import PENALTIES, PenaltyConfig
@@ -22,6 +19,7 @@ from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs.configio import config_to_dict, traced_fields
 from cimppo_jax.runs.loggers import LOGGERS
 from cimppo_jax.runs.loop import RunOptions
+from cimppo_jax.trainers import TRAINERS, PresetRequest, get_trainer, trainers_for
 from cimppo_jax.validation import check_choice
 from experiments.sweep.spec import (
     TRACED,
@@ -37,7 +35,7 @@ from experiments.sweep.spec import (
 #: seed at alpha 1 where the gaussian's and epanechnikov's oscillated (docs/RESULTS.md).
 DEFAULT_BRAX_KERNEL = "biweight"
 #: ``--backend``: which trainer runs a task (see :func:`trainer_of`).
-BACKENDS = ("auto", "brax", "gym", "envpool")
+BACKENDS = ("auto", *TRAINERS)
 
 
 def expand_envs(names):
@@ -74,24 +72,24 @@ def trainer_of(kind: str, env: str, backend: str) -> str:
     """The trainer of a task (``"brax"``, ``"gym"`` or ``"envpool"``) under ``--backend``:
     ``auto`` trains Brax envs fused and Gymnasium tasks on the host adapter; ``envpool``
     trains the Gymnasium tasks fused on envpool's ports."""
-    check_choice("--backend", backend, BACKENDS)
-    if backend == "auto" or backend == kind:
-        return kind
-    if backend == "envpool" and kind == "gym":
-        return "envpool"
+    check_choice("--backend", backend, ("auto", *TRAINERS))  # the live table
+    valid = trainers_for(kind)  # the default first (:mod:`cimppo_jax.trainers`)
+    if backend == "auto":
+        return valid[0]
+    if backend in valid:
+        return backend
     raise ValueError(
         f"--backend {backend} cannot train {env!r} (a {kind} task); "
-        f"valid choices for it are {['auto', kind] + (['envpool'] if kind == 'gym' else [])}"
+        f"valid choices for it are {['auto', *valid]}"
     )
 
 
 def make_cells(spec: SweepSpec) -> list[Cell]:
     """The :class:`Cell` runs of the sweep (names checked, no config)."""
     envs = [(trainer_of(k, e, spec.backend), e) for k, e in expand_envs(spec.env)]
-    if spec.video and any(k == "envpool" for k, _ in envs):
-        raise ValueError(
-            "--video records Gymnasium episodes on the host; not with --backend envpool"
-        )
+    no_video = sorted({k for k, _ in envs if not get_trainer(k).records_video})
+    if spec.video and no_video:
+        raise ValueError(f"--video: the {no_video[0]} trainer records no video; leave --video out")
     for name in spec.logger or ():
         check_choice("--logger", name, tuple(LOGGERS))
     penalties = expand_penalties(spec.penalty)
@@ -106,10 +104,8 @@ def make_cells(spec: SweepSpec) -> list[Cell]:
     for kind, env in envs:
         if spec.kernel:
             kernels = list(spec.kernel)
-        elif kind in ("gym", "envpool"):
-            kernels = [paper_kernel(env)]
-        else:
-            kernels = [DEFAULT_BRAX_KERNEL]
+        else:  # a paper task's Table III kernel
+            kernels = [paper_kernel(env) if is_gym_env(env) else DEFAULT_BRAX_KERNEL]
         for pen in penalties:
             # The kernel only matters for CIM; the other penalties run once, labelled with
             # the first kernel so that every row of metrics.csv has one.
@@ -212,28 +208,18 @@ def cell_config(spec: SweepSpec, cell: Cell):
     hyper-parameter flag that was given.
     """
     kind, env, penalty, kernel = cell
-    pen = penalty_of(spec, penalty, kernel)
-    if kind == "brax":
-        pen = pen.replace(d_targ=KL_TARGET)  # the Brax presets' (a --d-targ flag still wins)
-        config = brax_config(
-            env,
-            pen,
-            total_steps=spec.total_steps,
-            backend=spec.brax_backend,
-            num_eval_episodes=spec.num_eval_envs,
-        )
-        if spec.env_block is not None:
-            config = dataclasses.replace(config, env_block=spec.env_block)
-    else:
-        config = make_config(
-            spec.preset,
-            env,
-            pen.penalty,
-            kernel,
-            total_steps=spec.total_steps,
-            vector=spec.gym_vector,
-            num_eval_episodes=spec.eval_episodes,
-        )
+    trainer = get_trainer(kind)
+    request = PresetRequest(
+        preset=spec.preset,
+        total_steps=spec.total_steps,
+        eval_episodes=spec.eval_episodes,
+        num_eval_envs=spec.num_eval_envs,
+        brax_backend=spec.brax_backend,
+        env_block=spec.env_block,
+        gym_vector=spec.gym_vector,
+    )
+    config = trainer.preset(env, penalty_of(spec, penalty, kernel), request)
+    pen = config.hparams.penalty  # as the preset set it (Brax: its d_targ)
     config = resize(config, spec.num_envs, spec.unroll_length, spec.num_minibatches)
     if spec.total_steps is not None:  # of the resized updates, at least one
         steps = max(spec.total_steps, config.steps_per_update)
@@ -256,14 +242,7 @@ def cell_config(spec: SweepSpec, cell: Cell):
     grid = grid_of(spec)
     if grid:  # every point as a whole (each value is valid alone, as checked above)
         stack_hparams(config.hparams, grid_points(grid))
-    if kind == "envpool":  # the same preset, fused
-        from cimppo_jax.envpool import EnvpoolNotInstalledError, envpool_config
-
-        try:
-            config = envpool_config(config)
-        except EnvpoolNotInstalledError as e:
-            raise ValueError(str(e)) from None
-    return config
+    return trainer.finish(config)  # envpool: the Gymnasium preset, fused
 
 
 def grid_of(spec: SweepSpec) -> dict[str, list[float]]:
@@ -328,33 +307,7 @@ def plan(spec: SweepSpec):
     cells = make_cells(spec)
     configs = [cell_config(spec, c) for c in cells]
     rows = spec.seeds * len(grid_points(grid_of(spec)))  # grid points x seeds
-    for cell, config in zip(cells, configs, strict=True):
-        if cell.kind == "gym":  # a Box action space, bounded: checked before --out exists
-            env_spec(config.env, config.max_episode_steps)
-    if any(c.kind == "brax" for c in cells):
-        from cimppo_jax.brax.mesh import check_divides, make_mesh
-
-        num_devices = make_mesh(spec.devices).size
-        for cell, config in zip(cells, configs, strict=True):
-            if cell.kind == "brax":
-                check_divides(spec.placement, rows, config.num_envs, num_devices)
-                build_brax_envs(config)
+    for cell, config in zip(cells, configs, strict=True):  # before --out exists
+        get_trainer(cell.kind).preflight(config, rows, spec.devices, spec.placement)
     records = [cell_record(spec, c, cfg) for c, cfg in zip(cells, configs, strict=True)]
     return cells, configs, json.loads(json.dumps(records))
-
-
-def build_brax_envs(config) -> None:
-    """Builds (and caches, for the run) the training and evaluation envs of ``config``; a
-    failure is one ``ValueError`` line, raised before ``--out`` exists."""
-    from cimppo_jax.brax.trainer import env_args, make_env, make_eval_env
-
-    for make in (make_env, make_eval_env):
-        try:
-            make(*env_args(config))
-        except Exception as e:  # whatever Brax or MuJoCo raise: named, with the versions
-            v = compat.versions()
-            raise ValueError(
-                f"cannot build Brax env {config.env!r} on backend {config.backend!r} "
-                f"(brax {v['brax']}, mujoco {v['mujoco']}, mujoco-mjx {v['mujoco-mjx']}): "
-                f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}"
-            ) from None

@@ -13,6 +13,7 @@ from cimppo_jax.ppo.grid import grid_points
 from cimppo_jax.runs import default_loggers
 from cimppo_jax.runs.configio import config_to_dict, dict_diff
 from cimppo_jax.runs.loggers import LOGGERS
+from cimppo_jax.trainers import VideoRequest, get_trainer
 from experiments.sweep.plan import _get_at, grid_of, run_options, seeds_of
 from experiments.sweep.spec import Cell, SweepSpec, hyperparam_flags
 
@@ -146,56 +147,30 @@ def loggers_of(spec: SweepSpec, cell: Cell, config, out_dir):
 
 
 def run_cell(spec: SweepSpec, cell: Cell, config, out_dir):
-    """Trains one cell's seeds (Brax: fused; Gymnasium: host adapter) into ``out_dir``;
-    with ``--video``, one deterministic episode of its first row goes to ``videos/``."""
+    """Trains one cell's seeds into ``out_dir`` with the cell's trainer
+    (:mod:`cimppo_jax.trainers`); with ``--video``, one deterministic episode of its first
+    row goes to ``videos/<run>``."""
     kind, env, penalty, kernel = cell
-    common = dict(
-        grid=grid_of(spec) or None,
+    grid = grid_of(spec)
+    video = None
+    if spec.video:
+        point = grid_points(grid)[0] if grid else {}
+        stem = os.path.join(out_dir, "videos", cell.name)
+        video = VideoRequest(stem, cell.name, seeds_of(spec)[0], point)
+    return get_trainer(kind).run(
+        config,
+        seeds_of(spec),
+        grid=grid or None,
         out_dir=out_dir,
         resume=spec.resume,
         ids={"env": env, "penalty": penalty, "kernel": kernel},
         options=run_options(spec, config.num_updates),
         # Built per run: the loop closes its loggers when the run ends.
         loggers=loggers_of(spec, cell, config, out_dir),
+        devices=spec.devices,
+        placement=spec.placement,
+        video=video,
     )
-    if kind == "envpool":
-        from cimppo_jax.envpool import run_envpool
-
-        return run_envpool(config, seeds_of(spec), **common)
-    if kind == "brax":
-        from cimppo_jax.brax.runner import run_brax
-
-        result = run_brax(
-            config, seeds_of(spec), devices=spec.devices, placement=spec.placement, **common
-        )
-        if spec.video and result.complete:
-            brax_video(spec, cell, config, out_dir)
-        return result
-    from cimppo_jax.gym.runner import run_gym
-
-    video = None
-    if spec.video:
-        os.makedirs(os.path.join(out_dir, "videos"), exist_ok=True)
-        video = os.path.join(out_dir, "videos", f"{cell.name}.gif")
-    return run_gym(config, seeds_of(spec), video_path=video, **common)
-
-
-def brax_video(spec: SweepSpec, cell: Cell, config, out_dir) -> dict:
-    """``videos/<run>.html``: one deterministic episode of the cell's first row (its first
-    seed and grid point), from the policy the run wrote (:func:`cimppo_jax.load_policy`)."""
-    from cimppo_jax import load_policy
-    from cimppo_jax.brax.video import record_episode
-
-    seed = seeds_of(spec)[0]
-    points = grid_points(grid_of(spec)) if grid_of(spec) else [{}]
-    policy = load_policy(out_dir, seed=seed, run=cell.name, **points[0])
-    path = os.path.join(out_dir, "videos", f"{cell.name}.html")
-    video = record_episode(config, policy, path, seed=seed, gif=True)
-    print(
-        f"video: {path} (seed {seed}, return {video['return']:.1f}, "
-        f"{video['length']} steps{', and a GIF' if video['gif'] else ''})"
-    )
-    return video
 
 
 def resume_command(argv, out_dir) -> str:
