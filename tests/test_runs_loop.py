@@ -25,9 +25,10 @@ from cimppo_jax.runs import (
     read_rows,
     run_loop,
 )
+from cimppo_jax.runs.backend import BackendDefaults
 
 
-class CounterBackend:
+class CounterBackend(BackendDefaults):
     """Each update: ``n += 1; w = w / 2 + n``. ``loss`` is ``w``; ``score`` is ``w`` on even
     updates and NaN on odd ones (like the return of episodes that may not have ended).
 

@@ -40,6 +40,7 @@ from cimppo_jax.ppo.rows import (
     grid_rows,
     seed_keys,
 )
+from cimppo_jax.runs.backend import BackendDefaults
 from cimppo_jax.runs.configio import config_to_dict
 from cimppo_jax.runs.loop import RunOptions, RunResult, run_loop
 
@@ -140,7 +141,7 @@ def _evaluation(config: TrainConfig, mesh, placement: str):
     return _EVALUATIONS[key]
 
 
-class BraxBackend:
+class BraxBackend(BackendDefaults):
     """:class:`~cimppo_jax.runs.backend.Backend` of the fused Brax trainer.
 
     ``len(seeds)`` seeds of ``config`` are vmapped into one program; each chunk of ``k``

@@ -37,13 +37,14 @@ from cimppo_jax.ppo.rows import (
     seed_keys,
     sub_env_seeds,
 )
+from cimppo_jax.runs.backend import BackendDefaults
 from cimppo_jax.runs.configio import config_to_dict
 from cimppo_jax.runs.loop import RunOptions, RunResult, run_loop
 
 TRAIN_STREAM, EVAL_STREAM = 0, 1  # the Gymnasium runner's streams: the same env seeds
 
 
-class EnvpoolBackend:
+class EnvpoolBackend(BackendDefaults):
     """:class:`~cimppo_jax.runs.backend.Backend` of the fused envpool trainer.
 
     ``len(seeds)`` seeds (times the grid's points) are the rows of one pool of ``rows x

@@ -23,6 +23,7 @@ from cimppo_jax.gym.trainer import GymTrainConfig, GymTrainer
 from cimppo_jax.penalties.cim import frozen_hint
 from cimppo_jax.policy import PolicySpec
 from cimppo_jax.ppo.rows import GUARDED_METRICS, PROGRESS_METRIC, default_ids
+from cimppo_jax.runs.backend import BackendDefaults
 from cimppo_jax.runs.configio import config_to_dict
 from cimppo_jax.runs.loop import RunOptions, RunResult, run_loop
 
@@ -50,7 +51,7 @@ def make_evaluate(trainer: GymTrainer, num_episodes: int | None = None):
     return evaluate
 
 
-class GymBackend:
+class GymBackend(BackendDefaults):
     """:class:`~cimppo_jax.runs.backend.Backend` of the Gymnasium host adapter.
 
     ``ids`` defaults to the config's env, penalty and kernel. ``video_path`` (optional):

@@ -7,7 +7,8 @@ all come from the backend.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from types import MappingProxyType
 from typing import Protocol, runtime_checkable
 
 
@@ -28,10 +29,14 @@ class Backend(Protocol):
       progress_metric: the metric the progress bar shows (its mean over seeds, the last
         finite value kept while it is NaN).
 
-    Optional: ``writes_logs`` (default ``True``): ``False`` in all but one process of a
-    multi-process job, whose loop then writes no rows (checkpoints are still written by
-    every process together); ``frozen_hint`` (default ``""``): what to change, appended to
-    the one-line note of a policy that stopped moving (:mod:`cimppo_jax.runs.frozen`).
+      writes_logs: ``False`` in all but one process of a multi-process job, whose loop
+        then writes no rows (checkpoints are still written by every process together).
+      grid_columns: ``{field: values [S]}``, the swept fields of a grid (a column each).
+      frozen_hint: what to change, appended to the one-line note of a policy that stopped
+        moving (:mod:`cimppo_jax.runs.frozen`).
+
+    :class:`BackendDefaults` gives the last three and ``policy_spec``/``close`` their
+    defaults; a backend subclasses it and defines the rest.
     """
 
     num_updates: int
@@ -41,6 +46,9 @@ class Backend(Protocol):
     meta: dict
     guarded_metrics: Sequence[str]
     progress_metric: str
+    writes_logs: bool
+    grid_columns: Mapping
+    frozen_hint: str
 
     def init_state(self):
         """The fresh, seed-stacked state (also the template of a restore)."""
@@ -58,6 +66,26 @@ class Backend(Protocol):
         """The parameters in ``state`` (checked for non-finite values)."""
         ...
 
+    def policy_spec(self):
+        """What a policy file of this run needs besides the weights
+        (:class:`cimppo_jax.policy.PolicySpec`), or ``None``: the run writes no policy."""
+        ...
+
     def close(self) -> None:
         """Releases what the backend holds (environments, workers); called once, at the end."""
         ...
+
+
+class BackendDefaults:
+    """The defaults of a :class:`Backend`'s members that most trainers share: one process
+    writes the logs, no grid, no hint, no policy files, nothing to release."""
+
+    writes_logs: bool = True
+    grid_columns: Mapping = MappingProxyType({})
+    frozen_hint: str = ""
+
+    def policy_spec(self):
+        return None
+
+    def close(self) -> None:
+        return None

@@ -19,6 +19,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from cimppo_jax import compat
+from cimppo_jax.policy import write_policies
 from cimppo_jax.runs.backend import Backend
 from cimppo_jax.runs.checkpoint import Checkpointer
 from cimppo_jax.runs.configio import dict_diff
@@ -113,6 +114,7 @@ def _check_backend(backend) -> None:
                 "advance",
                 "evaluate",
                 "params_of",
+                "policy_spec",
                 "close",
                 "num_updates",
                 "steps_per_update",
@@ -121,6 +123,9 @@ def _check_backend(backend) -> None:
                 "meta",
                 "guarded_metrics",
                 "progress_metric",
+                "writes_logs",
+                "grid_columns",
+                "frozen_hint",
             )
             if not hasattr(backend, n)
         ]
@@ -164,18 +169,18 @@ def run_loop(
         its own status for it (``experiments.sweep`` returns 130).
       NonFiniteError: on a non-finite guarded metric or parameter.
     """
+    _check_backend(backend)
     options = options or RunOptions()
     signals = Signals()
     given, loggers = loggers, []
     try:
-        _check_backend(backend)
         out_dir = os.fspath(out_dir)
-        writes = getattr(backend, "writes_logs", True)
+        writes = backend.writes_logs
         if not writes:
             given = []  # another process of a multi-process job writes them
         # The dashboards' rows: one per seed and grid point, each with the run's config.
-        grid = list(getattr(backend, "grid_columns", None) or ())
-        config = dict(getattr(backend, "meta", None) or {})
+        grid = list(backend.grid_columns)
+        config = dict(backend.meta)
         if given is None:
             loggers = default_loggers(
                 out_dir, tensorboard=options.tensorboard, config=config, grid=grid
@@ -197,8 +202,7 @@ def run_loop(
             for g in loggers:
                 g.close()
         finally:
-            if callable(getattr(backend, "close", None)):
-                backend.close()
+            backend.close()
 
 
 def _run(backend, out_dir, resume, options, loggers, signals) -> RunResult:
@@ -233,19 +237,16 @@ def _run(backend, out_dir, resume, options, loggers, signals) -> RunResult:
 
 def _write_policies(backend, out_dir, name, ids, seeds, result) -> None:
     # A backend that can describe its policy gets one policy file per row (cimppo_jax.policy).
-    if not callable(getattr(backend, "policy_spec", None)) or result.updates_done == 0:
+    spec = backend.policy_spec()
+    if spec is None or result.updates_done == 0 or not backend.writes_logs:
         return
-    if not getattr(backend, "writes_logs", True):
-        return
-    from cimppo_jax.policy import write_policies
-
     write_policies(
         out_dir,
         name,
-        backend.policy_spec(),
+        spec,
         backend.params_of(result.state),
         seeds,
-        getattr(backend, "grid_columns", None),
+        backend.grid_columns,
         {"ids": ids, "update": int(result.updates_done)},
     )
 
@@ -383,7 +384,7 @@ def _chunks(
 
     signals.install()
     recent = float("nan")
-    frozen = FrozenPolicyNotice(getattr(backend, "frozen_hint", ""))
+    frozen = FrozenPolicyNotice(backend.frozen_hint)
     try:
         while done < stop:
             signals.check()  # one raised where it was swallowed stops the run here
