@@ -29,6 +29,7 @@ import optax
 from flax import struct
 
 from cimppo_jax.penalties import get_penalty
+from cimppo_jax.ppo import shuffle
 from cimppo_jax.ppo.agent import AgentParams, apply_agent, init_agent
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 from cimppo_jax.ppo.gae import gae
@@ -314,7 +315,7 @@ def make_update(network, config: PPOConfig, axis_name=None):
         def epoch(carry, _):
             net, opt_state, key = carry
             key, perm_key = jax.random.split(key)
-            perm = jax.random.permutation(perm_key, batch_size)
+            perm = shuffle.permutation(perm_key, batch_size)
             shuffled = jax.tree.map(
                 lambda x: x[perm].reshape((config.num_minibatches, -1) + x.shape[1:]), data
             )
