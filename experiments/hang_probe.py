@@ -34,7 +34,8 @@ Programs (each the condition one hang was met in, on jax 0.10.2's CPU runtime):
 Arms set ``XLA_FLAGS`` of the child, on top of the program's own flags: ``default``
 nothing more, ``eigen-off`` ``--xla_cpu_multi_thread_eigen=false``. ``eigen-off-jit``
 gives the option to the program's ``jax.jit`` as ``compiler_options`` instead (the brax
-and repro programs only).
+and repro programs only). ``lax-map`` (repro only) changes the program, not a flag: the
+seeds one after another with ``jax.lax.map``, so that no QR has a batch.
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ PROGRAM_FLAGS = {
     "envpool-init": f"--{SCHEDULER}=false",
     "repro": f"--{SCHEDULER}=true",
 }
-ARM_FLAGS = {"default": "", "eigen-off": f"--{EIGEN}=false", "eigen-off-jit": ""}
+ARM_FLAGS = {"default": "", "eigen-off": f"--{EIGEN}=false", "eigen-off-jit": "", "lax-map": ""}
 
 
 def _brax(calls: int, jit_options: dict | None) -> None:
@@ -107,7 +108,11 @@ def _envpool_init(seeds: int) -> None:
     print(f"done {time.perf_counter() - start:.2f}", flush=True)
 
 
-def child(program: str, calls: int, seeds: int, jit_options: dict | None) -> None:
+def child(
+    program: str, calls: int, seeds: int, jit_options: dict | None, lax_map: bool = False
+) -> None:
+    if lax_map and program != "repro":
+        raise SystemExit(f"{program}: the lax-map arm is for the repro program only")
     if program == "brax":
         _brax(calls, jit_options)
     elif program == "envpool-init":
@@ -117,7 +122,7 @@ def child(program: str, calls: int, seeds: int, jit_options: dict | None) -> Non
     else:
         from experiments.repro.xla_cpu_hang import main as repro
 
-        repro(seeds=seeds, calls=calls, compiler_options=jit_options)
+        repro(seeds=seeds, calls=calls, compiler_options=jit_options, lax_map=lax_map)
 
 
 def arm_env(program: str, arm: str) -> dict:
@@ -152,8 +157,8 @@ def _dump_stacks(pid: int, path: str) -> bool:
 def one_try(args, index: int, arm: str, stacks_taken: dict) -> dict:
     cmd = [sys.executable, "-m", "experiments.hang_probe", "--child", "--program", args.program,
            "--calls", str(args.calls), "--seeds", str(args.seeds)]  # fmt: skip
-    if arm == "eigen-off-jit":
-        cmd.append("--eigen-off-jit")
+    if arm in ("eigen-off-jit", "lax-map"):
+        cmd.append(f"--{arm}")
     log = os.path.join(args.out, f"try-{index:03d}-{arm}.log")
     start = time.perf_counter()
     with open(log, "w") as f:
@@ -249,9 +254,11 @@ def main(argv=None) -> int:
     p.add_argument("--out", help="directory of the logs, stacks and hangs.json")
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--eigen-off-jit", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--lax-map", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.child:
-        child(args.program, args.calls, args.seeds, {EIGEN: False} if args.eigen_off_jit else None)
+        options = {EIGEN: False} if args.eigen_off_jit else None
+        child(args.program, args.calls, args.seeds, options, args.lax_map)
         return 0
     if not args.out:
         p.error("--out is required")

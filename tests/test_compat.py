@@ -155,3 +155,24 @@ def test_scheduler_stall_still_reproduces():
         f"jax {jax.__version__}: {calls} calls with the scheduler on took {took} s against "
         f"{seconds} s with it off: the stall did not reproduce"
     )
+
+
+@pytest.mark.upstream
+def test_vmapped_envpool_init_still_hangs(tmp_path):
+    """Run by CI on the newest versions (``-m upstream``): when this fails, the seed-vmapped
+    envpool init (BipedalWalker-v3, 5 seeds, the scheduler off) no longer deadlocks in
+    jaxlib's batched QR, and the envpool runner's one-init-program-per-row
+    (``envpool.trainer.compiled_init``) may go. On jax 0.10.2 it hung in 12 of 12 tries
+    (docs/RELIABILITY.md, "What hangs XLA's CPU runtime").
+    """
+    pytest.importorskip("envpool")
+    out = tmp_path / "probe"
+    cmd = [sys.executable, "-m", "experiments.hang_probe", "--program", "envpool-init"]
+    cmd += ["--arms", "default", "--tries", "2", "--timeout", "120", "--max-stacks", "0"]
+    done = subprocess.run(
+        [*cmd, "--out", str(out)], capture_output=True, text=True, timeout=600, cwd=ROOT
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    counts = json.loads((out / "hangs.json").read_text())["counts"]["default"]
+    assert counts["fail"] == 0, done.stdout[-2000:]
+    assert counts["hang"] >= 1, f"jax {jax.__version__}: 2 of 2 vmapped inits finished"

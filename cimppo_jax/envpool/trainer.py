@@ -107,10 +107,11 @@ def init_carry(handle, obs) -> EnvCarry:
 def compiled_init(ppo: PPOConfig, action_dim: int, obs_size: int, stacked: bool):
     """``init(hparams, keys, num_envs, num_updates) -> EnvpoolTrainState``, rows stacked.
 
-    Each row is initialised by one jitted program and the rows are stacked afterwards: the
-    seed-vmapped init program stalled on jax 0.10.2's CPU runtime (every thread idle) on
-    BipedalWalker-v3 with 5 seeds, with the CPU scheduler option off; the per-row programs
-    did not (docs/RELIABILITY.md, "envpool runner").
+    Each row is initialised by one jitted program and the rows are stacked afterwards, so
+    that no QR of the orthogonal init has a batch: on jax 0.10.2's CPU runtime the
+    seed-vmapped init (BipedalWalker-v3, 5 seeds) deadlocks in jaxlib's batched LAPACK QR,
+    whose pieces wait for the intra-op pool threads that run them; the per-row programs
+    did not (docs/RELIABILITY.md, "What hangs XLA's CPU runtime").
     """
     network = make_network(ppo, action_dim)
 

@@ -1,0 +1,1 @@
+"""Standalone reproducers of upstream bugs, small enough for a report (see docs/RELIABILITY.md)."""
