@@ -205,27 +205,54 @@ def run_loop(
             backend.close()
 
 
+@dataclasses.dataclass(frozen=True)
+class _Context:
+    """What every step of one run reads: the backend, its checkpoints and rows' identity,
+    the options, the loggers, signals and the watchdog's ``watch``."""
+
+    backend: object
+    ckpt: Checkpointer
+    ids: dict
+    seeds: list
+    num_updates: int
+    guarded: tuple
+    name: str
+    options: RunOptions
+    loggers: list
+    signals: Signals
+    watch: object
+    rates: Rates
+    meta: dict
+    versions: dict
+
+
 def _run(backend, out_dir, resume, options, loggers, signals) -> RunResult:
     ids, seeds = dict(backend.ids), [int(s) for s in backend.seeds]
-    num_updates, guarded = int(backend.num_updates), tuple(backend.guarded_metrics)
     name = run_name(ids)
     ckpt = Checkpointer(os.path.join(out_dir, "checkpoints", name))
     watchdog = None if options.stall_timeout is None else Watchdog(out_dir)
     try:
-        result = _drive(
-            backend,
-            ckpt,
-            ids,
-            seeds,
-            num_updates,
-            guarded,
-            name,
-            resume,
-            options,
-            loggers,
-            signals,
-            watchdog,
+        watch, rates = _watcher(watchdog, options)
+        ctx = _Context(
+            backend=backend,
+            ckpt=ckpt,
+            ids=ids,
+            seeds=seeds,
+            num_updates=int(backend.num_updates),
+            guarded=tuple(backend.guarded_metrics),
+            name=name,
+            options=options,
+            loggers=loggers,
+            signals=signals,
+            watch=watch,
+            rates=rates,
+            meta=to_json(dict(backend.meta, chunk_updates=options.chunk_updates, seeds=seeds)),
+            versions=compat.versions(),
         )
+        on_disk = ckpt.latest_step()
+        with watch("the start (init, restore)", None, on_disk):
+            start_at = _start(ctx, resume, on_disk)
+        result = _chunks(ctx, *start_at)
     finally:
         if watchdog is not None:
             watchdog.close()
@@ -264,50 +291,10 @@ def _watcher(watchdog, options):
     return watch, rates
 
 
-def _drive(
-    backend,
-    ckpt,
-    ids,
-    seeds,
-    num_updates,
-    guarded,
-    name,
-    resume,
-    options,
-    loggers,
-    signals,
-    watchdog=None,
-) -> RunResult:
-    meta = to_json(dict(backend.meta, chunk_updates=options.chunk_updates, seeds=seeds))
-    versions = compat.versions()
-    watch, rates = _watcher(watchdog, options)
-    on_disk = ckpt.latest_step()
-    with watch("the start (init, restore)", None, on_disk):
-        state, done, wall_offset, saved_step = _start(
-            backend, ckpt, ids, resume, meta, loggers, on_disk
-        )
-    return _chunks(
-        backend,
-        ckpt,
-        ids,
-        seeds,
-        num_updates,
-        guarded,
-        name,
-        options,
-        loggers,
-        signals,
-        watch,
-        rates,
-        meta,
-        versions,
-        (state, done, wall_offset, saved_step),
-    )
-
-
-def _start(backend, ckpt, ids, resume, meta, loggers, on_disk):
+def _start(ctx: _Context, resume, on_disk):
     """``(state, done, wall_offset, saved_step)``: fresh, or the checkpoint restored."""
-    init_state = backend.init_state()
+    ckpt, ids, meta, loggers = ctx.ckpt, ctx.ids, ctx.meta, ctx.loggers
+    init_state = ctx.backend.init_state()
     state, done, wall_offset, saved_step = init_state, 0, 0.0, None
     if on_disk is not None:
         if not resume:
@@ -334,24 +321,32 @@ def _start(backend, ckpt, ids, resume, meta, loggers, on_disk):
     return state, done, wall_offset, saved_step
 
 
-def _chunks(
-    backend,
-    ckpt,
-    ids,
-    seeds,
-    num_updates,
-    guarded,
-    name,
-    options,
-    loggers,
-    signals,
-    watch,
-    rates,
-    meta,
-    versions,
-    start_at,
-) -> RunResult:
-    state, done, wall_offset, saved_step = start_at
+class _Saver:
+    """The run's checkpoints: each update saved at most once (orbax refuses an existing
+    step), never cut short by a signal, watched by the watchdog."""
+
+    def __init__(self, ctx: _Context, saved_step, start: float):
+        self.ctx, self.saved_step, self.start = ctx, saved_step, start
+
+    def __call__(self, update, state) -> None:
+        ctx = self.ctx
+        if update == self.saved_step:
+            return
+        with (
+            ctx.watch(f"the checkpoint of update {update}", None, self.saved_step),
+            ctx.signals.held(),  # a signal now is raised once the checkpoint is complete
+        ):
+            # versions: what wrote this step (a resume may run on others: not compared)
+            wall = time.perf_counter() - self.start
+            meta = dict(ctx.meta, update=update, wall_time=wall, versions=ctx.versions)
+            ctx.ckpt.save(update, state, meta)
+            self.saved_step = update
+
+
+def _chunks(ctx: _Context, state, done, wall_offset, saved_step) -> RunResult:
+    backend, ckpt, ids, seeds = ctx.backend, ctx.ckpt, ctx.ids, ctx.seeds
+    num_updates, guarded, options, signals = ctx.num_updates, ctx.guarded, ctx.options, ctx.signals
+    watch, rates = ctx.watch, ctx.rates
     stop = num_updates if options.stop_after is None else min(num_updates, options.stop_after)
     rows: list = []
     final_eval = None
@@ -359,28 +354,13 @@ def _chunks(
         total=num_updates,
         initial=done,
         disable=not options.progress,
-        desc=name,
+        desc=ctx.name,
         unit="upd",
         dynamic_ncols=True,
     )
     start = time.perf_counter() - wall_offset
+    save = _Saver(ctx, saved_step, start)
     chunk_index = 0
-
-    def save(update):
-        nonlocal saved_step
-        if update == saved_step:
-            return  # never twice: orbax refuses an existing step
-        with (
-            watch(f"the checkpoint of update {update}", None, saved_step),
-            signals.held(),  # a signal now is raised once the checkpoint is complete
-        ):
-            ckpt.save(
-                update,
-                state,
-                # versions: what wrote this step (a resume may run on others: not compared)
-                dict(meta, update=update, wall_time=time.perf_counter() - start, versions=versions),
-            )
-            saved_step = update
 
     signals.install()
     recent = float("nan")
@@ -392,7 +372,7 @@ def _chunks(
             end = done + k
             t0 = time.perf_counter()
             what = f"the chunk of updates {done + 1}-{end}"
-            with watch(what, rates.expected("chunk", k), saved_step):
+            with watch(what, rates.expected("chunk", k), save.saved_step):
                 injected_stall(done, end)  # tests only; unset, an environment lookup
                 new_state, metrics = backend.advance(state, k)
                 metrics = {key: np.asarray(v) for key, v in metrics.items()}
@@ -415,7 +395,7 @@ def _chunks(
             if end == num_updates or (every and (end // every) > (done // every)):
                 t1 = time.perf_counter()
                 what = f"the evaluation after update {end}"
-                with watch(what, rates.expected("eval", 1), saved_step):
+                with watch(what, rates.expected("eval", 1), save.saved_step):
                     evaluated = backend.evaluate(new_state, end)
                     evaluated = {key: np.asarray(v) for key, v in evaluated.items()}
                 rates.add("eval", 1, time.perf_counter() - t1)
@@ -426,7 +406,7 @@ def _chunks(
             sps = np.full(shape, k * backend.steps_per_update * len(seeds) / dt)
             extra = {"sps": sps, "wall_time": np.full(shape, time.perf_counter() - start)}
             new_rows = rows_from_chunk(metrics, seeds, done, ids, extra)
-            for g in loggers:
+            for g in ctx.loggers:
                 g.write(new_rows)
             rows.extend(new_rows)
             state, done = new_state, end
@@ -434,7 +414,7 @@ def _chunks(
                 final_eval = evaluated
             chunk_index += 1
             if chunk_index % options.checkpoint_every == 0 or done >= stop:
-                save(done)
+                save(done, state)
             shown = metrics.get(backend.progress_metric)
             if shown is not None and np.isfinite(shown).any():  # else keep the last one shown
                 recent = float(np.nanmean(shown))
@@ -443,7 +423,7 @@ def _chunks(
     except KeyboardInterrupt:
         signals.quiet()  # stopping already: a second Ctrl-C must not cut the last save
         bar.close()
-        save(done)
+        save(done, state)
         print(
             f"\ninterrupted: checkpoint at update {done} in {ckpt.directory}; "
             "rerun with --resume to continue",
