@@ -26,16 +26,19 @@ Programs (each the condition one hang was met in, on jax 0.10.2's CPU runtime):
   64 inverted_pendulum envs), ``--calls`` calls, with XLA's concurrency-optimised
   scheduler on for the whole process (XLA's own default);
 * ``envpool-init``: the seed-vmapped init of the envpool runner as it was before its init
-  became one program per row: BipedalWalker-v3's ``tuned`` preset, 5 seeds, one
-  ``jax.vmap``-ed ``init_learner`` program, with the scheduler off for the process (as
-  every ``experiments`` script sets it);
+  mapped the rows: BipedalWalker-v3's ``tuned`` preset, 5 seeds, one ``jax.vmap``-ed
+  ``init_learner`` program, with the scheduler off for the process (as every
+  ``experiments`` script sets it);
 * ``repro``: the jax-only program of ``experiments/repro/xla_cpu_hang.py``.
 
 Arms set ``XLA_FLAGS`` of the child, on top of the program's own flags: ``default``
 nothing more, ``eigen-off`` ``--xla_cpu_multi_thread_eigen=false``. ``eigen-off-jit``
 gives the option to the program's ``jax.jit`` as ``compiler_options`` instead (the brax
-and repro programs only). ``lax-map`` (repro only) changes the program, not a flag: the
-seeds one after another with ``jax.lax.map``, so that no QR has a batch.
+and repro programs only). ``lax-map`` changes the program, not a flag: the seeds one
+after another with ``jax.lax.map``, so that no QR has a batch (for brax and envpool-init,
+the runners' own ``cimppo_jax.ppo.rows.map_rows``). ``final`` is the program as the
+runners now run it: mapped seeds under the library's own XLA setting (the scheduler off,
+``experiments/__init__.py``), not the program's condition: the soak.
 """
 
 from __future__ import annotations
@@ -58,10 +61,18 @@ PROGRAM_FLAGS = {
     "envpool-init": f"--{SCHEDULER}=false",
     "repro": f"--{SCHEDULER}=true",
 }
-ARM_FLAGS = {"default": "", "eigen-off": f"--{EIGEN}=false", "eigen-off-jit": "", "lax-map": ""}
+ARM_FLAGS = {
+    "default": "",
+    "eigen-off": f"--{EIGEN}=false",
+    "eigen-off-jit": "",
+    "lax-map": "",
+    "final": "",
+}
+#: The arms whose child maps the seeds one after another instead of vmapping them.
+MAPPED_ARMS = ("lax-map", "final")
 
 
-def _brax(calls: int, jit_options: dict | None) -> None:
+def _brax(calls: int, jit_options: dict | None, lax_map: bool) -> None:
     if jit_options:  # the probe's own step, given the option per program
         import jax
 
@@ -69,10 +80,10 @@ def _brax(calls: int, jit_options: dict | None) -> None:
         jax.jit = lambda f, **kw: jit(f, **{**kw, "compiler_options": jit_options})
     from experiments.scheduler_probe import probe
 
-    probe("library", calls)  # XLA_FLAGS names the scheduler: the library adds nothing
+    probe("library", calls, lax_map)  # XLA_FLAGS names the scheduler, or the library does
 
 
-def _envpool_init(seeds: int) -> None:
+def _envpool_init(seeds: int, lax_map: bool) -> None:
     import functools
 
     import jax
@@ -83,7 +94,7 @@ def _envpool_init(seeds: int) -> None:
     from cimppo_jax.envpool.trainer import EnvpoolTrainState
     from cimppo_jax.gym.presets import make_config
     from cimppo_jax.ppo.agent import make_network
-    from cimppo_jax.ppo.rows import seed_keys
+    from cimppo_jax.ppo.rows import map_rows, seed_keys
     from cimppo_jax.ppo.update import init_learner
 
     config = envpool_config(make_config("tuned", "BipedalWalker-v3", "cim"))
@@ -92,14 +103,16 @@ def _envpool_init(seeds: int) -> None:
 
     @functools.partial(jax.jit, static_argnums=(2, 3))
     def init(hparams, keys, num_envs, num_updates):
-        def one(key):
+        def one(key, hparams):
             learner = init_learner(
                 network, config.ppo, hparams, spec.obs_size, key,
                 num_envs=num_envs, num_updates=num_updates,
             )  # fmt: skip
             return EnvpoolTrainState(learner, jnp.zeros((), jnp.int32))
 
-        return jax.vmap(one)(keys)
+        if lax_map:
+            return map_rows(one, keys, hparams, stacked=False)
+        return jax.vmap(one, in_axes=(0, None))(keys, hparams)
 
     start = time.perf_counter()
     keys = seed_keys(range(seeds))
@@ -111,14 +124,12 @@ def _envpool_init(seeds: int) -> None:
 def child(
     program: str, calls: int, seeds: int, jit_options: dict | None, lax_map: bool = False
 ) -> None:
-    if lax_map and program != "repro":
-        raise SystemExit(f"{program}: the lax-map arm is for the repro program only")
     if program == "brax":
-        _brax(calls, jit_options)
+        _brax(calls, jit_options, lax_map)
     elif program == "envpool-init":
         if jit_options:
             raise SystemExit("envpool-init: eigen-off-jit is not implemented")
-        _envpool_init(seeds)
+        _envpool_init(seeds, lax_map)
     else:
         from experiments.repro.xla_cpu_hang import main as repro
 
@@ -126,6 +137,9 @@ def child(
 
 
 def arm_env(program: str, arm: str) -> dict:
+    if arm == "final":  # no condition: the library's own setting (experiments/__init__.py)
+        env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+        return {**env, "PYTHONUNBUFFERED": "1"}
     flags = f"{PROGRAM_FLAGS[program]} {ARM_FLAGS[arm]}".strip()
     return {**os.environ, "XLA_FLAGS": flags, "PYTHONUNBUFFERED": "1"}
 
@@ -157,8 +171,10 @@ def _dump_stacks(pid: int, path: str) -> bool:
 def one_try(args, index: int, arm: str, stacks_taken: dict) -> dict:
     cmd = [sys.executable, "-m", "experiments.hang_probe", "--child", "--program", args.program,
            "--calls", str(args.calls), "--seeds", str(args.seeds)]  # fmt: skip
-    if arm in ("eigen-off-jit", "lax-map"):
-        cmd.append(f"--{arm}")
+    if arm == "eigen-off-jit":
+        cmd.append("--eigen-off-jit")
+    elif arm in MAPPED_ARMS:
+        cmd.append("--lax-map")
     log = os.path.join(args.out, f"try-{index:03d}-{arm}.log")
     start = time.perf_counter()
     with open(log, "w") as f:
@@ -222,7 +238,7 @@ def campaign(args) -> dict:
         "calls": args.calls,
         "seeds": args.seeds,
         "jax": jax.__version__,
-        "xla_flags": {arm: arm_env(args.program, arm)["XLA_FLAGS"] for arm in args.arms},
+        "xla_flags": {a: arm_env(args.program, a).get("XLA_FLAGS", "library's") for a in args.arms},
     }
     records, stacks_taken = [], {}
     for i in range(args.tries):

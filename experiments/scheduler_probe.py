@@ -31,7 +31,7 @@ import sys
 import time
 
 
-def probe(mode: str, calls: int) -> float:
+def probe(mode: str, calls: int, lax_map: bool = False) -> float:
     import jax
 
     from cimppo_jax.brax.trainer import TrainConfig, init_train_state, make_train_step
@@ -63,7 +63,10 @@ def probe(mode: str, calls: int) -> float:
     else:
         program = jax.jit(one_step, compiler_options={SCHEDULER_OPTION: mode == "on"})
     keys = jax.random.split(jax.random.PRNGKey(0), 16)
-    state = jax.jit(jax.vmap(lambda k: init_train_state(config, k)))(keys)
+    if lax_map:  # the runner's init: the seeds one after another (no batched QR)
+        state = jax.jit(lambda k: jax.lax.map(lambda key: init_train_state(config, key), k))(keys)
+    else:
+        state = jax.jit(jax.vmap(lambda k: init_train_state(config, k)))(keys)
     state, metrics = program(state)  # compiles: not timed
     jax.block_until_ready(metrics)
     start = time.perf_counter()

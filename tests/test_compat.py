@@ -161,9 +161,9 @@ def test_scheduler_stall_still_reproduces():
 def test_vmapped_envpool_init_still_hangs(tmp_path):
     """Run by CI on the newest versions (``-m upstream``): when this fails, the seed-vmapped
     envpool init (BipedalWalker-v3, 5 seeds, the scheduler off) no longer deadlocks in
-    jaxlib's batched QR, and the envpool runner's one-init-program-per-row
-    (``envpool.trainer.compiled_init``) may go. On jax 0.10.2 it hung in 12 of 12 tries
-    (docs/RELIABILITY.md, "What hangs XLA's CPU runtime").
+    jaxlib's batched QR, and the runners' inits may vmap their rows again instead of
+    mapping them one after another (``cimppo_jax.ppo.rows.map_rows``). On jax 0.10.2 it
+    hung in 12 of 12 tries (docs/RELIABILITY.md, "What hangs XLA's CPU runtime").
     """
     pytest.importorskip("envpool")
     out = tmp_path / "probe"

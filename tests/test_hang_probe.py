@@ -16,6 +16,12 @@ def test_each_arm_sets_the_programs_condition_and_only_its_own_flag():
     # the per-program arm leaves XLA_FLAGS to the program's condition
     jit = hang_probe.arm_env("repro", "eigen-off-jit")["XLA_FLAGS"]
     assert jit == hang_probe.PROGRAM_FLAGS["repro"]
+    assert set(hang_probe.MAPPED_ARMS) == {"lax-map", "final"}
+
+
+def test_the_soaks_arm_leaves_the_flags_to_the_library(monkeypatch):
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=true")
+    assert "XLA_FLAGS" not in hang_probe.arm_env("brax", "final")
 
 
 def test_summary_counts_each_outcome_and_tests_hangs_against_passes():

@@ -38,6 +38,7 @@ from cimppo_jax.ppo.rows import (
     PROGRESS_METRIC,
     default_ids,
     grid_rows,
+    map_rows,
     seed_keys,
 )
 from cimppo_jax.runs.backend import BackendDefaults
@@ -98,7 +99,9 @@ def _build_programs(config, num_seeds, mesh, placement, stacked):
     def init_one(key, hparams):
         return init_train_state(config.replace(hparams=hparams), key)
 
-    init = jax.vmap(init_one, in_axes=(0, hp_axis))
+    def init(keys, hparams):  # rows one after another: no batched QR (ppo/rows.py)
+        return map_rows(init_one, keys, hparams, stacked)
+
     keys = jax.ShapeDtypeStruct((num_seeds, 2), jnp.uint32)
     hp_shapes = jax.tree.map(
         lambda x: jax.ShapeDtypeStruct((num_seeds,) if stacked else (), jnp.float32),

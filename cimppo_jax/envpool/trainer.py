@@ -30,6 +30,7 @@ from cimppo_jax.compat import training_jit
 from cimppo_jax.envpool.envs import check_env, is_reset_step, require_envpool, to_env_action
 from cimppo_jax.ppo.agent import act, apply_agent, make_network
 from cimppo_jax.ppo.config import PPOConfig, RolloutConfig
+from cimppo_jax.ppo.rows import map_rows
 from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
 
 
@@ -107,28 +108,23 @@ def init_carry(handle, obs) -> EnvCarry:
 def compiled_init(ppo: PPOConfig, action_dim: int, obs_size: int, stacked: bool):
     """``init(hparams, keys, num_envs, num_updates) -> EnvpoolTrainState``, rows stacked.
 
-    Each row is initialised by one jitted program and the rows are stacked afterwards, so
-    that no QR of the orthogonal init has a batch: on jax 0.10.2's CPU runtime the
+    One program that initialises the rows one after another (:func:`map_rows`), so that
+    no QR of the orthogonal init has a batch: on jax 0.10.2's CPU runtime the
     seed-vmapped init (BipedalWalker-v3, 5 seeds) deadlocks in jaxlib's batched LAPACK QR,
-    whose pieces wait for the intra-op pool threads that run them; the per-row programs
-    did not (docs/RELIABILITY.md, "What hangs XLA's CPU runtime").
+    whose pieces wait for the intra-op pool threads that run them (docs/RELIABILITY.md,
+    "What hangs XLA's CPU runtime").
     """
     network = make_network(ppo, action_dim)
 
     @functools.partial(jax.jit, static_argnums=(2, 3))
-    def one(key, hp, num_envs, num_updates):
-        learner = init_learner(
-            network, ppo, hp, obs_size, key, num_envs=num_envs, num_updates=num_updates
-        )
-        return EnvpoolTrainState(learner, jnp.zeros((), jnp.int32))
-
     def init(hparams, keys, num_envs, num_updates):
-        rows = [
-            one(key, jax.tree.map(lambda x, i=i: x[i], hparams) if stacked else hparams,
-                num_envs, num_updates)
-            for i, key in enumerate(keys)
-        ]  # fmt: skip
-        return jax.tree.map(lambda *x: jnp.stack(x), *rows)
+        def one(key, hp):
+            learner = init_learner(
+                network, ppo, hp, obs_size, key, num_envs=num_envs, num_updates=num_updates
+            )
+            return EnvpoolTrainState(learner, jnp.zeros((), jnp.int32))
+
+        return map_rows(one, keys, hparams, stacked)
 
     return init
 

@@ -47,7 +47,7 @@ from cimppo_jax.gym.episodes import record_episode
 from cimppo_jax.gym.numpy_policy import actor_forward, gaussian_log_prob, host_actor
 from cimppo_jax.ppo.agent import act, apply_agent, make_network
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig, RolloutConfig
-from cimppo_jax.ppo.rows import grid_rows, seed_keys, sub_env_seeds
+from cimppo_jax.ppo.rows import grid_rows, map_rows, seed_keys, sub_env_seeds
 from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
 from cimppo_jax.validation import check_choice, check_positive_int
 
@@ -177,7 +177,7 @@ def _compiled(ppo: PPOConfig, action_dim: int, low: tuple, high: tuple, stacked:
             )
             return GymTrainState(learner, act_key, jnp.zeros((), jnp.int32))
 
-        return jax.vmap(one, in_axes=(0, hp_axis))(keys, hparams)
+        return map_rows(one, keys, hparams, stacked)  # no batched QR (ppo/rows.py)
 
     return network, policy, mean_policy, train_update, init, rollout_noise
 

@@ -30,6 +30,20 @@ def seed_keys(seeds: Sequence[int]) -> jax.Array:
     return jnp.stack([jax.random.PRNGKey(int(s)) for s in seeds])
 
 
+def map_rows(fn, keys: jax.Array, hparams, stacked: bool):
+    """``fn(key, hparams)`` of every row, stacked: ``jax.lax.map``, not ``jax.vmap``.
+
+    A loop over the rows inside one program, so that nothing in ``fn`` gets a batch
+    dimension: an init's orthogonal layers are QR factorisations, and jaxlib's batched
+    LAPACK QR can deadlock XLA's CPU thread pool (docs/RELIABILITY.md, "What hangs XLA's
+    CPU runtime"). ``stacked``: ``hparams`` has a row axis (a grid), else it is shared.
+    Each row equals ``fn`` of that row alone, bit for bit.
+    """
+    if stacked:
+        return jax.lax.map(lambda row: fn(*row), (keys, hparams))
+    return jax.lax.map(lambda key: fn(key, hparams), keys)
+
+
 def sub_env_seeds(seeds, num_envs: int, epoch: int = 0, stream: int = 0) -> list[int]:
     """Reset seeds of the ``len(seeds) x num_envs`` sub-envs, seed-major.
 
