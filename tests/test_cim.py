@@ -336,7 +336,9 @@ def test_policy_cim_gradient_finite_at_equal_policies(estimator):
             for squared in (False, True):
 
                 def f(m, s, kernel=kernel, squared=squared):
-                    c = policy_cim(mo, so, m, s, kernel, 1.0, estimator, key, squared=squared)
+                    c = policy_cim(
+                        mo, so, m, s, kernel, 1.0, estimator=estimator, key=key, squared=squared
+                    )
                     return jnp.sum(c)
 
                 out[kernel, squared] = jax.grad(f, argnums=(0, 1))(mean, std)

@@ -300,7 +300,7 @@ def test_policy_loss_values_away_from_equality(penalty):
     mn, sn = mo + 0.2, so * 1.3
     lp_new, lp_old = _log_prob(a, mn, sn), _log_prob(a, mo, so)
     config = PenaltyConfig(penalty=penalty, kernel="triangular", alpha=2.0, epsilon=0.1)
-    loss, diag = _policy_loss(config, lp_new, lp_old, adv, mo, so, mn, sn, 0.7)
+    loss, diag = _policy_loss(config, lp_new, lp_old, adv, mo, so, mn, sn, beta=0.7)
 
     @fast_jit
     def by_hand(lp_new, lp_old, adv, mo, so, mn, sn):
@@ -442,3 +442,12 @@ def test_gaussian_entropy_matches_distrax():
     assert float(gaussian_entropy(jnp.ones((1,)))) == pytest.approx(
         0.5 * math.log(2 * math.pi * math.e)
     )
+
+
+def test_options_past_the_policies_are_keyword_only():
+    a, adv, mo, so = _batch(6)
+    lp = _log_prob(a, mo, so)
+    with pytest.raises(TypeError, match="positional"):
+        policy_loss(PenaltyConfig(penalty="kl"), lp, lp, adv, mo, so, mo, so, 0.7)
+    with pytest.raises(TypeError, match="positional"):
+        policy_cim(mo, so, mo, so, "gaussian", 1.0, "params")

@@ -71,7 +71,9 @@ def test_authors_gap_is_mean_half_squared_difference_for_small_d():
     """CIM-1 = mean(D^2 / 2) over the 2d entries: the squared gaussian CIM to first order."""
     m0, s0, m1, s1, d = policies(1e-3)
     c = cim_variant("authors_gap")
-    got = policy_cim(m0, s0, m1, s1, c.kernel, c.sigma, c.estimator, None, 1, c.squared)
+    got = policy_cim(
+        m0, s0, m1, s1, c.kernel, c.sigma, estimator=c.estimator, num_samples=1, squared=c.squared
+    )
     np.testing.assert_allclose(got, np.mean(d**2 / 2, axis=-1), rtol=1e-4)
 
 
@@ -119,7 +121,7 @@ def test_the_gap_equals_the_quadratic_to_first_order_and_falls_below_it_at_d_1_2
     the gap's slope peaks at D = 1 and is 0.017 at D = 3 where the quadratic's is 1.5."""
 
     def both(m0, s0, m1, s1):
-        g = policy_cim(m0, s0, m1, s1, "gaussian", 1.0, "params", None, 1, True)
+        g = policy_cim(m0, s0, m1, s1, "gaussian", 1.0, squared=True)
         return jnp.mean(g), jnp.mean(quadratic_cim(m0, s0, m1, s1))
 
     ratios = []

@@ -117,6 +117,7 @@ def policy_cim(
     std_new,
     kernel="gaussian",
     sigma=1.0,
+    *,
     estimator="params",
     key=None,
     num_samples=8,

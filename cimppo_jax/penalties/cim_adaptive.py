@@ -57,7 +57,7 @@ def adaptive_cim(config, mean_old, std_old, mean_new, std_new):
         "component", mean_old, std_old, scale=config.sigma, floor=config.sigma_floor
     )
     return policy_cim(
-        mean_old, std_old, mean_new, std_new, "gaussian", sigma, "params", squared=True
+        mean_old, std_old, mean_new, std_new, "gaussian", sigma, estimator="params", squared=True
     )
 
 

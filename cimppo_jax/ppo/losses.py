@@ -43,6 +43,7 @@ def policy_loss(
     std_old,
     mean_new,
     std_new,
+    *,
     beta=None,
     key=None,
     valid=None,
@@ -97,8 +98,10 @@ def policy_loss(
     sigma = kernel_size(config, mean_old, std_old)
     cim_key = key
     if config.estimator == "samples" and key is None:
-        if config.penalty == "cim":
-            raise ValueError("penalty 'cim' with estimator 'samples' needs a PRNG `key`")
+        if "estimator" in spec.fields:  # the surrogate reads the configured CIM
+            raise ValueError(
+                f"penalty {config.penalty!r} with estimator 'samples' needs a PRNG `key`"
+            )
         cim_key = jax.random.PRNGKey(0)  # the CIM is only a diagnostic here
     cim_values = policy_cim(
         mean_old,
@@ -107,10 +110,10 @@ def policy_loss(
         std_new,
         config.kernel,
         sigma,
-        config.estimator,
-        cim_key,
-        config.num_samples,
-        config.squared,
+        estimator=config.estimator,
+        key=cim_key,
+        num_samples=config.num_samples,
+        squared=config.squared,
     )
 
     terms = PolicyTerms(
