@@ -121,19 +121,30 @@ def _envpool_init(seeds: int, lax_map: bool) -> None:
     print(f"done {time.perf_counter() - start:.2f}", flush=True)
 
 
+def _repro(calls: int, seeds: int, jit_options: dict | None, lax_map: bool) -> None:
+    from experiments.repro.xla_cpu_hang import main as repro
+
+    repro(seeds=seeds, calls=calls, compiler_options=jit_options, lax_map=lax_map)
+
+
+def _envpool_child(calls: int, seeds: int, jit_options: dict | None, lax_map: bool) -> None:
+    if jit_options:
+        raise SystemExit("envpool-init: eigen-off-jit is not implemented")
+    _envpool_init(seeds, lax_map)
+
+
+#: ``{program: child(calls, seeds, jit_options, lax_map)}``.
+CHILDREN = {
+    "brax": lambda calls, seeds, jit_options, lax_map: _brax(calls, jit_options, lax_map),
+    "envpool-init": _envpool_child,
+    "repro": _repro,
+}
+
+
 def child(
     program: str, calls: int, seeds: int, jit_options: dict | None, lax_map: bool = False
 ) -> None:
-    if program == "brax":
-        _brax(calls, jit_options, lax_map)
-    elif program == "envpool-init":
-        if jit_options:
-            raise SystemExit("envpool-init: eigen-off-jit is not implemented")
-        _envpool_init(seeds, lax_map)
-    else:
-        from experiments.repro.xla_cpu_hang import main as repro
-
-        repro(seeds=seeds, calls=calls, compiler_options=jit_options, lax_map=lax_map)
+    CHILDREN[program](calls, seeds, jit_options, lax_map)
 
 
 def arm_env(program: str, arm: str) -> dict:

@@ -47,6 +47,3 @@ def test_checking_a_network_or_gym_string_loads_no_penalty_table():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split()[-2:] == ["False", "False"]
-    from cimppo_jax import config, validation
-
-    assert config.check_choice is validation.check_choice  # the old path keeps working

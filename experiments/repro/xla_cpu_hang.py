@@ -46,7 +46,7 @@ def main(
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0], allow_abbrev=False)
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--calls", type=int, default=20)
     p.add_argument("--lax-map", action="store_true", help="one seed after another")
