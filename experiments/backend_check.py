@@ -23,7 +23,7 @@ import statistics
 import sys
 import time
 
-BACKENDS = ("generalized", "mjx")
+COMPARED_BACKENDS = ("generalized", "mjx")
 
 
 def _preset_envs():
@@ -42,7 +42,7 @@ def speed(env: str, calls: int) -> dict:
     from cimppo_jax.brax.runner import _programs
 
     programs, compile_s = {}, {}
-    for backend in BACKENDS:
+    for backend in COMPARED_BACKENDS:
         config = brax_config(env, PenaltyConfig(penalty="clip"), backend=backend)
         init, chunk_of, _ = _programs(config, 1, make_mesh(None), "envs")
         keys = np.asarray(jax.random.PRNGKey(0))[None]
@@ -52,9 +52,9 @@ def speed(env: str, calls: int) -> dict:
         jax.block_until_ready(m)
         compile_s[backend] = time.perf_counter() - start
         programs[backend] = [chunk_of(1), state, config]
-    times = {b: [] for b in BACKENDS}
+    times = {b: [] for b in COMPARED_BACKENDS}
     for i in range(calls):
-        for b in BACKENDS if i % 2 == 0 else BACKENDS[::-1]:
+        for b in COMPARED_BACKENDS if i % 2 == 0 else COMPARED_BACKENDS[::-1]:
             program, state, config = programs[b]
             start = time.perf_counter()
             state, m = program(state, config.hparams)
@@ -62,13 +62,13 @@ def speed(env: str, calls: int) -> dict:
             times[b].append(time.perf_counter() - start)
             programs[b][1] = state
         print(f"  {env} call {i + 1}/{calls}", {b: round(times[b][-1], 3) for b in times})
-    steps = programs[BACKENDS[0]][2].steps_per_update
+    steps = programs[COMPARED_BACKENDS[0]][2].steps_per_update
     ratios = [g / m for g, m in zip(times["generalized"], times["mjx"], strict=True)]
     return {
         "env": env,
         "steps_per_update": steps,
         "calls": calls,
-        "steps_per_s": {b: steps / statistics.median(times[b]) for b in BACKENDS},
+        "steps_per_s": {b: steps / statistics.median(times[b]) for b in COMPARED_BACKENDS},
         "first_call_s": compile_s,
         "mjx_over_generalized": statistics.median(ratios),
     }
@@ -82,7 +82,7 @@ def learn(env: str, seeds: int, total_steps: int | None, penalty: str, out: str)
     from experiments import sweep
 
     finals = {}
-    for backend in BACKENDS:
+    for backend in COMPARED_BACKENDS:
         run_dir = os.path.join(out, f"learn-{env}-{backend}")
         spec = sweep.SweepSpec(
             env=[env],

@@ -35,7 +35,12 @@ import time
 from cimppo_jax.compat import avoid_cpu_scheduler_stall
 
 SECTIONS = ("fidelity", "speed", "learn")
-TASKS = ("Pendulum-v1", "LunarLanderContinuous-v3", "BipedalWalker-v3", "BipedalWalkerHardcore-v3")
+CHECKED_TASKS = (
+    "Pendulum-v1",
+    "LunarLanderContinuous-v3",
+    "BipedalWalker-v3",
+    "BipedalWalkerHardcore-v3",
+)
 
 
 def _space(space):
@@ -310,7 +315,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], allow_abbrev=False)
     p.add_argument("--out", required=True)
     p.add_argument("--sections", nargs="+", choices=SECTIONS, default=["fidelity", "speed"])
-    p.add_argument("--envs", nargs="+", choices=TASKS, default=list(TASKS))
+    p.add_argument("--envs", nargs="+", choices=CHECKED_TASKS, default=list(CHECKED_TASKS))
     p.add_argument("--episodes", type=int, default=20, help="fidelity: random episodes")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--num-envs", type=int, default=None, help="speed: envs (default: tuned)")

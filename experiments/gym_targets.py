@@ -55,7 +55,7 @@ from cimppo_jax.runs.watchdog import (
 )
 
 #: ``{short name: (env, target return, at steps, SB3 zoo PPO reference (return, steps))}``
-TASKS = {
+TARGET_TASKS = {
     t.short: (t.name, *(t.target or (None, None)), t.reference)
     for t in tasks.TASKS.values()
     if t.short is not None  # the Gymnasium tasks (a Brax env has no short name)
@@ -75,7 +75,7 @@ def sweep_spec(task, args):
     split = args.penalty != "all"
     out = os.path.join(args.root, f"{task}-{args.penalty}" if split else task)
     spec = dict(
-        env=["paper" if task == "paper" else TASKS[task][0]],
+        env=["paper" if task == "paper" else TARGET_TASKS[task][0]],
         preset="paper" if task == "paper" else "tuned",
         seeds=args.seeds,
         out=out,
@@ -126,7 +126,7 @@ def check(root) -> list:
     (:func:`cimppo_jax.analysis.final_return_cell`)."""
     rows = []
     sources = []
-    for task in list(TASKS) + ["paper"]:
+    for task in list(TARGET_TASKS) + ["paper"]:
         sources.append((task, os.path.join(root, task, "summary.json")))
         if merge_split(root, task):
             sources.append((task, os.path.join(root, f"{task}-merged", "summary.json")))
@@ -137,7 +137,7 @@ def check(root) -> list:
             summary = json.load(f)
         for s in summary:
             env = s["env"]
-            spec = next((v for v in TASKS.values() if v[0] == env), None)
+            spec = next((v for v in TARGET_TASKS.values() if v[0] == env), None)
             target = spec[1] if spec and task != "paper" else None
             at = spec[2] if spec and task != "paper" else None
             met = None
@@ -201,7 +201,7 @@ def main(argv=None):
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
-        "--task", nargs="+", default=["pendulum"], choices=list(TASKS) + ["paper", "all"]
+        "--task", nargs="+", default=["pendulum"], choices=list(TARGET_TASKS) + ["paper", "all"]
     )
     p.add_argument(
         "--penalty",
@@ -231,7 +231,7 @@ def main(argv=None):
         check_stall_options(args.stall_timeout, args.stall_factor)
     except ValueError as e:
         p.error(str(e))
-    tasks = list(TASKS) + ["paper"] if "all" in args.task else args.task
+    tasks = list(TARGET_TASKS) + ["paper"] if "all" in args.task else args.task
     if args.check and not os.path.isdir(args.root):
         p.error(f"--check: no results in {args.root!r} (no such directory); give --root")
     if not args.check:

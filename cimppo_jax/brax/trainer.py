@@ -33,7 +33,7 @@ from cimppo_jax.ppo.config import Hyperparams, RolloutConfig
 from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
 from cimppo_jax.validation import check_choice, check_positive_int
 
-BACKENDS = ("generalized", "positional", "spring", "mjx")
+PHYSICS_BACKENDS = ("generalized", "positional", "spring", "mjx")
 
 
 def brax_env_names():
@@ -128,7 +128,7 @@ class TrainConfig(RolloutConfig):
 
     def __post_init__(self):
         check_choice("env", self.env, brax_env_names())
-        check_choice("backend", self.backend, BACKENDS)
+        check_choice("backend", self.backend, PHYSICS_BACKENDS)
         check_brax_backend(self.backend)  # a known break of the installed versions, said first
         check_positive_int("action_repeat", self.action_repeat)
         if self.env_block is not None and (

@@ -3,7 +3,7 @@
 For every env of the Brax presets (``cimppo_jax/brax/presets.py``, plus ``hopper``), the
 training env (:func:`cimppo_jax.brax.trainer.make_env`: vmapped, time limit, auto-reset)
 is stepped with uniform random actions in ``[-1, 1]`` on each backend of
-:data:`BACKENDS`, ``steps`` steps of ``num_envs`` envs per call (a ``lax.scan``, the state
+:data:`TIMED_BACKENDS`, ``steps`` steps of ``num_envs`` envs per call (a ``lax.scan``, the state
 donated), the backends interleaved. Env stepping is what the backend changes; the policy
 and the update cost the same on any backend, so the ranking carries over to training.
 A backend that cannot build or step an env is recorded with its error, not raised.
@@ -21,7 +21,7 @@ from experiments.bench.settings import Sizes
 from experiments.bench.stats import median, pair_ratios
 from experiments.bench.timing import Program, compile_ahead, interleaved, log, summary
 
-BACKENDS = ("generalized", "positional", "mjx")
+TIMED_BACKENDS = ("generalized", "positional", "mjx")
 EXTRA_ENVS = ("hopper",)  # not a preset, but a common locomotion benchmark
 
 
@@ -131,7 +131,7 @@ def measure(sizes: Sizes, ctx: Context | None = None) -> dict:
 
 
 def report(data: dict, results: dict) -> list:
-    backends = [b for b in BACKENDS if any(b in r["runs"] for r in data.values())]
+    backends = [b for b in TIMED_BACKENDS if any(b in r["runs"] for r in data.values())]
     columns = [
         t.Column("env", "label"),
         t.Column("envs x steps", ("num_envs", "steps_per_call"), template="{} x {}"),

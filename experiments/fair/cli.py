@@ -7,7 +7,7 @@ import os
 import sys
 
 from cimppo_jax import compat
-from cimppo_jax.brax.trainer import BACKENDS
+from cimppo_jax.brax.trainer import PHYSICS_BACKENDS
 from cimppo_jax.runs.watchdog import (
     DEFAULT_STALL_FACTOR,
     DEFAULT_STALL_TIMEOUT,
@@ -42,13 +42,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--backend",
         default="auto",
-        choices=list(sweep.BACKENDS),
+        choices=list(sweep.TRAINER_CHOICES),
         help="the trainer, as the sweep's --backend (envpool: the Gymnasium task fused)",
     )
     p.add_argument(
         "--brax-backend",
         default=None,
-        choices=list(BACKENDS),
+        choices=list(PHYSICS_BACKENDS),
         help="Brax physics backend (default: the preset's; the inverted_pendulum runs in "
         "docs/RESULTS.md used generalized)",
     )

@@ -11,7 +11,7 @@ import typing
 from collections.abc import Sequence
 
 from cimppo_jax import analysis, compat
-from cimppo_jax.brax.trainer import BACKENDS
+from cimppo_jax.brax.trainer import PHYSICS_BACKENDS
 from cimppo_jax.divergences.kernels import KERNELS, SIGMA_RULES
 from cimppo_jax.gym.envs import VECTOR_MODES
 from cimppo_jax.penalties import PAPER_PENALTIES
@@ -27,8 +27,7 @@ from cimppo_jax.runs.watchdog import (
     STALL_MIN_SECONDS,
     stall_timeout_type,
 )
-from cimppo_jax.trainers import TRAINERS
-from experiments.sweep.plan import DEFAULT_BRAX_KERNEL, grid_of, plan
+from experiments.sweep.plan import DEFAULT_BRAX_KERNEL, TRAINER_CHOICES, grid_of, plan
 from experiments.sweep.run import prepare_out_dir, resume_command, run_cell
 from experiments.sweep.spec import SweepSpec, flag_name, hyperparam_flags, static_flags
 from experiments.xla_cache import enable_compilation_cache
@@ -152,7 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
     task.add_argument(
         "--backend",
         default="auto",
-        choices=["auto", *TRAINERS],
+        choices=list(TRAINER_CHOICES),
         help="the trainer: auto (Brax envs fused, Gymnasium tasks on the host adapter), "
         "brax, gym, or envpool (the Gymnasium tasks fused on envpool's C++ ports; "
         'pip install -e ".[envpool]")',
@@ -188,7 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
     devices.add_argument(
         "--brax-backend",
         default=None,
-        choices=list(BACKENDS),
+        choices=list(PHYSICS_BACKENDS),
         help="Brax physics backend (default: the preset's, cimppo_jax/brax/presets.py)",
     )
     devices.add_argument(

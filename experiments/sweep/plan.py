@@ -35,7 +35,7 @@ from experiments.sweep.spec import (
 #: seed at alpha 1 where the gaussian's and epanechnikov's oscillated (docs/RESULTS.md).
 DEFAULT_BRAX_KERNEL = "biweight"
 #: ``--backend``: which trainer runs a task (see :func:`trainer_of`).
-BACKENDS = ("auto", *TRAINERS)
+TRAINER_CHOICES = ("auto", *TRAINERS)
 
 
 def expand_envs(names):
