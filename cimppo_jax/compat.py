@@ -36,6 +36,7 @@ PACKAGES = (
     "gymnasium",
     "orbax-checkpoint",
     "envpool",
+    "playground",
 )
 
 #: The XLA CPU option this module sets, and the jax releases it is set on: ``[since, until)``.

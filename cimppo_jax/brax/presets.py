@@ -2,12 +2,13 @@
 
 Chosen to learn quickly on a CPU (see docs/RESULTS.md for what they reach); adapted from
 Brax's published PPO settings (discount 0.97, Adam 3e-4, 4 epochs, normalised
-observations) with fewer environments and longer unrolls.
+observations) with fewer environments and longer unrolls. MuJoCo Playground's DM Control
+tasks take Playground's published PPO settings (:func:`playground_preset`).
 """
 
 from __future__ import annotations
 
-from cimppo_jax.brax.trainer import TrainConfig
+from cimppo_jax.brax.trainer import TrainConfig, is_playground_env
 from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 from cimppo_jax.ppo.networks import NetworkConfig
@@ -68,6 +69,63 @@ PRESETS = {
 }
 
 
+#: The CPU adaptations of Playground's published PPO settings, each with its reason.
+PLAYGROUND_CPU = dict(
+    # 2048 envs published: 256 step at about 96k env steps/s here (CartpoleSwingup, MJX's
+    # JAX implementation, 2 shared cores), so an update is seconds, not minutes.
+    num_envs=256,
+)
+#: Brax PPO's default networks, which Playground's DM Control settings keep: a 4 x 32
+#: policy and a 5 x 256 value network, swish.
+BRAX_PPO_NETWORK = NetworkConfig(
+    actor_widths=(32,) * 4, critic_widths=(256,) * 5, activation="swish"
+)
+
+
+def playground_preset(env: str) -> dict:
+    """The preset of a MuJoCo Playground env, as a :data:`PRESETS` row.
+
+    Every env: MJX (``backend="mjx"``) and Playground's episode length and action repeat
+    (:func:`cimppo_jax.brax.playground.env_settings`). A DM Control task also takes
+    Playground's published Brax-PPO settings (``brax_ppo_config``): unroll, minibatches,
+    epochs (``num_updates_per_batch``), budget, discount, learning rate (both networks),
+    entropy cost, reward scaling, observation normalisation, Brax PPO's networks and no
+    gradient clipping, with :data:`PLAYGROUND_CPU`'s env count. Brax's trainer collects
+    ``batch_size x num_minibatches`` unrolls per update (16 rollouts of the published 2048
+    envs); this trainer uses each rollout once, ``num_envs x unroll_length`` transitions
+    split into the same minibatch count. Other tasks get the default Brax preset.
+    """
+    from cimppo_jax.brax import playground
+
+    settings = playground.env_settings(env)
+    row = dict(_DEFAULT, backend="mjx", max_episode_steps=settings["episode_length"])
+    row["action_repeat"] = settings["action_repeat"]
+    if playground.task_name(env) not in playground.DM_CONTROL_TASKS:
+        return row
+    rl = playground.ppo_settings(env)
+    row.update(
+        num_envs=PLAYGROUND_CPU["num_envs"],
+        unroll_length=int(rl.unroll_length),
+        total_steps=int(rl.num_timesteps),
+        ppo=PPOConfig(
+            num_minibatches=int(rl.num_minibatches),
+            num_epochs=int(rl.num_updates_per_batch),
+            network=BRAX_PPO_NETWORK,
+            normalize_obs=bool(rl.normalize_observations),
+            max_grad_norm=None,
+        ),
+        hparams=dict(
+            gamma=float(rl.discounting),
+            gae_lambda=0.95,  # Brax PPO's default
+            actor_lr=float(rl.learning_rate),
+            critic_lr=float(rl.learning_rate),
+            ent_coef=float(rl.entropy_cost),
+            reward_scale=float(rl.reward_scaling),
+        ),
+    )
+    return row
+
+
 def brax_config(
     env: str,
     penalty: PenaltyConfig,
@@ -78,6 +136,8 @@ def brax_config(
 ) -> TrainConfig:
     """The preset :class:`TrainConfig` of ``env`` with ``penalty``.
 
+    A MuJoCo Playground env's preset is :func:`playground_preset`'s.
+
     ``backend`` replaces the preset's physics pipeline (``None``: the preset's, else
     :data:`DEFAULT_BACKEND`; docs/BENCHMARKS.md has the measurements each choice rests on).
 
@@ -85,7 +145,7 @@ def brax_config(
     presets do). The sweep's other flags are applied to the result by
     :func:`experiments.sweep.cell_config`, the same way for both backends.
     """
-    preset = dict(PRESETS.get(env, _DEFAULT))
+    preset = dict(playground_preset(env) if is_playground_env(env) else PRESETS.get(env, _DEFAULT))
     hp = Hyperparams(penalty=penalty, **preset.pop("hparams"))
     preset_backend = preset.pop("backend", DEFAULT_BACKEND)
     backend = preset_backend if backend is None else backend

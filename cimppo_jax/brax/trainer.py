@@ -25,6 +25,7 @@ with contextlib.redirect_stdout(io.StringIO()):
     from brax.envs.base import Wrapper
     from brax.envs.wrappers.training import EpisodeWrapper
 
+from cimppo_jax.brax import playground
 from cimppo_jax.brax.blocking import blocked_vmap, default_env_block
 from cimppo_jax.brax.mesh import process_local_env
 from cimppo_jax.compat import check_brax_backend
@@ -39,6 +40,26 @@ BACKENDS = ("generalized", "positional", "spring", "mjx")
 def brax_env_names():
     """Names ``brax.envs.get_environment`` accepts."""
     return sorted(envs._envs)  # brax keeps its registry private; there is no public list
+
+
+def is_playground_env(name: str) -> bool:
+    """Whether ``name`` selects a MuJoCo Playground env (:mod:`cimppo_jax.brax.playground`:
+    its registry's names, or ``playground:<name>``), not a Brax env."""
+    return playground.names_playground(name, brax_env_names())
+
+
+def check_env(env: str, backend: str) -> None:
+    """``env`` is a Brax env, or a Playground env on ``backend="mjx"`` (with the extra
+    installed); else a one-line ``ValueError``."""
+    if not is_playground_env(env):
+        check_choice("env", env, brax_env_names())
+        return
+    playground.check_name(env)  # without the extra: the install command
+    if backend != "mjx":
+        raise ValueError(
+            f"Playground env {env!r} runs on MJX: backend 'mjx' (--brax-backend mjx), "
+            f"not {backend!r}"
+        )
 
 
 class BlockedVmapWrapper(Wrapper):
@@ -109,8 +130,9 @@ class TrainConfig(RolloutConfig):
     pytree of traced numbers. Validated at construction, before anything compiles.
 
     Attributes:
-      env: a Brax environment name (see :func:`brax_env_names`).
-      backend: Brax physics backend.
+      env: a Brax environment name (see :func:`brax_env_names`), or a MuJoCo Playground
+        env's (:func:`is_playground_env`).
+      backend: Brax physics backend (``"mjx"`` for a Playground env).
       action_repeat: env steps per policy step (``steps_per_update`` counts env steps).
       env_block: the most env rows one vmapped physics call steps (seeds and grid points
         vmapped around the trainer included; :mod:`cimppo_jax.brax.blocking`). ``None``:
@@ -127,8 +149,8 @@ class TrainConfig(RolloutConfig):
     _steps_per_update_text = "num_envs x unroll_length x action_repeat"
 
     def __post_init__(self):
-        check_choice("env", self.env, brax_env_names())
         check_choice("backend", self.backend, BACKENDS)
+        check_env(self.env, self.backend)
         check_brax_backend(self.backend)  # a known break of the installed versions, said first
         check_positive_int("action_repeat", self.action_repeat)
         if self.env_block is not None and (
@@ -175,6 +197,8 @@ def _load_env(name: str, backend: str):
     # Envs are cached and may first be built inside a jit trace: their arrays must be
     # concrete constants, not tracers of that trace, and on this process's devices.
     with jax.ensure_compile_time_eval():
+        if is_playground_env(name):
+            return playground.load_env(name)
         return process_local_env(envs.get_environment(name, backend=backend))
 
 

@@ -7,7 +7,8 @@ its length, in one compiled ``lax.scan``, and writes ``brax.io.html.render`` of 
 episode's pipeline states: a self-contained page with Brax's viewer (loaded from its CDN)
 and the trajectory. A GIF (``brax.io.image``, MuJoCo's renderer) needs an OpenGL backend;
 it is written only when asked for and ``MUJOCO_GL`` names one (``egl``, ``osmesa``), as an
-unusable backend can abort the process rather than raise.
+unusable backend can abort the process rather than raise. A MuJoCo Playground env's
+``mjx.Data`` is replayed the same way, through :func:`replay_state`.
 """
 
 from __future__ import annotations
@@ -25,6 +26,18 @@ from cimppo_jax.brax.trainer import TrainConfig, env_args, make_eval_env
 VIDEO_KEY_SALT = 0x5EED_F11
 
 
+def replay_state(p):
+    """``p`` as a state Brax's viewer (``x``) and renderer (``q``, ``qd``) read: a Brax
+    pipeline state as it is; a Playground env's ``mjx.Data`` as ``brax.base.State`` (its
+    bodies' ``xpos``/``xquat`` without the world body, ``qpos``, ``qvel``)."""
+    if hasattr(p, "x"):
+        return p
+    from brax import base
+
+    x = base.Transform(pos=p.xpos[..., 1:, :], rot=p.xquat[..., 1:, :])
+    return base.State(q=p.qpos, qd=p.qvel, x=x, xd=None, contact=None)
+
+
 def _rollout(config: TrainConfig, policy, seed: int):
     """``(template state, x, q, qd, rewards, alive)`` of one episode, stacked over steps
     (the reset state first)."""
@@ -38,12 +51,12 @@ def _rollout(config: TrainConfig, policy, seed: int):
         def step(carry, _):
             state, alive = carry
             nxt = env.step(state, policy.act_batch(state.obs))
-            p = nxt.pipeline_state
+            p = replay_state(nxt.pipeline_state)
             out = (p.x, p.q, p.qd, nxt.reward[0], alive)
             return (nxt, alive * (1.0 - nxt.done[0])), out
 
         _, out = jax.lax.scan(step, (state, jnp.float32(1.0)), None, length=steps)
-        return state.pipeline_state, out
+        return replay_state(state.pipeline_state), out
 
     key = jax.random.fold_in(jax.random.PRNGKey(int(seed)), VIDEO_KEY_SALT)
     first, (x, q, qd, reward, alive) = jax.device_get(run(key))

@@ -109,8 +109,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--env",
         nargs="+",
         default=["inverted_pendulum"],
-        help="Brax env names and/or Gymnasium tasks (e.g. Pendulum-v1, "
-        "LunarLanderContinuous-v2); 'paper' = the paper's four tasks",
+        help="Brax env names, MuJoCo Playground envs (e.g. CartpoleSwingup; "
+        "playground:NAME where a Brax env has the name; pip install -e '.[playground]') "
+        "and/or Gymnasium tasks (e.g. Pendulum-v1, LunarLanderContinuous-v2); "
+        "'paper' = the paper's four tasks",
     )
     pen.add_argument(
         "--penalty",

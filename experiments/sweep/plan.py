@@ -8,7 +8,8 @@ from __future__ import annotations
 import dataclasses
 import json
 
-from cimppo_jax.brax.trainer import brax_env_names
+from cimppo_jax.brax.playground import PREFIX, canonical, check_name
+from cimppo_jax.brax.trainer import brax_env_names, is_playground_env
 from cimppo_jax.divergences.kernels import KERNELS
 from cimppo_jax.gym.envs import PAPER_ALIAS, PAPER_TASKS, is_gym_env, paper_kernel
 from cimppo_jax.gym.envs import expand_envs as expand_gym_envs
@@ -41,8 +42,10 @@ BACKENDS = ("auto", *TRAINERS)
 def expand_envs(names):
     """``[(kind, env)]`` with kind ``"brax"`` or ``"gym"``; unknown names raise ValueError.
 
-    A Gymnasium paper id is mapped to its current id with a one-line notice; ``"paper"``
-    is the paper's four tasks.
+    A MuJoCo Playground env is a ``"brax"`` task (the fused trainer), recorded by its
+    registry name (:func:`cimppo_jax.brax.playground.canonical`); without the playground
+    extra it raises the install command. A Gymnasium paper id is
+    mapped to its current id with a one-line notice; ``"paper"`` is the paper's four tasks.
     """
     brax_names = brax_env_names()
     out = []
@@ -51,9 +54,13 @@ def expand_envs(names):
             out.append(("brax", name))
         elif name == PAPER_ALIAS or is_gym_env(name):
             out.extend(("gym", g) for g in expand_gym_envs([name]))
+        elif is_playground_env(name):
+            check_name(name)  # an unknown name, or the extra missing: one line, said now
+            out.append(("brax", canonical(name, brax_names)))
         else:
             raise ValueError(
                 f"unknown env {name!r}; valid choices are Brax envs {brax_names}, "
+                f"MuJoCo Playground envs ({PREFIX}<name>), "
                 f"Gymnasium tasks {list(PAPER_TASKS)} or {PAPER_ALIAS!r}"
             )
     return list(dict.fromkeys(out))
