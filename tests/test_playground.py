@@ -8,7 +8,6 @@ extra's error is tested by hiding the module, so it runs either way.
 from __future__ import annotations
 
 import math
-import os
 import sys
 
 import numpy as np
@@ -93,10 +92,8 @@ def test_the_preset_is_playgrounds_published_ppo_with_the_cpu_env_count(registry
     assert config.max_episode_steps == registry.get_default_config("CartpoleSwingup").episode_length
     assert config.action_repeat == rl.action_repeat
     assert (config.unroll_length, config.total_steps) == (rl.unroll_length, rl.num_timesteps)
-    assert (config.ppo.num_minibatches, config.ppo.num_epochs) == (
-        rl.num_minibatches,
-        rl.num_updates_per_batch,
-    )
+    assert config.ppo.num_minibatches == rl.num_minibatches
+    assert config.ppo.num_epochs == PLAYGROUND_CPU["num_epochs"] < rl.num_updates_per_batch
     assert config.ppo.normalize_obs and config.ppo.max_grad_norm is None
     assert config.ppo.network.actor_widths == (32,) * 4
     assert config.ppo.network.critic_widths == (256,) * 5
@@ -177,8 +174,14 @@ def test_a_stopped_playground_run_resumes_exactly(tiny_runs):
     assert _rows(root / "split" / "metrics.csv") == rows
 
 
+#: Eval returns of CartpoleSwingup's deterministic policy after 1 and 2 updates of the preset
+#: were 76 and 68 (the pole hangs; a swing-up by chance scores little): 150 is out of reach.
+UNTRAINED_REACH = 150
+
+
 @pytest.mark.slow
 def test_cartpole_swingup_learns_and_replays(registry, tmp_path):
+    """The preset, 40 updates (307k env steps): seed 0 reached an eval return of 342 here."""
     from cimppo_jax.brax.presets import brax_config
     from cimppo_jax.brax.runner import run_brax
     from cimppo_jax.brax.video import record_episode
@@ -188,18 +191,15 @@ def test_cartpole_swingup_learns_and_replays(registry, tmp_path):
     config = brax_config(
         "CartpoleSwingup",
         PenaltyConfig(penalty="cim"),
-        total_steps=30 * 256 * 40,
+        total_steps=256 * 30 * 40,
         num_eval_episodes=16,
     )
     opts = RunOptions(chunk_updates=10, eval_every=40, progress=False)
-    result = run_brax(config, [0], out_dir=tmp_path, options=opts)
-    assert result.complete
-    rows = read_rows(tmp_path / "metrics.csv")
-    first, last = float(rows[0]["episode_return"] or "nan"), float(rows[-1]["eval_return"])
-    # An untrained policy swings the pole up by chance only: about THRESHOLD_UNTRAINED.
-    assert last > 150, (first, last)
-    policies = [p for p in os.listdir(tmp_path / "policies")]
-    policy = load_policy(tmp_path / "policies" / policies[0])
-    info = record_episode(config, policy, tmp_path / "replay.html")
+    assert run_brax(config, [0], out_dir=tmp_path, options=opts).complete
+    last = float(read_rows(tmp_path / "metrics.csv")[-1]["eval_return"])
+    assert last > UNTRAINED_REACH, last
+    info = record_episode(config, load_policy(tmp_path), tmp_path / "replay.html")
     assert info["frames"] == config.max_episode_steps + 1
-    assert "<html" in open(info["path"]).read(200).lower()
+    assert info["return"] > UNTRAINED_REACH, info
+    with open(info["path"]) as f:
+        assert "<html" in f.read(500).lower()

@@ -11,9 +11,9 @@ the trainer's auto-reset that keeps the final observation (Playground's own
 Names: a Playground name as the registry spells it, or with the :data:`PREFIX`
 (``playground:CartpoleSwingup``); the prefix is needed only for a name that is also a Brax
 env's (none is today). Physics: MJX's JAX implementation (``impl="jax"``), the trainer's
-``backend="mjx"``; Playground's default ``warp`` kernels were 8.6x slower here per env
-step (256 envs of CartpoleSwingup, 2 shared cores) and cannot be stepped in blocks under
-an outer vmap. Nothing here imports Playground until an env is asked for; without the
+``backend="mjx"``: Playground's default, ``warp``, stepped 256 envs of CartpoleSwingup
+16x slower on a CPU (``python -m experiments.playground_impl``), and logs a line per kernel
+module it loads. Nothing here imports Playground until an env is asked for; without the
 extra, :func:`require` raises one line naming :data:`INSTALL`.
 """
 

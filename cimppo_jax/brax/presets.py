@@ -69,11 +69,18 @@ PRESETS = {
 }
 
 
-#: The CPU adaptations of Playground's published PPO settings, each with its reason.
+#: The CPU adaptations of Playground's published PPO settings, each with its reason
+#: (docs/USAGE.md, "MuJoCo Playground envs", has the commands of the measurements).
 PLAYGROUND_CPU = dict(
-    # 2048 envs published: 256 step at about 96k env steps/s here (CartpoleSwingup, MJX's
-    # JAX implementation, 2 shared cores), so an update is seconds, not minutes.
+    # 2048 envs published. An update trains on num_envs x unroll transitions, so its cost
+    # per env step does not depend on the env count; 256 make updates of 7,680 transitions,
+    # a few seconds each here, so a run logs, evaluates and checkpoints often.
     num_envs=256,
+    # 16 epochs (num_updates_per_batch) published: 5 x 256 value layers over each
+    # transition 16 times made the update the limit, 891 env steps/s on CartpoleSwingup
+    # here (2 shared cores); 4 (Brax PPO's default, and this module's other presets') ran
+    # 3,469 and learned (eval return 342 after 307k steps, seed 0).
+    num_epochs=4,
 )
 #: Brax PPO's default networks, which Playground's DM Control settings keep: a 4 x 32
 #: policy and a 5 x 256 value network, swish.
@@ -88,12 +95,12 @@ def playground_preset(env: str) -> dict:
     Every env: MJX (``backend="mjx"``) and Playground's episode length and action repeat
     (:func:`cimppo_jax.brax.playground.env_settings`). A DM Control task also takes
     Playground's published Brax-PPO settings (``brax_ppo_config``): unroll, minibatches,
-    epochs (``num_updates_per_batch``), budget, discount, learning rate (both networks),
-    entropy cost, reward scaling, observation normalisation, Brax PPO's networks and no
-    gradient clipping, with :data:`PLAYGROUND_CPU`'s env count. Brax's trainer collects
-    ``batch_size x num_minibatches`` unrolls per update (16 rollouts of the published 2048
-    envs); this trainer uses each rollout once, ``num_envs x unroll_length`` transitions
-    split into the same minibatch count. Other tasks get the default Brax preset.
+    budget, discount, learning rate (both networks), entropy cost, reward scaling,
+    observation normalisation, Brax PPO's networks and no gradient clipping, with
+    :data:`PLAYGROUND_CPU`'s env count and epochs (``num_updates_per_batch``). Brax's
+    trainer collects ``batch_size x num_minibatches`` unrolls per update (16 rollouts of the
+    published 2048 envs); this trainer uses each rollout once, ``num_envs x unroll_length``
+    transitions split into the same minibatch count. Other tasks get the default Brax preset.
     """
     from cimppo_jax.brax import playground
 
@@ -109,7 +116,7 @@ def playground_preset(env: str) -> dict:
         total_steps=int(rl.num_timesteps),
         ppo=PPOConfig(
             num_minibatches=int(rl.num_minibatches),
-            num_epochs=int(rl.num_updates_per_batch),
+            num_epochs=PLAYGROUND_CPU["num_epochs"],  # rl.num_updates_per_batch: 16
             network=BRAX_PPO_NETWORK,
             normalize_obs=bool(rl.normalize_observations),
             max_grad_norm=None,
