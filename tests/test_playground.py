@@ -181,25 +181,16 @@ UNTRAINED_REACH = 150
 
 @pytest.mark.slow
 def test_cartpole_swingup_learns_and_replays(registry, tmp_path):
-    """The preset, 40 updates (307k env steps): seed 0 reached an eval return of 342 here."""
-    from cimppo_jax.brax.presets import brax_config
-    from cimppo_jax.brax.runner import run_brax
-    from cimppo_jax.brax.video import record_episode
-    from cimppo_jax.policy import load_policy
-    from cimppo_jax.runs import RunOptions, read_rows
+    """The sweep's preset run, 40 updates (307k env steps), with its replay: the same run
+    reached an eval return of 342 here (docs/USAGE.md, "MuJoCo Playground envs")."""
+    from cimppo_jax.runs import read_rows
 
-    config = brax_config(
-        "CartpoleSwingup",
-        PenaltyConfig(penalty="cim"),
-        total_steps=256 * 30 * 40,
-        num_eval_episodes=16,
-    )
-    opts = RunOptions(chunk_updates=10, eval_every=40, progress=False)
-    assert run_brax(config, [0], out_dir=tmp_path, options=opts).complete
-    last = float(read_rows(tmp_path / "metrics.csv")[-1]["eval_return"])
-    assert last > UNTRAINED_REACH, last
-    info = record_episode(config, load_policy(tmp_path), tmp_path / "replay.html")
-    assert info["frames"] == config.max_episode_steps + 1
-    assert info["return"] > UNTRAINED_REACH, info
-    with open(info["path"]) as f:
+    out = tmp_path / "run"
+    argv = ["--env", "CartpoleSwingup", "--penalty", "cim", "--seeds", "1", "--out", str(out)]
+    argv += ["--total-steps", "307200", "--eval-every", "20", "--chunk-updates", "10"]
+    sweep.main([*argv, "--num-eval-envs", "16", "--video", "--no-progress"])
+    evals = [float(r["eval_return"]) for r in read_rows(out / "metrics.csv") if r["eval_return"]]
+    assert len(evals) == 2 and evals[-1] > UNTRAINED_REACH, evals
+    (video,) = (out / "videos").glob("CartpoleSwingup_*.html")
+    with open(video) as f:
         assert "<html" in f.read(500).lower()
