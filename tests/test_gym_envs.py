@@ -13,6 +13,7 @@ from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.ppo.agent import make_network
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 from cimppo_jax.ppo.networks import NetworkConfig
+from cimppo_jax.ppo.rows import sub_env_seeds
 from cimppo_jax.ppo.update import Transition, make_update
 
 TIME_LIMIT = 5
@@ -200,7 +201,7 @@ def test_paper_task_dims(name):
 
 def test_async_matches_sync():
     """Worker-process envs give the same steps, episode ends and final observations."""
-    seeds = genvs.sub_env_seeds([7], 2)
+    seeds = sub_env_seeds([7], 2)
     out = []
     for vector in ("sync", "async"):
         envs = genvs.make_vector_env("Pendulum-v0", 2, vector, max_episode_steps=3)

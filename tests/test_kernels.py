@@ -342,7 +342,7 @@ def test_component_sigma_makes_gaussian_cim_squared_a_scaled_kl():
     sn = (so * np.exp(1e-3 * rng.normal(size=(8, d)))).astype(np.float32)
     sigma = component_sigma(jnp.asarray(so), floor=0.0)
     args = (jnp.asarray(v) for v in (mo, so, mn, sn))
-    cim2 = np.asarray(_pcim(*args, "gaussian", sigma, "params", squared=True))
+    cim2 = np.asarray(_pcim(*args, "gaussian", sigma, estimator="params", squared=True))
     mo, so, mn, sn = (v.astype(np.float64) for v in (mo, so, mn, sn))
     kl = np.sum(np.log(sn / so) + (so**2 + (mo - mn) ** 2) / (2 * sn**2) - 0.5, axis=-1)
     np.testing.assert_allclose(cim2, kl / (2 * d), rtol=1e-2)

@@ -14,7 +14,7 @@ from cimppo_jax.runs.watchdog import (
     STALL_EXIT_CODE,
     stall_timeout_type,
 )
-from experiments import sweep
+from cimppo_jax.trainers import TRAINERS
 from experiments.fair.plan import (
     DEFAULT_STEPS,
     ENTRIES,
@@ -42,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--backend",
         default="auto",
-        choices=list(sweep.TRAINER_CHOICES),
+        choices=["auto", *TRAINERS],
         help="the trainer, as the sweep's --backend (envpool: the Gymnasium task fused)",
     )
     p.add_argument(

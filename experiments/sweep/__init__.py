@@ -41,7 +41,6 @@ Every run's config is built (validated) before ``--out`` is created.
 from experiments.sweep.cli import build_parser, main, parse_spec, run_sweep
 from experiments.sweep.plan import (
     DEFAULT_BRAX_KERNEL,
-    TRAINER_CHOICES,
     cell_config,
     cell_record,
     cim_label,
@@ -69,7 +68,6 @@ from experiments.sweep.spec import (
 )
 
 __all__ = [
-    "TRAINER_CHOICES",
     "DEFAULT_BRAX_KERNEL",
     "RUN_ONLY",
     "STATIC",

@@ -27,7 +27,8 @@ from cimppo_jax.runs.watchdog import (
     STALL_MIN_SECONDS,
     stall_timeout_type,
 )
-from experiments.sweep.plan import DEFAULT_BRAX_KERNEL, TRAINER_CHOICES, grid_of, plan
+from cimppo_jax.trainers import TRAINERS
+from experiments.sweep.plan import DEFAULT_BRAX_KERNEL, grid_of, plan
 from experiments.sweep.run import prepare_out_dir, resume_command, run_cell
 from experiments.sweep.spec import SweepSpec, flag_name, hyperparam_flags, static_flags
 from experiments.xla_cache import enable_compilation_cache
@@ -153,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     task.add_argument(
         "--backend",
         default="auto",
-        choices=list(TRAINER_CHOICES),
+        choices=["auto", *TRAINERS],  # read when the parser is built: a registered trainer too
         help="the trainer: auto (Brax envs fused, Gymnasium tasks on the host adapter), "
         "brax, gym, or envpool (the Gymnasium tasks fused on envpool's C++ ports; "
         'pip install -e ".[envpool]")',

@@ -35,8 +35,6 @@ from experiments.sweep.spec import (
 #: the largest curvature at pi_old (15/8), whose squared CIM learned inverted_pendulum on every
 #: seed at alpha 1 where the gaussian's and epanechnikov's oscillated (docs/RESULTS.md).
 DEFAULT_BRAX_KERNEL = "biweight"
-#: ``--backend``: which trainer runs a task (see :func:`trainer_of`).
-TRAINER_CHOICES = ("auto", *TRAINERS)
 
 
 def expand_envs(names):
