@@ -45,6 +45,7 @@ SLOW_FILES = (
     # the default run, slowest first
     "test_brax_runner.py",
     "test_envpool.py",
+    "test_playground.py",
     "test_policy.py",
     "test_brax_trainer.py",
     "test_checkpoint.py",
