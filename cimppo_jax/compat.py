@@ -42,11 +42,12 @@ PACKAGES = (
 #: The XLA CPU option this module sets, and the jax releases it is set on: ``[since, until)``.
 #: On jax 0.10.2 a seed-vmapped training step (16 seeds x 64 envs, 64-wide layers) with the
 #: scheduler on stalled for minutes between calls or hung for good (every thread idle), and
-#: the Brax runner's seed-vmapped init hung on every one of 3 tries even when compiled with
-#: the option off per program: only the process-wide flag (set before jax starts its CPU
-#: backend) ran every program. jax 0.9.2 ran them with the scheduler on. The range is closed
-#: at 0.11 because XLA aborts a process on a flag it does not know; whether a newer jax
-#: still stalls is what ``experiments/scheduler_probe.py`` tells
+#: a seed-vmapped init (the Brax runner's, before inits mapped their rows) hung on every one
+#: of 3 tries even when compiled with the option off per program: only the process-wide flag
+#: (set before jax starts its CPU backend) ran every program. jax 0.9.2 ran them with the
+#: scheduler on. The range is closed at 0.11 because XLA aborts a process on a flag it does
+#: not know; whether a newer jax still stalls is what ``experiments/scheduler_probe.py``
+#: tells
 #: (``pytest -m upstream tests/test_compat.py``, run by CI on the newest versions).
 SCHEDULER_OPTION = "xla_cpu_enable_concurrency_optimized_scheduler"
 SCHEDULER_STALL_RELEASES = ((0, 10), (0, 11))
