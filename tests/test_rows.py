@@ -41,15 +41,15 @@ def test_both_runners_use_the_same_rows_helpers():
 
 def _qr_operands(jaxpr) -> list[tuple]:
     """The operand shape of every QR factorisation in ``jaxpr``, its sub-programs included."""
+    from experiments.bench.flops import sub_jaxprs
+
     shapes = []
     for eqn in jaxpr.eqns:
         if eqn.primitive.name == "qr":
             shapes.append(tuple(eqn.invars[0].aval.shape))
         for value in eqn.params.values():
-            for sub in value if isinstance(value, (tuple, list)) else (value,):
-                inner = getattr(sub, "jaxpr", sub)
-                if hasattr(inner, "eqns"):
-                    shapes.extend(_qr_operands(inner))
+            for inner in sub_jaxprs(value):
+                shapes.extend(_qr_operands(inner))
     return shapes
 
 

@@ -13,14 +13,14 @@ from experiments.bench.stats import median
 from experiments.bench.timing import Program, compile_ahead, timed
 
 
-def _sub_jaxprs(value):
+def sub_jaxprs(value):
     """The jaxprs inside an equation parameter (a jaxpr, a closed jaxpr, or a tuple of them)."""
     if isinstance(value, jax_core.ClosedJaxpr):
         return [value.jaxpr]
     if isinstance(value, jax_core.Jaxpr):
         return [value]
     if isinstance(value, (tuple, list)):
-        return [j for v in value for j in _sub_jaxprs(v)]
+        return [j for v in value for j in sub_jaxprs(v)]
     return []
 
 
@@ -46,7 +46,7 @@ def jaxpr_matmul_flops(jaxpr) -> tuple[int, int]:
         if name == "dot_general":
             flops += _dot_flops(eqn)
             continue
-        subs = [(k, j) for k, v in eqn.params.items() for j in _sub_jaxprs(v)]
+        subs = [(k, j) for k, v in eqn.params.items() for j in sub_jaxprs(v)]
         if not subs:
             continue
         counts = [(k, *jaxpr_matmul_flops(j)) for k, j in subs]
