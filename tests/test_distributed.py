@@ -111,3 +111,14 @@ def test_final_parameters_equal_a_one_process_two_device_run(runs):
         assert sorted(got.files) == sorted(ref.files)
         for name in ref.files:
             np.testing.assert_allclose(got[name], ref[name], rtol=TOL, atol=1e-7, err_msg=name)
+
+
+def test_process_zero_writes_the_policy_the_single_run_writes(runs):
+    # Only process 0 writes it; process 1 still joins the gather of the final parameters.
+    from cimppo_jax.policy import load_policy
+
+    dist, single, _ = runs
+    got, ref = load_policy(dist, seed=0), load_policy(single, seed=0)
+    assert got.info["update"] == ref.info["update"] == NUM_UPDATES
+    obs = np.linspace(-1.0, 1.0, 5 * got.spec.obs_size, dtype=np.float32).reshape(5, -1)
+    np.testing.assert_allclose(got.act_batch(obs), ref.act_batch(obs), rtol=TOL, atol=1e-6)

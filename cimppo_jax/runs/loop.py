@@ -264,14 +264,22 @@ def _run(backend, out_dir, resume, options, loggers, signals) -> RunResult:
 
 def _write_policies(backend, out_dir, name, ids, seeds, result) -> None:
     # A backend that can describe its policy gets one policy file per row (cimppo_jax.policy).
+    if result.updates_done == 0:
+        return
+    # Every process gathers (a sharded row axis makes it a collective); only the writer
+    # asks for the spec, which may step the env eagerly on jax.devices()[0] (Brax's
+    # observation_size does), a device that is another process's in a multi-process job.
+    params = backend.params_of(result.state)
+    if not backend.writes_logs:
+        return
     spec = backend.policy_spec()
-    if spec is None or result.updates_done == 0 or not backend.writes_logs:
+    if spec is None:
         return
     write_policies(
         out_dir,
         name,
         spec,
-        backend.params_of(result.state),
+        params,
         seeds,
         backend.grid_columns,
         {"ids": ids, "update": int(result.updates_done)},
