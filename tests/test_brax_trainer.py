@@ -153,3 +153,26 @@ def test_importing_the_trainer_prints_nothing():
     )
     assert out.returncode == 0, out.stderr
     assert "warp" not in out.stdout.lower() and out.stdout == ""
+
+
+def test_observation_size_compiles_nothing():
+    """Brax's own ``observation_size`` resets eagerly: hundreds of one-op compiles (20 s
+    here on MJX); a run asks for it when it writes its policy files."""
+    from cimppo_jax.brax.trainer import observation_size
+
+    config = small_config()
+    env = make_env(config.env, config.backend, config.episode_length, config.action_repeat)
+    compiled = []
+    watching = [True]
+
+    def listen(event, duration, **_):
+        if watching[0] and event == "/jax/core/compile/backend_compile_duration":
+            compiled.append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        size = observation_size(env)
+    finally:
+        watching[0] = False
+    assert size == 4  # inverted_pendulum: cart position, pole angle and their velocities
+    assert compiled == []

@@ -29,6 +29,7 @@ from cimppo_jax.brax.trainer import (
     make_eval_env,
     make_evaluate,
     make_train_step,
+    observation_size,
 )
 from cimppo_jax.compat import training_jit
 from cimppo_jax.penalties.cim import frozen_hint
@@ -216,7 +217,7 @@ class BraxBackend(BackendDefaults):
         ones = (1.0,) * env.action_size
         ppo = self.config.ppo
         return PolicySpec(
-            ppo.network, ppo.normalize_obs, env.observation_size, tuple(-x for x in ones), ones
+            ppo.network, ppo.normalize_obs, observation_size(env), tuple(-x for x in ones), ones
         )
 
     def close(self):

@@ -221,6 +221,17 @@ def make_eval_env(
     return EpisodeWrapper(BlockedVmapWrapper(env, env_block), episode_length, action_repeat)
 
 
+def observation_size(env) -> int:
+    """The length of ``env``'s observation, from the shapes of a reset, not its values.
+
+    Brax's own ``env.observation_size`` runs a reset eagerly: outside a jit trace that is
+    hundreds of one-op programs compiled one by one (about 10 s of CPU on MJX
+    ``inverted_pendulum``), and a multi-process job puts MJX's data on ``jax.devices()[0]``,
+    another process's device. ``jax.eval_shape`` traces the reset once and runs nothing."""
+    reset = jax.eval_shape(lambda: env.unwrapped.reset(jax.random.PRNGKey(0)))
+    return int(reset.obs.shape[-1])
+
+
 def env_args(config: TrainConfig) -> tuple:
     """The arguments of :func:`make_env` and :func:`make_eval_env` for ``config``."""
     return (
@@ -246,7 +257,7 @@ def init_train_state(config: TrainConfig, key) -> TrainState:
         network,
         config.ppo,
         config.hparams,
-        env.observation_size,
+        observation_size(env),
         learner_key,
         num_envs=config.num_envs,
         num_updates=config.num_updates,
