@@ -170,6 +170,18 @@ def test_parse_args_validates_sections():
         cli.parse_args(["--sections", "fused,nope"])
     with pytest.raises(SystemExit):
         cli.parse_args(["--repeats", "0"])
+    with pytest.raises(SystemExit):  # Playground's sizes are the fused section's only
+        cli.parse_args(["--playground", "--sections", "fused,host"])
+
+
+def test_playground_sizes_compare_the_dm_control_tasks_with_brax_at_2x():
+    from experiments.bench.settings import PLAYGROUND_TASKS, playground_sizes
+
+    sizes = playground_sizes()
+    assert [s.env for s in sizes.fused] == list(PLAYGROUND_TASKS)
+    assert {(s.net, s.backend, s.unroll_length) for s in sizes.fused} == {("brax", "mjx", 30)}
+    assert sizes.fused_target == 2.0 and sizes.penalty_envs == ()
+    assert sizes.limits == sizes.fused and sizes.limit_targets == ()
 
 
 def test_setting_rejects_an_unknown_network():

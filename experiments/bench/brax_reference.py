@@ -100,6 +100,24 @@ def record_epoch_compile(module, record: dict):
         module.jax = real
 
 
+def _environment(s: Setting):
+    """``(env, wrap_env_fn)`` for Brax's trainer: a Brax env with Brax's wrappers, or a MuJoCo
+    Playground env with Playground's own (``wrap_for_brax_training``, as Playground trains
+    it), built with the MJX implementation our trainer steps."""
+    from brax import envs
+
+    from cimppo_jax.brax import playground
+    from cimppo_jax.brax.trainer import is_playground_env
+
+    if not is_playground_env(s.env):
+        return envs.get_environment(s.env, backend=s.backend), None
+    task = playground.check_name(s.env)
+    env = playground.require().load(task, config_overrides={"impl": playground.IMPL})
+    from mujoco_playground import wrapper
+
+    return env, wrapper.wrap_for_brax_training
+
+
 def brax_ppo(s: Setting, repeats: int, between: Callable[[int], None], seed: int = 0) -> dict:
     """Runs Brax's PPO trainer at ``s``, timing ``repeats`` epochs of ``train_steps`` each.
 
@@ -111,7 +129,6 @@ def brax_ppo(s: Setting, repeats: int, between: Callable[[int], None], seed: int
     ``between(i)`` runs after timed epoch ``i`` (from Brax's ``progress_fn``), which is how
     our runs are interleaved with Brax's.
     """
-    from brax import envs
     from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as ppo_train
 
@@ -127,7 +144,7 @@ def brax_ppo(s: Setting, repeats: int, between: Callable[[int], None], seed: int
         noise_std_type="log",
         init_noise_std=1.0,
     )
-    env = envs.get_environment(s.env, backend=s.backend)
+    env, wrap_env_fn = _environment(s)
     epochs = []  # (sps, walltime) per epoch
     cpu = {"mark": None, "epochs": []}  # process CPU time of each timed epoch
 
@@ -162,6 +179,7 @@ def brax_ppo(s: Setting, repeats: int, between: Callable[[int], None], seed: int
             episode_length=s.episode_length,
             normalize_observations=True,
             network_factory=factory,
+            wrap_env_fn=wrap_env_fn,
             progress_fn=progress,
             seed=seed,
             learning_rate=p["learning_rate"],

@@ -28,7 +28,7 @@ from experiments.bench import (
 from experiments.bench.machine import machine_info, to_jsonable
 from experiments.bench.memory import max_rss_bytes
 from experiments.bench.section import Context, Section
-from experiments.bench.settings import Sizes, full_sizes, quick_sizes
+from experiments.bench.settings import Sizes, full_sizes, playground_sizes, quick_sizes
 from experiments.bench.timing import log
 
 # In run order; a section with ``part_of`` runs when that one is selected.
@@ -44,6 +44,8 @@ REGISTRY: tuple[Section, ...] = (
     update.SECTION,
 )
 SECTIONS = tuple(s.name for s in REGISTRY if s.part_of is None)
+#: The sections ``--playground`` sizes (the others keep their Brax and Box2D settings).
+PLAYGROUND_SECTIONS = ("fused", "limits")
 DEFAULT_DOC = Path(__file__).resolve().parents[2] / "docs" / "BENCHMARKS.md"
 DESCRIPTION = (
     "Throughput benchmark: Brax's batch-size cliff, the fused trainer against Brax's PPO, "
@@ -69,6 +71,12 @@ def parse_args(argv):
     size = p.add_mutually_exclusive_group()
     size.add_argument("--quick", action="store_true", help="sizes for a 2-core CPU (< 10 min)")
     size.add_argument("--full", action="store_true", help="published sizes, for a GPU")
+    size.add_argument(
+        "--playground",
+        action="store_true",
+        help="the fused and limits sections on MuJoCo Playground's CartpoleSwingup and "
+        "CheetahRun (needs the playground extra; --sections fused,limits)",
+    )
     p.add_argument("--out", type=Path, default=Path("runs/bench"), help="folder for bench.json")
     p.add_argument(
         "--sections",
@@ -91,6 +99,18 @@ def parse_args(argv):
     if bad or not sections:
         p.error(f"invalid sections {bad or sections}; valid choices are {list(SECTIONS)}")
     args.sections = sections
+    if args.playground and not set(sections) <= set(PLAYGROUND_SECTIONS):
+        p.error(
+            f"--playground sizes the sections {list(PLAYGROUND_SECTIONS)} only; got "
+            f"--sections {','.join(sections)}"
+        )
+    if args.playground:
+        from cimppo_jax.brax import playground
+
+        try:
+            playground.require()
+        except ValueError as e:
+            p.error(str(e))
     if args.repeats is not None and args.repeats < 1:
         p.error(f"--repeats must be >= 1, got {args.repeats}")
     return args
@@ -158,7 +178,10 @@ def main(argv=None):
         log(f"tables of {args.from_json} written to {args.doc}")
         return
     full = args.full or (not args.quick and jax.default_backend() != "cpu")
-    sizes = full_sizes() if full else quick_sizes()
+    if args.playground:
+        sizes = playground_sizes()
+    else:
+        sizes = full_sizes() if full else quick_sizes()
     if args.repeats is not None:
         sizes = dataclasses.replace(sizes, repeats=args.repeats)
     log(f"{sizes.name} sizes on {jax.default_backend()}; sections {','.join(args.sections)}")

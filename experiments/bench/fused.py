@@ -15,8 +15,6 @@ from experiments.bench.settings import PENALTIES, Sizes
 from experiments.bench.stats import compare, median, penalty_cost, target_row
 from experiments.bench.timing import log, summary
 
-TARGET_VS_BRAX = 3.5  # issue 31 (3.0 before)
-
 
 def measure(sizes: Sizes, ctx: Context) -> dict:
     """Ours (clip, kl, cim) against Brax (clip), all interleaved in one Brax run per env."""
@@ -56,7 +54,7 @@ def measure(sizes: Sizes, ctx: Context) -> dict:
                 b_name="brax",
                 ratio_key="ratio_vs_brax",
                 target=(
-                    TARGET_VS_BRAX
+                    sizes.fused_target
                     if sizes.fused_targets is None or s.label in sizes.fused_targets
                     else None
                 ),
@@ -85,7 +83,7 @@ def targets(data: dict) -> list[dict]:
         if "target" in c["ours_vs_brax"]:
             rows.append(
                 target_row(
-                    f"fused >= {TARGET_VS_BRAX:g}x Brax ({label})",
+                    f"fused >= {c['ours_vs_brax']['target_value']:g}x Brax ({label})",
                     c["ours_vs_brax"],
                     "ratio_vs_brax",
                 )

@@ -125,7 +125,8 @@ class Sizes:
     scaling_reference: int = 1024  # the largest num_envs is compared with this one
     scaling_minibatches: int = 32
     scaling_epochs: int = 4
-    fused_targets: tuple | None = None  # labels the 3x-Brax target applies to (None: all)
+    fused_targets: tuple | None = None  # labels the x-Brax target applies to (None: all)
+    fused_target: float = 3.5  # ours / Brax's trainer (issue 31; 3.0 before)
     penalties: tuple = PENALTIES  # ours, each against clip (clip is always run)
     penalty_envs: tuple | None = None  # envs whose fused Settings run them (None: all)
     backends: tuple = ("generalized", "positional", "mjx")
@@ -233,4 +234,30 @@ def full_sizes() -> Sizes:
         update_repeats=10,
         update_env_steps=256,
         update_train_envs=("BipedalWalker-v3",),
+    )
+
+
+#: MuJoCo Playground's DM Control tasks at the project's CPU preset of them
+#: (cimppo_jax.brax.presets.PLAYGROUND_CPU: 256 envs, 4 epochs) and Playground's published
+#: unroll (30), minibatches (32), episode length (1000) and Brax PPO's networks.
+PLAYGROUND_TASKS = ("CartpoleSwingup", "CheetahRun")
+
+
+def playground_sizes() -> Sizes:
+    """``--playground``: the fused and limits sections on :data:`PLAYGROUND_TASKS` (needs
+    the playground extra); target: ours >= 2x Brax's trainer (issue 33)."""
+    fused = tuple(
+        Setting(task, 256, 30, 1, net="brax", num_minibatches=32, backend="mjx")
+        for task in PLAYGROUND_TASKS
+    )
+    return dataclasses.replace(
+        quick_sizes(),
+        name="playground",
+        repeats=5,
+        fused=fused,
+        limits=fused,
+        limit_targets=(),
+        penalty_envs=(),
+        fused_targets=None,
+        fused_target=2.0,
     )
