@@ -182,6 +182,7 @@ def test_playground_sizes_compare_the_dm_control_tasks_with_brax_at_2x():
     assert {(s.net, s.backend, s.unroll_length) for s in sizes.fused} == {("brax", "mjx", 30)}
     assert sizes.fused_target == 2.0 and sizes.penalty_envs == ()
     assert sizes.limits == sizes.fused and sizes.limit_targets == ()
+    assert [e[:3] for e in sizes.cliff_envs] == [(t, "mjx", 2048) for t in PLAYGROUND_TASKS]
 
 
 def test_setting_rejects_an_unknown_network():

@@ -45,7 +45,7 @@ REGISTRY: tuple[Section, ...] = (
 )
 SECTIONS = tuple(s.name for s in REGISTRY if s.part_of is None)
 #: The sections ``--playground`` sizes (the others keep their Brax and Box2D settings).
-PLAYGROUND_SECTIONS = ("fused", "limits")
+PLAYGROUND_SECTIONS = ("cliff", "fused", "limits")
 DEFAULT_DOC = Path(__file__).resolve().parents[2] / "docs" / "BENCHMARKS.md"
 DESCRIPTION = (
     "Throughput benchmark: Brax's batch-size cliff, the fused trainer against Brax's PPO, "
@@ -74,8 +74,8 @@ def parse_args(argv):
     size.add_argument(
         "--playground",
         action="store_true",
-        help="the fused and limits sections on MuJoCo Playground's CartpoleSwingup and "
-        "CheetahRun (needs the playground extra; --sections fused,limits)",
+        help="the cliff, fused and limits sections on MuJoCo Playground's CartpoleSwingup "
+        "and CheetahRun (needs the playground extra; --sections cliff,fused,limits)",
     )
     p.add_argument("--out", type=Path, default=Path("runs/bench"), help="folder for bench.json")
     p.add_argument(

@@ -244,8 +244,9 @@ PLAYGROUND_TASKS = ("CartpoleSwingup", "CheetahRun")
 
 
 def playground_sizes() -> Sizes:
-    """``--playground``: the fused and limits sections on :data:`PLAYGROUND_TASKS` (needs
-    the playground extra); target: ours >= 2x Brax's trainer (issue 33)."""
+    """``--playground``: the cliff, fused and limits sections on :data:`PLAYGROUND_TASKS`
+    (needs the playground extra); target: ours >= 2x Brax's trainer (issue 33). The cliff
+    section steps Playground's published 2048 envs."""
     fused = tuple(
         Setting(task, 256, 30, 1, net="brax", num_minibatches=32, backend="mjx")
         for task in PLAYGROUND_TASKS
@@ -260,4 +261,6 @@ def playground_sizes() -> Sizes:
         penalty_envs=(),
         fused_targets=None,
         fused_target=2.0,
+        cliff_envs=(("CartpoleSwingup", "mjx", 2048, 10), ("CheetahRun", "mjx", 2048, 4)),
+        cliff_blocks=(128, 256, 512, 1024),
     )
