@@ -29,6 +29,10 @@ ENV_BLOCKS: dict[tuple[str, str, str], int] = {
     ("cpu", "inverted_double_pendulum", "generalized"): 1024,
     ("cpu", "ant", "generalized"): 2048,
     ("cpu", "inverted_pendulum", "mjx"): 512,
+    # MuJoCo Playground's DM Control tasks: no cliff up to Playground's published 2048 envs
+    # (python -m experiments.bench --playground --sections cliff)
+    ("cpu", "CartpoleSwingup", "mjx"): 0,
+    ("cpu", "CheetahRun", "mjx"): 0,
 }
 #: The block of an env and pipeline the table does not list, per platform: on CPU the
 #: smallest measured pick.
