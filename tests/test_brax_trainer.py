@@ -14,6 +14,7 @@ from cimppo_jax.brax.trainer import (
     train,
 )
 from cimppo_jax.compat import training_jit
+from cimppo_jax.ppo.agent import apply_agent, make_network
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
 from cimppo_jax.ppo.networks import NetworkConfig
 
@@ -112,6 +113,17 @@ def test_truncation_keeps_the_true_final_observation():
     _, batch, _ = jax.jit(make_rollout(config))(state)
     term, trunc = np.asarray(batch.terminated), np.asarray(batch.truncated)
     assert np.all(term + trunc <= 1)
+    # The bootstrap values the rollout hands the update: V of every true next observation
+    # where the episode did not terminate, from its own values and a pass over the cut ones.
+    network = make_network(config.ppo, env.action_size)
+    _, _, want = apply_agent(
+        network, state.learner.params, batch.next_obs, config.ppo.normalize_obs
+    )
+    keep = term == 0
+    assert trunc[keep].sum() > 0
+    np.testing.assert_allclose(
+        np.asarray(batch.next_value)[keep], np.asarray(want)[keep], rtol=1e-5, atol=1e-5
+    )
     # Replay the same actions by hand, without auto-reset.
     s = state.env_state
     step = jax.jit(env.env.step)  # EpisodeWrapper only; op by op it takes a minute

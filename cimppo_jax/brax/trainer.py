@@ -29,7 +29,8 @@ from cimppo_jax.brax import playground
 from cimppo_jax.brax.blocking import blocked_vmap, default_env_block
 from cimppo_jax.brax.mesh import process_local_env
 from cimppo_jax.compat import check_brax_backend
-from cimppo_jax.ppo.agent import act, make_network, sample_action
+from cimppo_jax.ppo.agent import act, apply_agent, make_network, sample_action
+from cimppo_jax.ppo.bootstrap import max_truncations, next_values
 from cimppo_jax.ppo.config import Hyperparams, RolloutConfig
 from cimppo_jax.ppo.update import LearnerState, Transition, init_learner, make_update
 from cimppo_jax.validation import check_choice, check_positive_int
@@ -271,6 +272,10 @@ def make_rollout(config: TrainConfig):
     """``rollout(state) -> (state, transitions, episode_stats)``: ``unroll_length`` steps."""
     env, network = _network(config)
     norm = config.ppo.normalize_obs
+    # EpisodeWrapper counts action_repeat env steps per step and cuts at episode_length.
+    cuts_per_env = max_truncations(
+        config.unroll_length, -(-config.episode_length // config.action_repeat)
+    )
 
     def env_step(carry, _):
         env_state, ep_ret, ep_len, key, params = carry
@@ -310,6 +315,15 @@ def make_rollout(config: TrainConfig):
         )
         (env_state, ep_ret, ep_len, _, _), (batch, stats) = jax.lax.scan(
             env_step, carry, None, length=config.unroll_length
+        )
+        batch = batch.replace(
+            next_value=next_values(
+                lambda obs: apply_agent(network, learner.params, obs, norm)[2],
+                batch.value,
+                batch.next_obs,
+                batch.truncated,
+                cuts_per_env,
+            )
         )
         ret_sum, len_sum, count = jax.tree.map(jnp.sum, stats)
         episode_stats = {

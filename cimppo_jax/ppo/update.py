@@ -54,6 +54,10 @@ class Transition:
 
     ``valid`` (optional, 0/1 ``[T, N]``): which steps are experience (module docstring);
     ``None``: all of them.
+
+    ``next_value`` (optional, ``[T, N]``): ``V(next_obs)`` with the same parameters, as
+    :func:`cimppo_jax.ppo.bootstrap.next_values` builds it from ``value`` (needed only where
+    the episode did not terminate); ``None``: the update runs the critic on ``next_obs``.
     """
 
     obs: jax.Array
@@ -67,6 +71,7 @@ class Transition:
     std: jax.Array | None = None
     value: jax.Array | None = None
     valid: jax.Array | None = None
+    next_value: jax.Array | None = None
 
 
 @struct.dataclass
@@ -274,7 +279,10 @@ def make_update(network, config: PPOConfig, axis_name=None):
             mean_old, std_old, log_prob_old = batch.mean, batch.std, batch.log_prob
         if batch.value is not None:
             values = batch.value
-        _, _, next_values = apply_agent(network, params, batch.next_obs, norm)
+        if batch.next_value is not None:
+            next_values = batch.next_value
+        else:
+            _, _, next_values = apply_agent(network, params, batch.next_obs, norm)
         advantages, returns = gae(
             reward * hparams.reward_scale,
             values,
