@@ -267,8 +267,8 @@ def _write_policies(backend, out_dir, name, ids, seeds, result) -> None:
     if result.updates_done == 0:
         return
     # Every process gathers (a sharded row axis makes it a collective); only the writer
-    # asks for the spec, which may step the env eagerly on jax.devices()[0] (Brax's
-    # observation_size does), a device that is another process's in a multi-process job.
+    # asks for the spec: a backend may build it from its env, and in a multi-process job an
+    # eager env step lands on jax.devices()[0], another process's device.
     params = backend.params_of(result.state)
     if not backend.writes_logs:
         return
