@@ -108,7 +108,11 @@ def _build_programs(config, num_seeds, mesh, placement, stacked):
         lambda x: jax.ShapeDtypeStruct((num_seeds,) if stacked else (), jnp.float32),
         config.hparams,
     )
-    state_sharding = train_state_sharding(jax.eval_shape(init, keys, hp_shapes), mesh, placement)
+    if mesh.size == 1:  # every sharding is the one device's: no need to trace init twice
+        state_sharding = replicated(mesh)
+    else:
+        state = jax.eval_shape(init, keys, hp_shapes)
+        state_sharding = train_state_sharding(state, mesh, placement)
     per_seed = seed_sharding(mesh, placement)
     init = training_jit(init, out_shardings=state_sharding)
     chunk = make_chunk(config)
