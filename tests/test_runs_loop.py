@@ -25,6 +25,7 @@ from cimppo_jax.runs import (
     read_rows,
     run_loop,
 )
+from cimppo_jax.runs import loop as loop_module
 from cimppo_jax.runs.backend import BackendDefaults
 
 
@@ -257,6 +258,67 @@ def test_interrupt_after_a_saved_chunk_saves_nothing_twice(tmp_path, capsys):
     assert run_loop(
         CounterBackend(), out_dir=tmp_path, resume=True, options=RunOptions(**OPTS)
     ).complete
+
+
+class FakeClock:
+    """``time.perf_counter`` for the loop: each ``advance`` of the backend takes 10 s."""
+
+    def __init__(self):
+        self.now = 0.0
+
+    def perf_counter(self):
+        return self.now
+
+
+def saved_steps(monkeypatch):
+    steps = []
+    save = Checkpointer.save
+
+    def record(self, step, state, meta):
+        steps.append(step)
+        save(self, step, state, meta)
+
+    monkeypatch.setattr(Checkpointer, "save", record)
+    return steps
+
+
+@pytest.mark.parametrize(
+    "interval, stop_after, expected",
+    [(0.0, None, [1, 2, 3, 4, 5, 6]), (25.0, None, [3, 6]), (25.0, 4, [3, 4]), (1e9, None, [6])],
+)
+def test_checkpoint_interval_skips_saves_but_never_the_last(
+    tmp_path, monkeypatch, interval, stop_after, expected
+):
+    clock = FakeClock()
+    monkeypatch.setattr(loop_module, "time", clock)
+    steps = saved_steps(monkeypatch)
+
+    class Timed(CounterBackend):
+        def advance(self, state, k):
+            clock.now += 10.0
+            return super().advance(state, k)
+
+    opts = RunOptions(chunk_updates=1, checkpoint_interval=interval, stop_after=stop_after,
+                      progress=False)  # fmt: skip
+    run_loop(Timed(), out_dir=tmp_path, options=opts)
+    assert steps == expected
+
+
+def test_an_interrupt_saves_even_before_the_interval(tmp_path, monkeypatch):
+    steps = saved_steps(monkeypatch)
+    opts = RunOptions(chunk_updates=1, checkpoint_interval=1e9, progress=False)
+    with pytest.raises(KeyboardInterrupt):
+        run_loop(CounterBackend(interrupt_at=3), out_dir=tmp_path, options=opts)
+    assert steps == [3]
+    rest = run_loop(CounterBackend(), out_dir=tmp_path, resume=True, options=opts)
+    assert rest.complete and steps == [3, 6]
+
+
+@pytest.mark.parametrize("bad", [-1.0, float("inf"), float("nan"), "30", True])
+def test_a_bad_checkpoint_interval_is_one_line(bad):
+    with pytest.raises(ValueError, match="checkpoint interval must be seconds") as e:
+        RunOptions(checkpoint_interval=bad)
+    assert "\n" not in str(e.value)
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])

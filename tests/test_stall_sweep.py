@@ -28,7 +28,10 @@ from experiments import sweep
 pytestmark = pytest.mark.slow  # end to end: subprocesses, whole runs (CI: -m slow)
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SMALL = ["--penalty", "clip", "--seeds", "2", "--chunk-updates", "1", "--no-progress"]
+SMALL = [
+    *("--penalty", "clip", "--seeds", "2", "--chunk-updates", "1"),
+    *("--checkpoint-interval", "0", "--no-progress"),  # a checkpoint after every chunk
+]
 #: Six updates each, the smallest configs the other tests run.
 ARGV = {
     "brax": [

@@ -39,6 +39,16 @@ from cimppo_jax.runs.watchdog import (
 )
 
 
+def check_checkpoint_interval(seconds) -> None:
+    """Raises a one-line ``ValueError`` unless ``seconds`` is a finite number >= 0."""
+    if (
+        isinstance(seconds, bool)
+        or not isinstance(seconds, (int, float))
+        or not 0 <= seconds < float("inf")
+    ):
+        raise ValueError(f"checkpoint interval must be seconds (a number >= 0), got {seconds!r}")
+
+
 @dataclasses.dataclass(frozen=True)
 class RunOptions:
     """How a run is driven from the host.
@@ -49,6 +59,12 @@ class RunOptions:
       eval_every: deterministic evaluation every this many updates (rounded up to whole
         chunks); 0 evaluates only at the end.
       checkpoint_every: checkpoint every this many chunks (and always at the end).
+      checkpoint_interval: seconds of wall time that must have passed since the last
+        checkpoint (or the start) before another is taken at a ``checkpoint_every`` chunk;
+        the end of the run, ``stop_after`` and a signal always checkpoint. A save of a
+        Brax state takes a few tenths of a second, so short chunks would otherwise spend
+        more time saving than training; a hard kill loses at most this long plus a chunk.
+        0: no time condition.
       stop_after: stop (with a checkpoint) after this many updates in total; None runs on.
       progress: show a progress bar.
       write_policies: at the end, write each row's policy (``out_dir/policies/``, see
@@ -68,6 +84,7 @@ class RunOptions:
     chunk_updates: int = 10
     eval_every: int = 0
     checkpoint_every: int = 1
+    checkpoint_interval: float = 0.0
     stop_after: int | None = None
     progress: bool = True
     tensorboard: bool = False
@@ -82,6 +99,7 @@ class RunOptions:
                 raise ValueError(f"{name} must be a positive int, got {v!r}")
         if not isinstance(self.eval_every, int) or self.eval_every < 0:
             raise ValueError(f"eval_every must be an int >= 0, got {self.eval_every!r}")
+        check_checkpoint_interval(self.checkpoint_interval)
         if self.stop_after is not None and (
             not isinstance(self.stop_after, int) or self.stop_after < 1
         ):
@@ -335,6 +353,14 @@ class _Saver:
 
     def __init__(self, ctx: _Context, saved_step, start: float):
         self.ctx, self.saved_step, self.start = ctx, saved_step, start
+        self.last = time.perf_counter()  # the run's start counts as a save: nothing to lose
+
+    def due(self, chunk_index: int) -> bool:
+        options = self.ctx.options
+        return (
+            chunk_index % options.checkpoint_every == 0
+            and time.perf_counter() - self.last >= options.checkpoint_interval
+        )
 
     def __call__(self, update, state) -> None:
         ctx = self.ctx
@@ -348,7 +374,7 @@ class _Saver:
             wall = time.perf_counter() - self.start
             meta = dict(ctx.meta, update=update, wall_time=wall, versions=ctx.versions)
             ctx.ckpt.save(update, state, meta)
-            self.saved_step = update
+            self.saved_step, self.last = update, time.perf_counter()
 
 
 def _chunks(ctx: _Context, state, done, wall_offset, saved_step) -> RunResult:
@@ -421,7 +447,7 @@ def _chunks(ctx: _Context, state, done, wall_offset, saved_step) -> RunResult:
             if evaluated is not None:
                 final_eval = evaluated
             chunk_index += 1
-            if chunk_index % options.checkpoint_every == 0 or done >= stop:
+            if done >= stop or save.due(chunk_index):
                 save(done, state)
             shown = metrics.get(backend.progress_metric)
             if shown is not None and np.isfinite(shown).any():  # else keep the last one shown

@@ -20,6 +20,7 @@ from cimppo_jax.penalties.config import PENALTIES, PenaltyConfig
 from cimppo_jax.ppo.grid import grid_points
 from cimppo_jax.ppo.networks import NetworkConfig
 from cimppo_jax.runs.configio import field_docs
+from cimppo_jax.runs.loop import check_checkpoint_interval
 from cimppo_jax.runs.watchdog import (
     DEFAULT_STALL_FACTOR,
     DEFAULT_STALL_TIMEOUT,
@@ -30,7 +31,13 @@ from cimppo_jax.runs.watchdog import (
 from cimppo_jax.trainers import TRAINERS
 from experiments.sweep.plan import DEFAULT_BRAX_KERNEL, grid_of, plan
 from experiments.sweep.run import prepare_out_dir, resume_command, run_cell
-from experiments.sweep.spec import SweepSpec, flag_name, hyperparam_flags, static_flags
+from experiments.sweep.spec import (
+    CHECKPOINT_INTERVAL,
+    SweepSpec,
+    flag_name,
+    hyperparam_flags,
+    static_flags,
+)
 from experiments.xla_cache import enable_compilation_cache
 
 #: Env steps per run of ``--budget quick`` (the default): a few minutes a run here.
@@ -53,6 +60,19 @@ EPILOG = """examples:
 compiled XLA programs are cached in ~/.cache/cimppo-jax/xla, so a second run compiles
 nothing again (CIMPPO_XLA_CACHE=DIR elsewhere, CIMPPO_XLA_CACHE=off: no cache)
 """
+
+
+def checkpoint_interval_type(text: str) -> float:
+    """``--checkpoint-interval``'s argparse type: seconds >= 0, a one-line error if not."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    try:
+        check_checkpoint_interval(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be seconds (a number >= 0), got {text!r}") from None
+    return value
 
 
 def _none_or(kind):
@@ -299,6 +319,14 @@ def build_parser() -> argparse.ArgumentParser:
         "expected time) stops the run with every thread's stack in <out>/stall-<time>.txt "
         f"and exit status {STALL_EXIT_CODE}; --resume continues it (default %(default)g s; "
         "off: no watchdog)",
+    )
+    out.add_argument(
+        "--checkpoint-interval",
+        type=checkpoint_interval_type,
+        default=CHECKPOINT_INTERVAL,
+        metavar="SECONDS",
+        help="at least this long between two checkpoints of a run (the end, a stop and a "
+        "signal always save; 0: every chunk; default %(default)g s)",
     )
     out.add_argument(
         "--stall-factor",

@@ -280,6 +280,7 @@ def run_options(spec: SweepSpec, num_updates: int) -> RunOptions:
         tensorboard=spec.tensorboard,
         stall_timeout=spec.stall_timeout,
         stall_factor=spec.stall_factor,
+        checkpoint_interval=spec.checkpoint_interval,
     )
 
 
@@ -288,7 +289,8 @@ def cell_record(spec: SweepSpec, cell: Cell, config) -> dict:
     kind, env, penalty, kernel = cell
     options = dataclasses.asdict(run_options(spec, config.num_updates))
     # What is shown or watched, not what runs: a resume may change them.
-    for key in ("progress", "tensorboard", "write_policies", "stall_timeout", "stall_factor"):
+    run_only = ("stall_timeout", "stall_factor", "checkpoint_interval")
+    for key in ("progress", "tensorboard", "write_policies", *run_only):
         options.pop(key)
     record = {
         "name": cell.name,

@@ -23,6 +23,7 @@ from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig, RolloutConfig
 from cimppo_jax.ppo.networks import NetworkConfig
 from cimppo_jax.runs.configio import traced_fields
+from cimppo_jax.runs.loop import check_checkpoint_interval
 from cimppo_jax.runs.watchdog import (
     DEFAULT_STALL_FACTOR,
     DEFAULT_STALL_TIMEOUT,
@@ -41,10 +42,14 @@ STATIC = (
     (RolloutConfig, (), ("num_envs", "unroll_length", "total_steps", "num_eval_episodes",
                          "ppo", "hparams")),
 )  # fmt: skip
+#: The sweep's ``--checkpoint-interval`` (seconds): a save of a Brax run's state takes about
+#: 0.3 s of CPU here, a whole quick-budget chunk of inverted_pendulum about 0.6 s.
+CHECKPOINT_INTERVAL = 30.0
 #: Flags that do not change results: a resumed run may differ in them.
 RUN_ONLY = (
     "resume", "no_progress", "tensorboard", "track", "wandb_project", "wandb_entity",
     "logger", "devices", "placement", "argv", "stall_timeout", "stall_factor",
+    "checkpoint_interval",
 )  # fmt: skip
 
 
@@ -143,6 +148,7 @@ class SweepSpec:
     video: bool = False
     stall_timeout: float | None = DEFAULT_STALL_TIMEOUT
     stall_factor: float = DEFAULT_STALL_FACTOR
+    checkpoint_interval: float = CHECKPOINT_INTERVAL
     hparams: dict = dataclasses.field(default_factory=dict)
     static: dict = dataclasses.field(default_factory=dict)
     argv: list[str] = dataclasses.field(default_factory=list)
@@ -157,6 +163,7 @@ class SweepSpec:
             self.wandb_project, self.track = self.track, True
         self.track = bool(self.track)
         check_stall_options(self.stall_timeout, self.stall_factor)
+        check_checkpoint_interval(self.checkpoint_interval)
         for name in ("wandb_project", "wandb_entity"):
             if getattr(self, name) is not None and not self.track:
                 raise ValueError(f"{flag_name(name)} needs --track")
