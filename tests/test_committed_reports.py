@@ -96,3 +96,29 @@ def test_fig5_claim_regenerates():
     text = json.dumps(results.strict_json(claim), indent=2, allow_nan=False)
     with open(os.path.join(out, "claim.json")) as f:
         assert text == f.read()
+
+
+#: Comparisons in progress (no report, no finished grid's picks.json): a later session
+#: continues them from their committed rows.
+IN_PROGRESS = sorted(
+    d
+    for d in glob.glob(os.path.join(ROOT, "fair-*"))
+    if _has(d, "config.json") and not (_has(d, "report.json") or _has(d, "picks.json"))
+)
+
+
+@pytest.mark.parametrize("out", IN_PROGRESS, ids=os.path.basename)
+def test_a_comparison_in_progress_still_resumes_at_this_code(out):
+    # prepare_out refuses a --resume whose plan differs from config.json in anything it
+    # compares: a change to the configs or to the recorded run options would strand it.
+    from cimppo_jax import analysis
+    from cimppo_jax.runs.configio import dict_diff
+    from experiments.fair.cli import build_parser
+    from experiments.fair.plan import NOT_COMPARED, make_plan
+
+    saved = analysis.load_json(os.path.join(out, "config.json"))
+    prefix = "python -m experiments.fair_comparison "
+    assert saved["command"].startswith(prefix)
+    plan = make_plan(build_parser().parse_args(saved["command"][len(prefix) :].split()))
+    was = {k: v for k, v in saved.items() if k not in NOT_COMPARED}
+    assert dict_diff(was, plan.record) == []

@@ -58,6 +58,11 @@ DEFAULT_GRID_SEEDS = (0, 1, 2)
 DEFAULT_FRESH_SEEDS = (100, 101, 102, 103, 104)
 #: Deterministic evaluations per run (about; the last update is always evaluated).
 EVALS_PER_RUN = 10
+#: Run options that do not change what runs (a stalled comparison resumes under another
+#: timeout): left out of config.json, so a resume is not refused over them.
+UNRECORDED_OPTIONS = (
+    "progress", "write_policies", "stall_timeout", "stall_factor", "checkpoint_interval",
+)  # fmt: skip
 #: Grid points of each entry a transfer runs by default (the source's best first).
 TRANSFER_POINTS = 3
 #: Settings of ``config.json`` that do not change what runs.
@@ -251,8 +256,7 @@ def make_plan(args) -> Plan:
             e.name: {
                 k: v
                 for k, v in dataclasses.asdict(run_options(e.config.num_updates)).items()
-                # not what runs (a stalled comparison resumes under another timeout)
-                if k not in ("progress", "write_policies", "stall_timeout", "stall_factor")
+                if k not in UNRECORDED_OPTIONS
             }
             for e in entries
         },
