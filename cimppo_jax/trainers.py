@@ -16,7 +16,10 @@ names for every trainer:
   is written (a one-line ``ValueError``);
 * ``run(config, seeds, *, out_dir, ids, resume, options, grid, loggers, devices,
   placement, video) -> RunResult``: one run (``video``: a :class:`VideoRequest` or
-  ``None``).
+  ``None``);
+* optionally ``precompile(config, seeds, *, chunk_lengths, grid, devices, placement)``:
+  compile what that run will call, without training (a sweep overlaps it with the run
+  before).
 
 The sweep, the fair comparison and the evaluation look a trainer up here and call its
 entry: nothing else dispatches on trainer names. A new trainer is its package with an
@@ -122,6 +125,14 @@ class Trainer:
 
     def run(self, config, seeds, **kwargs):
         return self._get("run")(config, seeds, **kwargs)
+
+    def can_precompile(self) -> bool:
+        return hasattr(importlib.import_module(self.entry), "precompile")
+
+    def precompile(self, config, seeds, **kwargs) -> None:
+        """The entry's ``precompile`` (a trainer without one: nothing to do)."""
+        if self.can_precompile():
+            self._get("precompile")(config, seeds, **kwargs)
 
 
 _REGISTRY: dict[str, Trainer] = {}

@@ -83,6 +83,49 @@ def test_a_chunk_compiles_once_however_often_it_runs():
     assert backend._chunk_of(2)._cache_size() == 1
 
 
+def test_a_run_after_precompile_in_another_thread_compiles_nothing(tmp_path, monkeypatch, caplog):
+    # The sweep compiles its next run in a background thread while the current one
+    # trains; the run must then find its programs ready, not compile them again.
+    import logging
+    import re
+    import threading
+
+    import jax
+
+    from cimppo_jax.brax import runner
+
+    monkeypatch.setattr(runner, "_PROGRAMS", {})  # this test's own jitted programs
+    monkeypatch.setattr(runner, "_EVALUATIONS", {})
+    config = tiny_config(num_updates=5)  # chunks of 2: lengths 2 and 1
+
+    def compiled():  # the programs jax logged as compiled since the last call
+        names = re.findall(r"Compiling (\S+)", caplog.text)
+        caplog.clear()
+        return names
+
+    programs = {"jit(init)", "jit(chunk)", "jit(evaluate)"}
+    jax.config.update("jax_log_compiles", True)
+    try:
+        with caplog.at_level(logging.WARNING):
+            ahead = BraxBackend(config, [0, 1])
+            thread = threading.Thread(target=ahead.precompile, args=([2, 1],))
+            thread.start()
+            thread.join()
+            before = compiled()
+            result = run_brax(
+                config,
+                [0, 1],
+                out_dir=tmp_path,
+                options=RunOptions(chunk_updates=2, eval_every=2, progress=False),
+            )
+            during = compiled()
+    finally:
+        jax.config.update("jax_log_compiles", False)
+    assert programs <= set(before) and before.count("jit(chunk)") == 2  # lengths 2 and 1
+    assert result.complete and result.final_eval is not None
+    assert programs.isdisjoint(during), during
+
+
 def test_every_penalty_shares_one_compiled_evaluation():
     # The evaluation reads no penalty: a sweep over penalties compiles it once.
     backends = [BraxBackend(tiny_config(penalty=p), [0, 1]) for p in ("cim", "clip", "kl")]

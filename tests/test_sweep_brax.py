@@ -67,3 +67,23 @@ def viewer_states(html: str) -> dict:
     ``states["x"]``, one entry of positions and rotations per frame."""
     encoded = re.search(r'var system = "([^"]+)"', html)[1]
     return json.loads(zlib.decompress(base64.b64decode(encoded)))["states"]
+
+
+@pytest.mark.slow  # two whole Brax runs through the CLI
+def test_a_sweeps_second_run_is_compiled_ahead_in_the_background(tmp_path, caplog):
+    import logging
+
+    import jax
+
+    argv = ["--env", "inverted_pendulum", "--penalty", "clip", "kl", "--seeds", "1"]
+    argv += ["--num-envs", "8", "--unroll-length", "8", "--num-minibatches", "2"]
+    argv += ["--total-steps", "128", "--num-eval-envs", "2", "--no-progress"]
+    jax.config.update("jax_log_compiles", True)
+    try:
+        with caplog.at_level(logging.WARNING):
+            assert sweep.main([*argv, "--out", str(tmp_path / "out")]) == 0
+    finally:
+        jax.config.update("jax_log_compiles", False)
+    chunks = [r.threadName for r in caplog.records if "Compiling jit(chunk)" in r.getMessage()]
+    # the first run's chunk in the main thread, the second's ahead of it, once each
+    assert sorted(chunks) == ["MainThread", "compile-ahead"], chunks

@@ -69,6 +69,15 @@ def run(config, seeds, *, devices=None, placement="envs", video=None, **common):
     return result
 
 
+def precompile(config, seeds, *, chunk_lengths=(), grid=None, devices=None, placement="envs"):
+    """Compiles the programs a :func:`run` of these arguments calls
+    (:meth:`~cimppo_jax.brax.runner.BraxBackend.precompile`), without training."""
+    from cimppo_jax.brax.runner import BraxBackend
+
+    backend = BraxBackend(config, seeds, devices=devices, placement=placement, grid=grid)
+    backend.precompile(chunk_lengths)
+
+
 def record_video(config, out_dir, video) -> dict:
     """``<video.stem>.html``: one deterministic episode of the row ``video`` names, from the
     policy the run wrote (:func:`cimppo_jax.load_policy`)."""

@@ -199,6 +199,21 @@ class BraxBackend(BackendDefaults):
     def init_state(self):
         return self._init(self._keys, self._hparams)
 
+    def precompile(self, chunk_lengths=()) -> None:
+        """Compiles this run's programs without running them: the evaluation (shared by
+        every penalty, so first), init, and a chunk of each length in ``chunk_lengths``;
+        a run of the same config, seeds and mesh then compiles none of them again.
+
+        Safe to call from another thread while a run trains (the sweep compiles its next
+        run this way, on a core the current one leaves idle)."""
+        keys = jax.ShapeDtypeStruct(self._keys.shape, self._keys.dtype)
+        state = jax.eval_shape(self._init, keys, self._hparams)
+        _fold(self._keys, EVAL_KEY_SALT)  # the evaluation keys' one small program
+        self._evaluate.lower(state.learner.params, keys).compile()
+        self._init.lower(keys, self._hparams).compile()
+        for k in sorted(set(chunk_lengths)):
+            self._chunk_of(k).lower(state, self._hparams).compile()
+
     def advance(self, state, k):
         state, metrics = self._chunk_of(k)(state, self._hparams)
         metrics = to_host(metrics)

@@ -30,7 +30,13 @@ from cimppo_jax.runs.watchdog import (
 )
 from cimppo_jax.trainers import TRAINERS
 from experiments.sweep.plan import DEFAULT_BRAX_KERNEL, grid_of, plan
-from experiments.sweep.run import prepare_out_dir, resume_command, run_cell
+from experiments.sweep.run import (
+    AHEAD_WAIT,
+    compile_ahead,
+    prepare_out_dir,
+    resume_command,
+    run_cell,
+)
 from experiments.sweep.spec import (
     CHECKPOINT_INTERVAL,
     SweepSpec,
@@ -413,7 +419,9 @@ def run_sweep(spec: SweepSpec, error=None) -> int:
     grid = f" x {points} grid points" if points > 1 else ""
     print(f"sweep: {len(cells)} runs x {spec.seeds} seeds{grid} -> {out_dir}")
     try:
-        for cell, config in zip(cells, configs, strict=True):
+        ready = compile_ahead(spec, cells, configs)
+        for cell, config, compiled in zip(cells, configs, ready, strict=True):
+            compiled.wait(AHEAD_WAIT)  # else the run compiles what it needs by itself
             run_cell(spec, cell, config, out_dir)
     except KeyboardInterrupt:
         print(f"stopped; continue with: {resume_command(spec.to_argv(), out_dir)}")

@@ -7,6 +7,7 @@ import copy
 import datetime
 import json
 import os
+import threading
 
 from cimppo_jax import analysis, compat
 from cimppo_jax.ppo.grid import grid_points
@@ -171,6 +172,56 @@ def run_cell(spec: SweepSpec, cell: Cell, config, out_dir):
         placement=spec.placement,
         video=video,
     )
+
+
+#: How long a run waits for its programs compiling ahead (seconds) before it compiles them
+#: itself: a compilation that never ends must not hold the sweep.
+AHEAD_WAIT = 600.0
+
+
+def chunk_lengths(spec: SweepSpec, config) -> tuple[int, ...]:
+    """The chunk lengths a run of ``config`` calls: the sweep's chunk and the remainder."""
+    chunk = run_options(spec, config.num_updates).chunk_updates
+    rest = config.num_updates % chunk
+    return (chunk, rest) if rest else (chunk,)
+
+
+def compile_ahead(spec: SweepSpec, cells, configs) -> list[threading.Event]:
+    """Compiles, in one background thread and in order, the programs of every cell after
+    the first whose trainer can (:meth:`cimppo_jax.trainers.Trainer.precompile`); returns
+    one event per cell, set once its programs are compiled or its compilation failed (the
+    run then compiles, and raises, by itself). Each run's compilation so overlaps the
+    training of the runs before it, on a core they leave idle. A resumed sweep compiles
+    nothing ahead: its finished runs need no programs.
+    """
+    ready = [threading.Event() for _ in cells]
+    ahead = [
+        i
+        for i, c in enumerate(cells)
+        if i > 0 and not spec.resume and get_trainer(c.kind).can_precompile()
+    ]
+    for i in set(range(len(cells))) - set(ahead):
+        ready[i].set()
+
+    def work():
+        for i in ahead:
+            try:
+                get_trainer(cells[i].kind).precompile(
+                    configs[i],
+                    seeds_of(spec),
+                    chunk_lengths=chunk_lengths(spec, configs[i]),
+                    grid=grid_of(spec) or None,
+                    devices=spec.devices,
+                    placement=spec.placement,
+                )
+            except Exception:  # noqa: BLE001 - the run meets the same error and reports it
+                pass
+            finally:
+                ready[i].set()
+
+    if ahead:
+        threading.Thread(target=work, name="compile-ahead", daemon=True).start()
+    return ready
 
 
 def resume_command(argv, out_dir) -> str:

@@ -1,0 +1,71 @@
+"""The sweep compiles each run after the first in a background thread, in order, while the
+runs before it train; a failure there is left for the run itself to report."""
+
+from __future__ import annotations
+
+import threading
+import types
+
+import pytest
+
+from experiments.sweep import run as sweep_run
+from experiments.sweep.spec import Cell, SweepSpec
+
+
+class FakeTrainer:
+    def __init__(self, can=True, fail_on=()):
+        self.can, self.fail_on, self.calls = can, fail_on, []
+
+    def can_precompile(self):
+        return self.can
+
+    def precompile(self, config, seeds, **kwargs):
+        self.calls.append((config.name, threading.current_thread().name, seeds, kwargs))
+        if config.name in self.fail_on:
+            raise RuntimeError("no such program")
+
+
+def _cells(n):
+    cells = [Cell("brax", "inverted_pendulum", p, "biweight") for p in ("clip", "kl", "cim")]
+    configs = [types.SimpleNamespace(name=c.penalty, num_updates=61) for c in cells]
+    return cells[:n], configs[:n]
+
+
+def _ahead(monkeypatch, trainer, spec, n=3):
+    monkeypatch.setattr(sweep_run, "get_trainer", lambda kind: trainer)
+    cells, configs = _cells(n)
+    ready = sweep_run.compile_ahead(spec, cells, configs)
+    assert all(e.wait(30) for e in ready)
+    return ready
+
+
+def test_every_run_after_the_first_compiles_ahead_in_order_in_one_thread(monkeypatch):
+    trainer = FakeTrainer()
+    _ahead(monkeypatch, trainer, SweepSpec(seeds=2))
+    assert [(c[0], c[1], c[2]) for c in trainer.calls] == [
+        ("kl", "compile-ahead", [0, 1]),
+        ("cim", "compile-ahead", [0, 1]),
+    ]
+    assert trainer.calls[0][3] == dict(chunk_lengths=(1,), grid=None, devices=None,
+                                       placement="envs")  # fmt: skip
+
+
+def test_a_failed_compilation_ahead_sets_its_event_and_the_next_still_runs(monkeypatch):
+    trainer = FakeTrainer(fail_on=("kl",))
+    _ahead(monkeypatch, trainer, SweepSpec())
+    assert [c[0] for c in trainer.calls] == ["kl", "cim"]
+
+
+@pytest.mark.parametrize("resume, can", [(True, True), (False, False)])
+def test_nothing_compiles_ahead_on_resume_or_for_a_trainer_without_it(monkeypatch, resume, can):
+    trainer = FakeTrainer(can=can)
+    _ahead(monkeypatch, trainer, SweepSpec(resume=resume))
+    assert trainer.calls == []
+
+
+@pytest.mark.parametrize(
+    "chunk, num_updates, lengths", [(None, 61, (1,)), (10, 61, (10, 1)), (10, 60, (10,))]
+)
+def test_chunk_lengths_are_the_chunk_and_the_remainder(chunk, num_updates, lengths):
+    config = types.SimpleNamespace(num_updates=num_updates)
+    assert sweep_run.chunk_lengths(SweepSpec(chunk_updates=chunk), config) == lengths
