@@ -304,6 +304,15 @@ def test_checkpoint_interval_skips_saves_but_never_the_last(
     assert steps == expected
 
 
+def test_a_multi_process_run_saves_every_due_chunk_whatever_the_interval(tmp_path, monkeypatch):
+    # every process must save the same steps: no decision from a process's own clock
+    monkeypatch.setattr(Checkpointer, "collective", property(lambda self: True))
+    steps = saved_steps(monkeypatch)
+    opts = RunOptions(chunk_updates=1, checkpoint_interval=1e9, progress=False)
+    run_loop(CounterBackend(), out_dir=tmp_path, options=opts)
+    assert steps == [1, 2, 3, 4, 5, 6]
+
+
 def test_an_interrupt_saves_even_before_the_interval(tmp_path, monkeypatch):
     steps = saved_steps(monkeypatch)
     opts = RunOptions(chunk_updates=1, checkpoint_interval=1e9, progress=False)

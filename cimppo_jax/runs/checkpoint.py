@@ -115,6 +115,11 @@ class Checkpointer:
         )
         self._manager = ocp.CheckpointManager(self.directory, options=options)
 
+    @property
+    def collective(self) -> bool:
+        """Whether a save is a collective of several processes: each must save each step."""
+        return jax.process_count() > 1
+
     def latest_step(self) -> int | None:
         return self._manager.latest_step()
 

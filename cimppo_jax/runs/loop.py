@@ -64,7 +64,7 @@ class RunOptions:
         the end of the run, ``stop_after`` and a signal always checkpoint. A save of a
         Brax state takes a few tenths of a second, so short chunks would otherwise spend
         more time saving than training; a hard kill loses at most this long plus a chunk.
-        0: no time condition.
+        0: no time condition. Ignored in a multi-process run (its saves are collective).
       stop_after: stop (with a checkpoint) after this many updates in total; None runs on.
       progress: show a progress bar.
       write_policies: at the end, write each row's policy (``out_dir/policies/``, see
@@ -357,9 +357,11 @@ class _Saver:
 
     def due(self, chunk_index: int) -> bool:
         options = self.ctx.options
+        # Processes whose clocks differ must still save the same steps together.
+        interval = 0.0 if self.ctx.ckpt.collective else options.checkpoint_interval
         return (
             chunk_index % options.checkpoint_every == 0
-            and time.perf_counter() - self.last >= options.checkpoint_interval
+            and time.perf_counter() - self.last >= interval
         )
 
     def __call__(self, update, state) -> None:

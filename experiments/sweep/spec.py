@@ -42,8 +42,8 @@ STATIC = (
     (RolloutConfig, (), ("num_envs", "unroll_length", "total_steps", "num_eval_episodes",
                          "ppo", "hparams")),
 )  # fmt: skip
-#: The sweep's ``--checkpoint-interval`` (seconds): a save of a Brax run's state takes about
-#: 0.3 s of CPU here, a whole quick-budget chunk of inverted_pendulum about 0.6 s.
+#: The sweep's ``--checkpoint-interval`` (seconds): short chunks would otherwise spend more
+#: time saving than training (docs/BENCHMARKS.md, "The main job's time").
 CHECKPOINT_INTERVAL = 30.0
 #: Flags that do not change results: a resumed run may differ in them.
 RUN_ONLY = (
