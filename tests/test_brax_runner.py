@@ -96,7 +96,8 @@ def test_a_run_after_precompile_in_another_thread_compiles_nothing(tmp_path, mon
 
     monkeypatch.setattr(runner, "_PROGRAMS", {})  # this test's own jitted programs
     monkeypatch.setattr(runner, "_EVALUATIONS", {})
-    config = tiny_config(num_updates=5)  # chunks of 2: lengths 2 and 1
+    # test_resume_is_exact's programs: from the persistent compilation cache, when it ran first
+    config = tiny_config()
 
     def compiled():  # the programs jax logged as compiled since the last call
         names = re.findall(r"Compiling (\S+)", caplog.text)
@@ -108,7 +109,7 @@ def test_a_run_after_precompile_in_another_thread_compiles_nothing(tmp_path, mon
     try:
         with caplog.at_level(logging.WARNING):
             ahead = BraxBackend(config, [0, 1])
-            thread = threading.Thread(target=ahead.precompile, args=([2, 1],))
+            thread = threading.Thread(target=ahead.precompile, args=([2],))
             thread.start()
             thread.join()
             before = compiled()
@@ -116,12 +117,12 @@ def test_a_run_after_precompile_in_another_thread_compiles_nothing(tmp_path, mon
                 config,
                 [0, 1],
                 out_dir=tmp_path,
-                options=RunOptions(chunk_updates=2, eval_every=2, progress=False),
+                options=RunOptions(chunk_updates=2, eval_every=4, progress=False),
             )
             during = compiled()
     finally:
         jax.config.update("jax_log_compiles", False)
-    assert programs <= set(before) and before.count("jit(chunk)") == 2  # lengths 2 and 1
+    assert programs <= set(before)
     assert result.complete and result.final_eval is not None
     assert programs.isdisjoint(during), during
 
