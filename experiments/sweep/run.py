@@ -161,17 +161,21 @@ def run_cell(spec: SweepSpec, cell: Cell, config, out_dir):
     return get_trainer(kind).run(
         config,
         seeds_of(spec),
-        grid=grid or None,
+        **program_args(spec),
         out_dir=out_dir,
         resume=spec.resume,
         ids={"env": env, "penalty": penalty, "kernel": kernel},
         options=run_options(spec, config.num_updates),
         # Built per run: the loop closes its loggers when the run ends.
         loggers=loggers_of(spec, cell, config, out_dir),
-        devices=spec.devices,
-        placement=spec.placement,
         video=video,
     )
+
+
+def program_args(spec: SweepSpec) -> dict:
+    """The trainer arguments besides config and seeds that shape a run's programs: the
+    same for its run and for compiling it ahead."""
+    return dict(grid=grid_of(spec) or None, devices=spec.devices, placement=spec.placement)
 
 
 #: How long a run waits for its programs compiling ahead (seconds) before it compiles them
@@ -210,9 +214,7 @@ def compile_ahead(spec: SweepSpec, cells, configs) -> list[threading.Event]:
                     configs[i],
                     seeds_of(spec),
                     chunk_lengths=chunk_lengths(spec, configs[i]),
-                    grid=grid_of(spec) or None,
-                    devices=spec.devices,
-                    placement=spec.placement,
+                    **program_args(spec),
                 )
             except Exception:  # noqa: BLE001 - the run meets the same error and reports it
                 pass
