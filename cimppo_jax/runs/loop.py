@@ -49,6 +49,13 @@ def check_checkpoint_interval(seconds) -> None:
         raise ValueError(f"checkpoint interval must be seconds (a number >= 0), got {seconds!r}")
 
 
+#: The :class:`RunOptions` fields that change how a run is shown, watched or saved, never
+#: what it computes: a recorded run does not keep them, so a resume may change them.
+UNRECORDED_OPTIONS = (
+    "progress", "write_policies", "stall_timeout", "stall_factor", "checkpoint_interval",
+)  # fmt: skip
+
+
 @dataclasses.dataclass(frozen=True)
 class RunOptions:
     """How a run is driven from the host.

@@ -16,7 +16,7 @@ from cimppo_jax.penalties.cim import ALPHA_GRID as CIM_ALPHA_GRID
 from cimppo_jax.penalties.cim import CIM_VARIANTS
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs.configio import config_to_dict, dict_diff
-from cimppo_jax.runs.loop import RunOptions
+from cimppo_jax.runs.loop import UNRECORDED_OPTIONS, RunOptions
 from cimppo_jax.runs.watchdog import (
     DEFAULT_STALL_FACTOR,
     DEFAULT_STALL_TIMEOUT,
@@ -58,11 +58,6 @@ DEFAULT_GRID_SEEDS = (0, 1, 2)
 DEFAULT_FRESH_SEEDS = (100, 101, 102, 103, 104)
 #: Deterministic evaluations per run (about; the last update is always evaluated).
 EVALS_PER_RUN = 10
-#: Run options that do not change what runs (a stalled comparison resumes under another
-#: timeout): left out of config.json, so a resume is not refused over them.
-UNRECORDED_OPTIONS = (
-    "progress", "write_policies", "stall_timeout", "stall_factor", "checkpoint_interval",
-)  # fmt: skip
 #: Grid points of each entry a transfer runs by default (the source's best first).
 TRANSFER_POINTS = 3
 #: Settings of ``config.json`` that do not change what runs.

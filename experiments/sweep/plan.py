@@ -19,7 +19,7 @@ from cimppo_jax.penalties.config import PENALTIES, PenaltyConfig
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs.configio import config_to_dict, traced_fields
 from cimppo_jax.runs.loggers import LOGGERS
-from cimppo_jax.runs.loop import RunOptions
+from cimppo_jax.runs.loop import UNRECORDED_OPTIONS, RunOptions
 from cimppo_jax.trainers import TRAINERS, PresetRequest, get_trainer, trainers_for
 from cimppo_jax.validation import check_choice
 from experiments.sweep.spec import (
@@ -288,9 +288,8 @@ def cell_record(spec: SweepSpec, cell: Cell, config) -> dict:
     """What ``config.json`` holds of one run: its ids, seeds, options and resolved config."""
     kind, env, penalty, kernel = cell
     options = dataclasses.asdict(run_options(spec, config.num_updates))
-    # What is shown or watched, not what runs: a resume may change them.
-    run_only = ("stall_timeout", "stall_factor", "checkpoint_interval")
-    for key in ("progress", "tensorboard", "write_policies", *run_only):
+    # What is shown, watched or saved, not what runs: a resume may change them.
+    for key in (*UNRECORDED_OPTIONS, "tensorboard"):
         options.pop(key)
     record = {
         "name": cell.name,
