@@ -43,6 +43,14 @@ def _concrete(value):
     return None
 
 
+def check_index(name: str, value, size: int) -> None:
+    """Raises ``ValueError`` naming ``value`` if a concrete number is not an index
+    ``0..size-1`` (a traced value is not checked)."""
+    v = _concrete(value)
+    if v is not None and not np.all((v == np.round(v)) & (v >= 0) & (v < size)):
+        raise ValueError(f"{name} must be an index 0..{size - 1}, got {value!r}")
+
+
 def check_number(name: str, value, *, positive=False, nonnegative=False, below=None) -> None:
     """Raises ``ValueError`` naming ``value`` if a concrete number breaks its bound."""
     v = _concrete(value)

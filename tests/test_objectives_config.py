@@ -101,8 +101,9 @@ def test_penalty_config_defaults_are_table_iii():
     assert (c.alpha, c.sigma, c.epsilon, c.d_targ, c.init_beta) == (1.0, 1.0, 0.2, 0.1, 0.5)
     assert (c.beta_min, c.beta_max) == (1e-4, 10.0)
     assert (c.alpha_min, c.alpha_max, c.cim_target) == (1e-3, 1e4, 1e-3)  # cim_adaptive's
-    # Static fields are aux data, numbers are leaves.
-    assert jax.tree_util.tree_leaves(c) == [1.0, 1.0, 0.1, 0.2, 0.1, 0.5, 1e-3]
+    # Static fields are aux data, numbers are leaves (the last: the switched penalty's
+    # member index, 0 for a single penalty).
+    assert jax.tree_util.tree_leaves(c) == [1.0, 1.0, 0.1, 0.2, 0.1, 0.5, 1e-3, 0.0]
 
 
 @pytest.mark.parametrize(

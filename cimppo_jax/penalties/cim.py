@@ -146,7 +146,9 @@ def variant_of(config: PenaltyConfig) -> str | None:
 
 def frozen_hint(config: PenaltyConfig) -> str:
     """What to change when a run's policy does not move (:mod:`cimppo_jax.runs.frozen`)."""
-    if config.penalty == "cim" and not config.squared:
+    from cimppo_jax.penalties.switch import member_name
+
+    if member_name(config) == "cim" and not config.squared:
         return (
             "The square-root CIM (the paper's form) has a dead zone there (docs/PAPER.md): "
             "use the squared CIM (--squared, the default form) or a smaller --alpha."

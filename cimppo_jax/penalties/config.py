@@ -13,8 +13,15 @@ from flax import struct
 
 from cimppo_jax.divergences.cim import ESTIMATORS
 from cimppo_jax.divergences.kernels import KERNELS, SIGMA_RULES
-from cimppo_jax.penalties.registry import PENALTIES
-from cimppo_jax.validation import check_bool, check_choice, check_number, check_positive_int
+from cimppo_jax.penalties.registry import PENALTIES, get_penalty
+from cimppo_jax.penalties.switch import is_switched, members_of
+from cimppo_jax.validation import (
+    check_bool,
+    check_choice,
+    check_index,
+    check_number,
+    check_positive_int,
+)
 
 __all__ = [
     "PENALTIES",
@@ -32,7 +39,9 @@ class PenaltyConfig:
 
     Attributes:
       penalty: a name from :data:`cimppo_jax.PENALTIES`: ``"clip"`` (eq. 25-26), ``"kl"``
-        (eq. 24, Algorithm 1), ``"cim"`` (Section IV.B, Algorithm 2) or a registered one.
+        (eq. 24, Algorithm 1), ``"cim"`` (Section IV.B, Algorithm 2) or a registered one;
+        or several joined by ``"+"`` (``"clip+kl+cim"``): one program for all of them, the
+        one optimised chosen by ``member`` (:mod:`cimppo_jax.penalties.switch`).
       kernel: a name from :data:`cimppo_jax.KERNELS` (CIM only).
       sigma_rule: ``"fixed"`` (use ``sigma``), ``"component"`` (a per-component scale
         from the old policy's std, times ``sigma``, floored at ``sigma_floor``) or
@@ -51,6 +60,9 @@ class PenaltyConfig:
         alpha of the same strength, ``2 d init_beta`` (``cim_adaptive``).
       cim_target: the adaptive CIM's target CIM^2 per update (``cim_adaptive``, Algorithm 1's
         rule on alpha: halve below cim_target / 1.5, double above 1.5 cim_target).
+      member: which member of a ``"+"``-joined ``penalty`` this config optimises (its
+        index, traced so that the members share a program; 0 otherwise). Set by code
+        (:func:`cimppo_jax.penalties.switch.switched`), never a sweep flag or grid axis.
     """
 
     penalty: str = struct.field(pytree_node=False, default="cim")
@@ -70,9 +82,14 @@ class PenaltyConfig:
     d_targ: float = 0.1
     init_beta: float = 0.5
     cim_target: float = 1e-3
+    member: float = struct.field(default=0.0, metadata={"internal": True})
 
     def __post_init__(self):
-        check_choice("penalty", self.penalty, tuple(PENALTIES))
+        if is_switched(self.penalty):
+            get_penalty(self.penalty)  # every member registered, or one line naming it
+            check_index(f"member of {self.penalty!r}", self.member, len(members_of(self.penalty)))
+        else:
+            check_choice("penalty", self.penalty, tuple(PENALTIES))
         check_choice("kernel", self.kernel, tuple(KERNELS))
         check_choice("sigma_rule", self.sigma_rule, SIGMA_RULES)
         check_choice("estimator", self.estimator, ESTIMATORS)

@@ -129,7 +129,19 @@ def unregister_penalty(name: str) -> None:
 
 
 def get_penalty(name: str) -> Penalty:
-    """The registered :class:`Penalty` called ``name``; ``ValueError`` lists the valid names."""
+    """The registered :class:`Penalty` called ``name``, or the switched penalty of a
+    ``"+"``-joined name of registered ones (:mod:`cimppo_jax.penalties.switch`);
+    ``ValueError`` lists the valid names."""
+    from cimppo_jax.penalties import switch  # imports this module: loaded on first use
+
+    if switch.is_switched(name):
+        members = switch.members_of(name)
+        for m in members:
+            if m not in _REGISTRY:
+                raise ValueError(
+                    f"invalid penalty {m!r} in {name!r}; valid choices are {list(_REGISTRY)}"
+                )
+        return switch.switch_penalty(name, tuple(_REGISTRY[m] for m in members))
     try:
         return _REGISTRY[name]
     except (KeyError, TypeError):

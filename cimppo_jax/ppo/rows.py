@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cimppo_jax.penalties.switch import member_name
 from cimppo_jax.ppo.config import Hyperparams
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
 
@@ -60,9 +61,10 @@ def sub_env_seeds(seeds, num_envs: int, epoch: int = 0, stream: int = 0) -> list
 
 
 def default_ids(config) -> dict:
-    """A run's identifying columns: its env, penalty and kernel (the checkpoint's name)."""
+    """A run's identifying columns: its env, penalty and kernel (the checkpoint's name);
+    a switched penalty's run is labelled with its member."""
     pen = config.hparams.penalty
-    return {"env": config.env, "penalty": pen.penalty, "kernel": pen.kernel}
+    return {"env": config.env, "penalty": member_name(pen), "kernel": pen.kernel}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -65,9 +65,11 @@ def _plain(value, path: str):
 def config_to_dict(config, *, _path: str | None = None) -> dict:
     """``{field: value}`` of a dataclass config, nested configs as nested dicts.
 
-    Every init field is recorded; values are JSON types (tuples become lists, NumPy and
-    0-d JAX scalars become Python numbers). Raises ``ValueError`` for a value with no
-    JSON form (e.g. a batched array).
+    Every init field is recorded, except an ``internal`` one at its default (a field set
+    by code only where it is used), so that a record made before such a field existed
+    still compares equal; values are JSON types (tuples become lists,
+    NumPy and 0-d JAX scalars become Python numbers). Raises ``ValueError`` for a value
+    with no JSON form (e.g. a batched array).
     """
     if not _is_config(config):
         raise ValueError(f"config_to_dict needs a dataclass instance, got {type(config).__name__}")
@@ -75,8 +77,13 @@ def config_to_dict(config, *, _path: str | None = None) -> dict:
     return {
         f.name: _plain(getattr(config, f.name), f"{path}.{f.name}")
         for f in dataclasses.fields(config)
-        if f.init
+        if f.init and not (f.metadata.get("internal") and _is_default(config, f))
     }
+
+
+def _is_default(config, field: dataclasses.Field) -> bool:
+    value = getattr(config, field.name)
+    return isinstance(value, (int, float)) and value == field.default
 
 
 def _nested_class(field: dataclasses.Field):
@@ -141,11 +148,12 @@ def traced_fields(cls) -> list[str]:
     """The names of ``cls``'s traced number fields (pytree leaves), in field order.
 
     A field is traced unless its metadata says ``pytree_node=False`` (``flax.struct``'s
-    static fields); only fields whose default is a number count (not a nested config).
+    static fields); only fields whose default is a number count (not a nested config), and
+    not those marked ``internal`` (set by code, never a flag or a grid axis).
     """
     out = []
     for f in dataclasses.fields(cls):
-        if not f.metadata.get("pytree_node", True):
+        if not f.metadata.get("pytree_node", True) or f.metadata.get("internal"):
             continue
         default = f.default
         if isinstance(default, numbers.Real) and not isinstance(default, bool):
