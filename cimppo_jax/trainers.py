@@ -95,6 +95,10 @@ class Trainer:
         that its curves are drawn against episodes too (Fig. 5's x-axis).
       preset_from: another trainer whose ``preset`` this one's starts from (its ``finish``
         converts the config), or ``None``: its entry defines ``preset``.
+      shares_programs: whether runs whose configs have equal static fields reuse, in one
+        process, the programs the first compiled (the traced hyper-parameters are
+        arguments), so that a sweep may train a task's penalties as one switched
+        penalty (:mod:`cimppo_jax.penalties.switch`).
     """
 
     name: str
@@ -105,6 +109,7 @@ class Trainer:
     host_episodes: bool = True
     episode_curves: bool = False
     preset_from: str | None = None
+    shares_programs: bool = False
 
     def _get(self, name):
         return getattr(importlib.import_module(self.entry), name)
@@ -170,7 +175,14 @@ def trainers_for(tasks: str) -> list[str]:
 
 
 register_trainer(
-    Trainer("brax", "brax", "cimppo_jax.brax.entry", "Brax envs, fused", host_episodes=False)
+    Trainer(
+        "brax",
+        "brax",
+        "cimppo_jax.brax.entry",
+        "Brax envs, fused",
+        host_episodes=False,
+        shares_programs=True,
+    )
 )
 register_trainer(
     Trainer(

@@ -13,8 +13,9 @@ from experiments.sweep.spec import Cell, SweepSpec
 
 
 class FakeTrainer:
-    def __init__(self, can=True, fail_on=()):
+    def __init__(self, can=True, fail_on=(), shares_programs=False):
         self.can, self.fail_on, self.calls = can, fail_on, []
+        self.shares_programs = shares_programs
 
     def can_precompile(self):
         return self.can
@@ -31,9 +32,10 @@ def _cells(n):
     return cells[:n], configs[:n]
 
 
-def _ahead(monkeypatch, trainer, spec, n=3):
+def _ahead(monkeypatch, trainer, spec, n=3, configs=None):
     monkeypatch.setattr(sweep_run, "get_trainer", lambda kind: trainer)
-    cells, configs = _cells(n)
+    cells, default = _cells(n)
+    configs = default if configs is None else configs
     ready = sweep_run.compile_ahead(spec, cells, configs)
     assert all(e.wait(30) for e in ready)
     return ready
@@ -54,6 +56,31 @@ def test_a_failed_compilation_ahead_sets_its_event_and_the_next_still_runs(monke
     trainer = FakeTrainer(fail_on=("kl",))
     _ahead(monkeypatch, trainer, SweepSpec())
     assert [c[0] for c in trainer.calls] == ["kl", "cim"]
+
+
+def test_a_run_that_shares_an_earlier_runs_programs_compiles_nothing_ahead(monkeypatch):
+    """On a trainer that shares programs between runs of equal static settings, the second
+    and third members of one switched penalty need no compilation of their own (it would
+    only repeat, beside the first run, what the first run compiles); a run of other static
+    settings still compiles ahead."""
+    from cimppo_jax import PenaltyConfig
+
+    def config(name, member=0.0, kernel="biweight"):
+        pen = PenaltyConfig(penalty=name, kernel=kernel, member=member)
+        return types.SimpleNamespace(name=f"{name}/{member}", pen=pen, num_updates=61)
+
+    configs = [config("clip+kl", 0.0), config("clip+kl", 1.0), config("cim", kernel="gaussian")]
+
+    class Tree(types.SimpleNamespace):  # a config whose structure is its penalty's
+        pass
+
+    import jax
+
+    jax.tree_util.register_pytree_node(Tree, lambda t: ((t.pen,), None), lambda _, c: c[0])
+    trees = [Tree(**vars(c)) for c in configs]
+    trainer = FakeTrainer(shares_programs=True)
+    _ahead(monkeypatch, trainer, SweepSpec(), configs=trees)
+    assert [c[0] for c in trainer.calls] == ["cim/0.0"]
 
 
 @pytest.mark.parametrize("resume, can", [(True, True), (False, False)])

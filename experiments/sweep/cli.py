@@ -220,6 +220,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="Brax physics backend (default: the preset's, cimppo_jax/brax/presets.py)",
     )
     devices.add_argument(
+        "--separate-programs",
+        action="store_true",
+        help="Brax: compile every penalty's program on its own (default: the penalties of "
+        "a task train one switched penalty, compiled once: cimppo_jax.penalties.switch)",
+    )
+    devices.add_argument(
         "--env-block",
         type=int,
         default=None,

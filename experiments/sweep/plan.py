@@ -8,6 +8,8 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import jax
+
 from cimppo_jax.brax.playground import PREFIX, canonical, check_name
 from cimppo_jax.brax.trainer import brax_env_names, is_playground_env
 from cimppo_jax.divergences.kernels import KERNELS
@@ -16,6 +18,8 @@ from cimppo_jax.gym.envs import expand_envs as expand_gym_envs
 from cimppo_jax.penalties import PAPER_PENALTIES
 from cimppo_jax.penalties.cim import CIM_VARIANTS, DEFAULT_CIM_VARIANT, cim_variant
 from cimppo_jax.penalties.config import PENALTIES, PenaltyConfig
+from cimppo_jax.penalties.registry import get_penalty
+from cimppo_jax.penalties.switch import is_switched, switched_name
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs.configio import config_to_dict, traced_fields
 from cimppo_jax.runs.loggers import LOGGERS
@@ -308,10 +312,62 @@ def cell_record(spec: SweepSpec, cell: Cell, config) -> dict:
     return record
 
 
+def share_programs(cells, configs) -> list:
+    """``configs`` with the penalties of each task, on a trainer that shares compiled
+    programs between runs of equal static settings, made members of one switched penalty
+    (:mod:`cimppo_jax.penalties.switch`): their runs then compile one program, not one each.
+
+    A task's cells are switched only when their penalties are distinct, agree on every
+    static penalty field that more than one of them reads (a member reads its
+    ``Penalty.fields``) and agree on everything else static; each member then takes the
+    static fields it reads from its own config and the rest from the first cell's, so it
+    trains what it trained alone (only the ``cim`` diagnostic of a member that does not
+    read the kernel may change meaning: it is the switched config's CIM). Otherwise the
+    task's configs are returned unchanged.
+    """
+    groups: dict[tuple, list[int]] = {}
+    for i, cell in enumerate(cells):
+        if get_trainer(cell.kind).shares_programs:
+            groups.setdefault((cell.kind, cell.env), []).append(i)
+    out = list(configs)
+    static = [
+        f.name
+        for f in dataclasses.fields(PenaltyConfig)
+        if not f.metadata.get("pytree_node", True) and f.name != "penalty"
+    ]
+    for rows in groups.values():
+        pens = [configs[i].hparams.penalty for i in rows]
+        names = [p.penalty for p in pens]
+        if len(rows) < 2 or len(set(names)) != len(names) or any(map(is_switched, names)):
+            continue
+        merged, clash = {f: getattr(pens[0], f) for f in static}, False
+        for f in static:
+            read = {getattr(p, f) for p in pens if f in get_penalty(p.penalty).fields}
+            if len(read) > 1:
+                clash = True
+            elif read:
+                merged[f] = read.pop()
+        if clash:
+            continue
+        name = switched_name(names)
+        switched = [
+            _replace_at(
+                configs[i], ("hparams", "penalty"), dict(merged, penalty=name, member=float(k))
+            )
+            for k, i in enumerate(rows)
+        ]
+        if len({jax.tree.structure(c) for c in switched}) == 1:  # one program between them
+            for i, config in zip(rows, switched, strict=True):
+                out[i] = config
+    return out
+
+
 def plan(spec: SweepSpec):
     """``(cells, configs, records)`` of the sweep, every config built (validated)."""
     cells = make_cells(spec)
     configs = [cell_config(spec, c) for c in cells]
+    if not spec.separate_programs:
+        configs = share_programs(cells, configs)
     rows = spec.seeds * len(grid_points(grid_of(spec)))  # grid points x seeds
     for cell, config in zip(cells, configs, strict=True):  # before --out exists
         get_trainer(cell.kind).preflight(config, rows, spec.devices, spec.placement)

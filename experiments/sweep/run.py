@@ -9,6 +9,8 @@ import json
 import os
 import threading
 
+import jax
+
 from cimppo_jax import analysis, compat
 from cimppo_jax.ppo.grid import grid_points
 from cimppo_jax.runs import default_loggers
@@ -199,11 +201,14 @@ def compile_ahead(spec: SweepSpec, cells, configs) -> list[threading.Event]:
     nothing ahead: its finished runs need no programs.
     """
     ready = [threading.Event() for _ in cells]
-    ahead = [
-        i
-        for i, c in enumerate(cells)
-        if i > 0 and not spec.resume and get_trainer(c.kind).can_precompile()
-    ]
+    ahead, seen = [], set()
+    for i, (cell, config) in enumerate(zip(cells, configs, strict=True)):
+        trainer = get_trainer(cell.kind)
+        # A run of the same static settings as an earlier one compiles nothing new.
+        programs = (cell.kind, jax.tree.structure(config)) if trainer.shares_programs else i
+        if i > 0 and not spec.resume and trainer.can_precompile() and programs not in seen:
+            ahead.append(i)
+        seen.add(programs)
     for i in set(range(len(cells))) - set(ahead):
         ready[i].set()
 

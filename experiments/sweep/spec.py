@@ -149,6 +149,7 @@ class SweepSpec:
     stall_timeout: float | None = DEFAULT_STALL_TIMEOUT
     stall_factor: float = DEFAULT_STALL_FACTOR
     checkpoint_interval: float = CHECKPOINT_INTERVAL
+    separate_programs: bool = False
     hparams: dict = dataclasses.field(default_factory=dict)
     static: dict = dataclasses.field(default_factory=dict)
     argv: list[str] = dataclasses.field(default_factory=list)
