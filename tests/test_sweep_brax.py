@@ -69,15 +69,25 @@ def viewer_states(html: str) -> dict:
     return json.loads(zlib.decompress(base64.b64decode(encoded)))["states"]
 
 
-@pytest.mark.slow  # two whole Brax runs through the CLI
-def test_a_sweeps_second_run_is_compiled_ahead_in_the_background(tmp_path, caplog):
+@pytest.mark.slow  # two whole Brax runs through the CLI, twice
+@pytest.mark.parametrize(
+    "flags, compiled",
+    [
+        # the penalties share one program: the first run compiles it, the second reuses it
+        ((), ["MainThread"]),
+        # a program each: the first run's in the main thread, the second's ahead of it
+        (("--separate-programs",), ["MainThread", "compile-ahead"]),
+    ],
+)
+def test_a_sweeps_second_run_compiles_once_or_ahead(tmp_path, caplog, flags, compiled):
+    import csv
     import logging
 
     import jax
 
     argv = ["--env", "inverted_pendulum", "--penalty", "clip", "kl", "--seeds", "1"]
     argv += ["--num-envs", "8", "--unroll-length", "8", "--num-minibatches", "2"]
-    argv += ["--total-steps", "128", "--num-eval-envs", "2", "--no-progress"]
+    argv += ["--total-steps", "128", "--num-eval-envs", "2", "--no-progress", *flags]
     jax.config.update("jax_log_compiles", True)
     try:
         with caplog.at_level(logging.WARNING):
@@ -85,5 +95,7 @@ def test_a_sweeps_second_run_is_compiled_ahead_in_the_background(tmp_path, caplo
     finally:
         jax.config.update("jax_log_compiles", False)
     chunks = [r.threadName for r in caplog.records if "Compiling jit(chunk)" in r.getMessage()]
-    # the first run's chunk in the main thread, the second's ahead of it, once each
-    assert sorted(chunks) == ["MainThread", "compile-ahead"], chunks
+    assert sorted(chunks) == compiled, chunks
+    with open(tmp_path / "out" / "metrics.csv") as f:
+        labels = {row["penalty"] for row in csv.DictReader(f)}
+    assert labels == {"clip", "kl"}  # each run's rows under its own penalty
