@@ -1,10 +1,13 @@
 """What the project knows about each task, one row per task: the facts every part reads.
 
-A row holds the task's trainer kind, the scores a random and a maximal policy reach (for
-normalised scores), the range its plots show, its budgets (the paper's reading, the tuned
-preset's, the equal-budget comparison's) and the learning target the presets are held to.
-The trainer settings themselves live with each trainer (``cimppo_jax.brax.presets``,
-``cimppo_jax.gym.presets``); a new task is a row here and, to be trained, a preset row there.
+A row holds the task's trainer kind, how each backend makes it (the Gymnasium id and
+arguments, envpool's id), the paper's id, kernel and dimensions, the scores a random and a
+maximal policy reach (for normalised scores), the range its plots show, its budgets (the
+paper's reading, the tuned preset's, the equal-budget comparison's) and the learning target
+the presets are held to. The backends read their tasks from here (``gym.envs.TASKS``,
+``envpool.envs.TASKS``); the trainer settings live with each trainer
+(``cimppo_jax.brax.presets``, ``cimppo_jax.gym.presets``), so a new task is a row here and,
+to be trained with its own settings, a preset row there.
 """
 
 from __future__ import annotations
@@ -44,6 +47,12 @@ class TaskInfo:
         run whose final return is below this *fell*; the equal-budget comparison reports
         each entry's fall rate against clip's (``experiments.fair.falls``). ``None``: no
         fall rate.
+      gym_id, gym_kwargs: the id and the sorted ``(key, value)`` arguments passed to
+        ``gymnasium.make`` (a paper task; ``None``: the name is the id, no arguments).
+      paper_id: the id the paper uses (Table II), or ``None`` outside the paper.
+      paper_kernel: the CIM kernel the paper uses for this task (Section V).
+      obs_size, action_dim: Table II's dimensions (checked against the env in the tests).
+      envpool_id: envpool's id of the task (the envpool backend trains these), or ``None``.
     """
 
     name: str
@@ -58,6 +67,27 @@ class TaskInfo:
     short: str | None = None
     equivalence_margin: float | None = None
     fall_below: float | None = None
+    gym_id: str | None = None
+    gym_kwargs: tuple = ()
+    paper_id: str | None = None
+    paper_kernel: str | None = None
+    obs_size: int | None = None
+    action_dim: int | None = None
+    envpool_id: str | None = None
+
+
+def paper(gym_id, paper_id, kernel, obs_size, action_dim, kwargs=(), envpool_id=None) -> dict:
+    """The fields of one of the paper's Gymnasium tasks (envpool's id: ``gym_id`` unless
+    given)."""
+    return dict(
+        gym_id=gym_id,
+        gym_kwargs=tuple(kwargs),
+        paper_id=paper_id,
+        paper_kernel=kernel,
+        obs_size=obs_size,
+        action_dim=action_dim,
+        envpool_id=envpool_id or gym_id,
+    )
 
 
 #: The equivalence margin's share of a task's return range (``TaskInfo.equivalence_margin``).
@@ -93,6 +123,7 @@ TASKS = {
             reference=(-172.0, 100_000),
             short="pendulum",
             equivalence_margin=60.0,
+            **paper("Pendulum-v1", "Pendulum-v0", "triangular", 3, 1),
         ),
         TaskInfo(
             "LunarLanderContinuous-v3",
@@ -105,6 +136,15 @@ TASKS = {
             reference=(271.0, 1_000_000),
             short="lunar",
             equivalence_margin=25.0,
+            **paper(
+                "LunarLander-v3",
+                "LunarLanderContinuous-v2",
+                "triangular",
+                8,
+                2,
+                kwargs=(("continuous", True),),
+                envpool_id="LunarLanderContinuous-v3",
+            ),
         ),
         TaskInfo(
             "BipedalWalker-v3",
@@ -118,6 +158,7 @@ TASKS = {
             short="bipedal",
             equivalence_margin=20.0,
             fall_below=0.0,  # between the modes: about 260 (walks), -70 to -110 (falls)
+            **paper("BipedalWalker-v3", "BipedalWalker-v3", "biweight", 24, 4),
         ),
         TaskInfo(
             "BipedalWalkerHardcore-v3",
@@ -129,6 +170,9 @@ TASKS = {
             short="hardcore",
             equivalence_margin=20.0,
             fall_below=0.0,
+            # Its own id, not BipedalWalker-v3 + hardcore=True: that keeps the 1600-step
+            # time limit instead of Hardcore's registered 2000.
+            **paper("BipedalWalkerHardcore-v3", "BipedalWalkerHardcore-v3", "biweight", 24, 4),
         ),
     )
 }

@@ -26,18 +26,14 @@ import importlib.util
 import jax.numpy as jnp
 import numpy as np
 
+from cimppo_jax import tasks
 from cimppo_jax.validation import check_choice
 
 INSTALL_HINT = 'pip install -e ".[envpool]"'
 
 #: The paper's tasks by the names used across the project (configs, output folders) ->
-#: envpool's task id. envpool's ids equal Gymnasium's here, LunarLander's included.
-TASKS = {
-    "Pendulum-v1": "Pendulum-v1",
-    "LunarLanderContinuous-v3": "LunarLanderContinuous-v3",
-    "BipedalWalker-v3": "BipedalWalker-v3",
-    "BipedalWalkerHardcore-v3": "BipedalWalkerHardcore-v3",
-}
+#: envpool's task id (:data:`cimppo_jax.tasks.TASKS`' ``envpool_id``).
+TASKS = {n: t.envpool_id for n, t in tasks.TASKS.items() if t.envpool_id is not None}
 
 
 class EnvpoolNotInstalledError(ImportError):

@@ -24,60 +24,15 @@ from types import MappingProxyType
 import gymnasium as gym
 import numpy as np
 
+from cimppo_jax import tasks
 from cimppo_jax.validation import check_choice
 
 AUTORESET = gym.vector.AutoresetMode.SAME_STEP
 
 
-@dataclasses.dataclass(frozen=True)
-class Task:
-    """One of the paper's tasks.
-
-    Attributes:
-      name: the name used here (configs, output folders): a current Gymnasium id.
-      gym_id: the id passed to ``gymnasium.make``.
-      kwargs: keyword arguments for ``gymnasium.make``, as sorted ``(key, value)`` pairs.
-      paper_id: the id the paper uses (Table II).
-      paper_kernel: the CIM kernel the paper uses for this task (Section V).
-      obs_size, action_dim: Table II's dimensions (checked against the env in the tests).
-    """
-
-    name: str
-    gym_id: str
-    kwargs: tuple
-    paper_id: str
-    paper_kernel: str
-    obs_size: int
-    action_dim: int
-
-
-TASKS = {
-    t.name: t
-    for t in (
-        Task("Pendulum-v1", "Pendulum-v1", (), "Pendulum-v0", "triangular", 3, 1),
-        Task(
-            "LunarLanderContinuous-v3",
-            "LunarLander-v3",
-            (("continuous", True),),
-            "LunarLanderContinuous-v2",
-            "triangular",
-            8,
-            2,
-        ),
-        Task("BipedalWalker-v3", "BipedalWalker-v3", (), "BipedalWalker-v3", "biweight", 24, 4),
-        # Its own id, not BipedalWalker-v3 + hardcore=True: that keeps the 1600-step time
-        # limit instead of Hardcore's registered 2000.
-        Task(
-            "BipedalWalkerHardcore-v3",
-            "BipedalWalkerHardcore-v3",
-            (),
-            "BipedalWalkerHardcore-v3",
-            "biweight",
-            24,
-            4,
-        ),
-    )
-}
+#: The paper's tasks, ``name -> TaskInfo`` (:data:`cimppo_jax.tasks.TASKS`, the rows with
+#: a paper id): their Gymnasium ids and arguments, paper ids, kernels and dimensions.
+TASKS = {n: t for n, t in tasks.TASKS.items() if t.paper_id is not None}
 PAPER_TASKS = tuple(TASKS)
 PAPER_ALIAS = "paper"
 PAPER_IDS = {t.paper_id: t.name for t in TASKS.values()}
@@ -97,7 +52,7 @@ def resolve_env(name: str, notify=print) -> str:
     if name in PAPER_IDS:
         task = TASKS[PAPER_IDS[name]]
         if notify is not None:
-            kw = ", ".join(f"{k}={v}" for k, v in task.kwargs)
+            kw = ", ".join(f"{k}={v}" for k, v in task.gym_kwargs)
             made = f"{task.gym_id}({kw})" if kw else task.gym_id
             notify(f"note: paper env id {name!r} is {task.name!r} in Gymnasium 1.x ({made})")
         return task.name
@@ -141,7 +96,7 @@ def _make_args(name: str, max_episode_steps: int | None = None, **kwargs):
     name = resolve_env(name, notify=None)
     if name in TASKS:
         task = TASKS[name]
-        kwargs = {**dict(task.kwargs), **kwargs}
+        kwargs = {**dict(task.gym_kwargs), **kwargs}
         name = task.gym_id
     if max_episode_steps is not None:
         kwargs["max_episode_steps"] = max_episode_steps
