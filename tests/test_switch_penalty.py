@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -11,7 +13,8 @@ import pytest
 from cimppo_jax import PenaltyConfig, get_penalty, policy_loss
 from cimppo_jax.penalties.switch import member_name, switched_name
 from cimppo_jax.ppo.config import Hyperparams
-from tests.test_update import PPO, batch, run_update
+from cimppo_jax.ppo.update import make_update
+from tests.test_update import PPO, batch, learner_for, run_update
 
 MEMBERS = ("clip", "kl", "cim")
 NAME = switched_name(MEMBERS)
@@ -67,36 +70,45 @@ def test_the_members_differ_so_the_switch_is_seen():
     assert len(set(losses)) == 3
 
 
+@functools.cache
+def switched_update():
+    """One jitted update for every member: the members differ in a traced number only."""
+    network, _ = learner_for(PPO, Hyperparams(penalty=switched(0)))
+    return jax.jit(make_update(network, PPO))
+
+
+def run_switched(index, data):
+    hparams = Hyperparams(penalty=switched(index))
+    _, learner = learner_for(PPO, hparams)
+    return switched_update()(learner, data, hparams)
+
+
 @pytest.mark.parametrize("index", range(len(MEMBERS)))
 def test_an_update_equals_the_members_own(index):
     """One whole update (epochs, adaptation, initial coefficient) of the switched config
-    trains what the member's own config trains; the member shares every static field."""
+    trains what the member's own config trains; the member shares every static field,
+    and every member runs the one compiled program."""
     data = batch(jax.random.PRNGKey(7))
-    own = Hyperparams(penalty=member_config(MEMBERS[index]))
-    mixed = Hyperparams(penalty=switched(index))
-    l_own, m_own = run_update(PPO, own, data)
-    l_mix, m_mix = run_update(PPO, mixed, data)
+    l_own, m_own = run_update(PPO, Hyperparams(penalty=member_config(MEMBERS[index])), data)
+    l_mix, m_mix = run_switched(index, data)
     chex.assert_trees_all_close(l_mix.params, l_own.params, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(l_mix.beta, l_own.beta, rtol=1e-6)
     for key in m_own:
         np.testing.assert_allclose(m_mix[key], m_own[key], rtol=1e-4, atol=1e-6, err_msg=key)
     # KL-PPO's beta moves (the update's KL is off its target); the others keep theirs.
     assert (float(l_mix.beta) != np.float32(0.3)) == (MEMBERS[index] == "kl")
+    assert switched_update()._cache_size() == 1
 
 
 def test_vmapped_over_the_member_each_row_is_its_own():
     """Under ``vmap`` over ``member`` (a grid of penalties) every branch runs and each row
     selects its own: the rows equal the unbatched switch."""
     data = batch(jax.random.PRNGKey(8))
-    rows = [run_update(PPO, Hyperparams(penalty=switched(i)), data)[0] for i in range(3)]
-    from cimppo_jax.ppo.update import make_update
-    from tests.test_update import learner_for
-
+    rows = [run_switched(i, data)[0] for i in range(3)]
     hp = [Hyperparams(penalty=switched(i)) for i in range(3)]
     stacked = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *hp)
-    network, learner = learner_for(PPO, hp[0])
+    network, _ = learner_for(PPO, hp[0])
     learners = jax.vmap(lambda h: learner_for(PPO, h)[1])(stacked)
-    del learner
     out, _ = jax.jit(jax.vmap(make_update(network, PPO), in_axes=(0, None, 0)))(
         learners, data, stacked
     )
