@@ -50,6 +50,9 @@ def test_the_main_jobs_penalties_share_one_program_and_keep_their_own_settings()
     [
         ("--penalty", "clip", "cim", "--kernel", "gaussian", "biweight"),  # cim twice
         ("--penalty", "kl"),  # one penalty: nothing to share
+        ("--penalty", "kl", "cim_adaptive"),  # they adapt on two statistics: one column each
+        # the authors' CIM-1 reads no kernel, but its cell's is gaussian and clip's biweight
+        ("--penalty", "clip", "cim", "--cim-variant", "authors"),
         ("--env", "Pendulum-v1", "--penalty", "clip", "kl", "--total-steps", "4096"),  # host
     ],
 )

@@ -317,13 +317,13 @@ def share_programs(cells, configs) -> list:
     programs between runs of equal static settings, made members of one switched penalty
     (:mod:`cimppo_jax.penalties.switch`): their runs then compile one program, not one each.
 
-    A task's cells are switched only when their penalties are distinct, agree on every
-    static penalty field that more than one of them reads (a member reads its
-    ``Penalty.fields``) and agree on everything else static; each member then takes the
-    static fields it reads from its own config and the rest from the first cell's, so it
-    trains what it trained alone (only the ``cim`` diagnostic of a member that does not
-    read the kernel may change meaning: it is the switched config's CIM). Otherwise the
-    task's configs are returned unchanged.
+    A task's cells are switched only when their penalties are distinct and can be one
+    switched penalty, and their static penalty fields differ only where the members that
+    read the field (``Penalty.fields``) agree: their value is taken, so every member
+    trains what it trained alone. The ``cim`` diagnostic every run logs then uses the
+    switched config's kernel and form (for Clip and KL in the main job, the squared CIM of
+    the CIM run). Otherwise, or when the rest of the configs differ in a static setting,
+    the task's configs are returned unchanged.
     """
     groups: dict[tuple, list[int]] = {}
     for i, cell in enumerate(cells):
@@ -340,16 +340,14 @@ def share_programs(cells, configs) -> list:
         names = [p.penalty for p in pens]
         if len(rows) < 2 or len(set(names)) != len(names) or any(map(is_switched, names)):
             continue
-        merged, clash = {f: getattr(pens[0], f) for f in static}, False
-        for f in static:
-            read = {getattr(p, f) for p in pens if f in get_penalty(p.penalty).fields}
-            if len(read) > 1:
-                clash = True
-            elif read:
-                merged[f] = read.pop()
-        if clash:
-            continue
         name = switched_name(names)
+        try:
+            get_penalty(name)  # e.g. two members adapting on different statistics
+        except ValueError:
+            continue
+        merged = _merged_static(pens, static)
+        if merged is None:
+            continue
         switched = [
             _replace_at(
                 configs[i], ("hparams", "penalty"), dict(merged, penalty=name, member=float(k))
@@ -360,6 +358,20 @@ def share_programs(cells, configs) -> list:
             for i, config in zip(rows, switched, strict=True):
                 out[i] = config
     return out
+
+
+def _merged_static(pens, static) -> dict | None:
+    # The static fields of the switched config, or None where the members need different
+    # values (two that read the field differ, or none reads it and the cells differ).
+    merged = {}
+    for f in static:
+        values = {getattr(p, f) for p in pens}
+        read = {getattr(p, f) for p in pens if f in get_penalty(p.penalty).fields}
+        if len(values) == 1 or len(read) == 1:
+            merged[f] = (values if len(values) == 1 else read).pop()
+        else:
+            return None
+    return merged
 
 
 def plan(spec: SweepSpec):
