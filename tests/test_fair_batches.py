@@ -4,6 +4,7 @@ of its own; the report reads them as one stage, and a rerun continues, batch by 
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 from test_fair_reuse import TINY
@@ -58,7 +59,7 @@ def test_batches_run_batch_major_across_entries(tmp_path, monkeypatch, capsys):
     )
     config = SimpleNamespace(num_updates=2, steps_per_update=8)
     entries = [SimpleNamespace(name=n, field="x", config=config, ids={}) for n in ("clip", "kl")]
-    plan = SimpleNamespace(run_order=["kl", "clip"], seed_batch=2, kind="gym")
+    plan = SimpleNamespace(run_order=["kl", "clip"], seed_batch=2, kind="gym", keep_rows=None)
     plan.stall_timeout, plan.stall_factor = None, 10.0
     jobs = [(e.name, e, (0.1,), [5, 6, 7], str(tmp_path / e.name)) for e in entries]
     stages.run_stage(plan, "fresh", jobs, progress=False)
@@ -74,3 +75,78 @@ def test_batches_run_batch_major_across_entries(tmp_path, monkeypatch, capsys):
     calls.clear()
     stages.run_stage(plan, "grid", [jobs[0]], progress=False)
     assert calls == [(jobs[0][4], [5, 6, 7])]
+
+
+def test_kept_rows_continue_a_comparison_in_an_empty_out(tmp_path, monkeypatch, capsys):
+    """``--keep-rows DIR``: each batch's rows go to DIR as it finishes (never its
+    checkpoints; a differing file already there is left, with one line), and an empty
+    ``--out`` restored from DIR skips every batch that finished, running only the rest."""
+    from types import SimpleNamespace
+
+    from experiments.fair import keep, stages
+
+    ran = []
+
+    def fake_run(kind, cfg, seeds, field, values, d, ids, options):
+        ran.append((d.split("/")[-1], seeds))
+        rows = "".join(f"{s},{u}\n" for s in seeds for u in (1, 2))
+        os.makedirs(os.path.join(d, "checkpoints"), exist_ok=True)
+        with open(os.path.join(d, "metrics.csv"), "w") as f:
+            f.write("seed,update\n" + rows)
+
+    def complete(d, field, values, seeds, n):
+        path = os.path.join(d, "metrics.csv")
+        return os.path.exists(path) and len(open(path).read().splitlines()) == 1 + 2 * len(seeds)
+
+    monkeypatch.setattr(stages, "_run_entry", fake_run)
+    monkeypatch.setattr(stages, "run_complete", complete)
+    monkeypatch.setattr(stages, "diverged_points", lambda *a: {})
+    config = SimpleNamespace(num_updates=2, steps_per_update=8)
+    entry = SimpleNamespace(name="clip", field="x", config=config, ids={})
+
+    def plan_in(out, kept):
+        plan = SimpleNamespace(run_order=[], seed_batch=2, kind="gym", keep_rows=str(kept))
+        plan.stall_timeout, plan.stall_factor, plan.out = None, 10.0, str(out)
+        return plan
+
+    kept, first = tmp_path / "kept", tmp_path / "first"
+    first.mkdir()
+    (first / "config.json").write_text('{"task": "t"}')
+    job = ("clip", entry, (0.1,), [5, 6, 7], str(first / "fresh" / "t" / "clip"))
+    stages.run_stage(plan_in(first, kept), "fresh", [job], progress=False)
+    rows = kept / "rows" / "fresh" / "t" / "clip"
+    assert sorted(p.name for p in rows.iterdir()) == ["batches.json", "seeds=5-6", "seeds=7-7"]
+    assert (rows / "seeds=5-6" / "metrics.csv").read_text().count("\n") == 5
+    assert not (rows / "seeds=5-6" / "checkpoints").exists()
+    assert (kept / "config.json").read_text() == '{"task": "t"}'
+    # A fresh clone: the kept rows restored, nothing reruns.
+    second = tmp_path / "second"
+    assert keep.restore(str(kept), str(second)) == 4  # config, batches and two batches
+    ran.clear()
+    job2 = ("clip", entry, (0.1,), [5, 6, 7], str(second / "fresh" / "t" / "clip"))
+    stages.run_stage(plan_in(second, kept), "fresh", [job2], progress=False)
+    assert ran == []
+    assert capsys.readouterr().out.count("finished earlier, skipped") == 2
+    # Only the first batch kept: the second runs again, the first does not.
+    (rows / "seeds=7-7" / "metrics.csv").unlink()
+    third = tmp_path / "third"
+    keep.restore(str(kept), str(third))
+    job3 = ("clip", entry, (0.1,), [5, 6, 7], str(third / "fresh" / "t" / "clip"))
+    stages.run_stage(plan_in(third, kept), "fresh", [job3], progress=False)
+    assert ran == [("seeds=7-7", [7])]
+    # A kept file that differs is never overwritten: one line names it.
+    (third / "fresh" / "t" / "clip" / "seeds=5-6" / "metrics.csv").write_text("seed,update\n")
+    keep.keep(str(third), str(third / "fresh" / "t" / "clip" / "seeds=5-6"), str(kept))
+    assert "differs" in capsys.readouterr().out
+    assert (rows / "seeds=5-6" / "metrics.csv").read_text().count("\n") == 5
+
+
+def test_keep_rows_of_another_comparison_is_refused_before_anything_is_written(tmp_path, capsys):
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    (kept / "config.json").write_text(json.dumps({"task": "Pendulum-v1", "entries": ["kl"]}))
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit):
+        fair.main([*TINY, "--keep-rows", str(kept), "--out", str(out)])
+    assert f"--keep-rows {str(kept)!r} holds another comparison" in capsys.readouterr().err
+    assert not out.exists()

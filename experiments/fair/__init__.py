@@ -15,7 +15,9 @@ task's preset (:func:`experiments.sweep.cell_config`), identical across entries.
 ``--grid ENTRY=V1,V2,...`` gives an entry other points; every entry keeps the same count.
 ``--reuse-grid ENTRY=DIR`` takes the points an earlier comparison with the same settings
 finished (:mod:`experiments.fair.reuse`); ``--seed-batch N`` runs the fresh and transfer
-seeds N at a time, each batch a committable run of its own.
+seeds N at a time, each batch a committable run of its own; ``--keep-rows DIR`` copies each
+finished run's rows to ``DIR`` and continues an empty ``--out`` from them
+(:mod:`experiments.fair.keep`).
 
 Entries (:data:`ENTRIES`, from the penalty table's ``Penalty.tuning``): ``clip``
 (epsilon), ``kl`` (the KL target ``d_targ``), ``cim_paper`` and ``cim_authors`` (alpha; the

@@ -15,9 +15,11 @@ from cimppo_jax.runs.watchdog import (
     stall_timeout_type,
 )
 from cimppo_jax.trainers import TRAINERS
+from experiments.fair import keep
 from experiments.fair.plan import (
     DEFAULT_STEPS,
     ENTRIES,
+    NOT_COMPARED,
     STAGES,
     TRANSFER_POINTS,
     Plan,
@@ -93,6 +95,14 @@ def build_parser() -> argparse.ArgumentParser:
         "own (seeds=<first>-<last>/) that can be committed when it finishes",
     )
     p.add_argument("--out", default=None, help="output directory (default: runs/fair-<task>)")
+    p.add_argument(
+        "--keep-rows",
+        default=None,
+        metavar="DIR",
+        help="copy each finished run's rows (and config.json, the picks) into DIR/rows/... "
+        "as it finishes, to be committed; an empty --out is first restored from DIR, so the "
+        "same command continues a comparison on a fresh clone (nothing is overwritten)",
+    )
     p.add_argument(
         "--stage", default="all", choices=list(STAGES), help="what to run (then the report)"
     )
@@ -227,6 +237,12 @@ def main(argv=None) -> int:
         if sources:
             # readable and valid before anything is written
             transfer_picks(plan, sources, args.transfer_points)
+        if plan.keep_rows:
+            keep.check_records(plan.keep_rows, plan.record, NOT_COMPARED)
+            keep.check_records(plan.out, plan.record, NOT_COMPARED, "--out")  # before a copy
+            restored = keep.restore(plan.keep_rows, plan.out)
+            if restored:
+                print(f"restored {restored} file(s) from {plan.keep_rows}", flush=True)
         prepare_out(plan, args.resume, argv)
     except (ValueError, OSError, compat.IncompatibleVersionsError) as e:
         parser.error(str(e))

@@ -143,6 +143,9 @@ class Plan:
     #: batch is a run of its own, committable when it finishes. Rows depend on their own
     #: seed only, so it is not part of the comparison either.
     seed_batch: int | None = None
+    #: Where finished runs' rows are kept and restored from (``--keep-rows``,
+    #: :mod:`experiments.fair.keep`); not part of the comparison.
+    keep_rows: str | None = None
 
     def entry(self, name) -> Entry:
         return next(e for e in self.entries if e.name == name)
@@ -265,7 +268,20 @@ def make_plan(args) -> Plan:
     batch = getattr(args, "seed_batch", None)
     if batch is not None and batch < 1:
         raise ValueError(f"--seed-batch must be >= 1, got {batch}")
-    return Plan(env, kind, entries, grid_seeds, fresh_seeds, out, record, run_order, *stall, batch)
+    keep_rows = getattr(args, "keep_rows", None)
+    return Plan(
+        env,
+        kind,
+        entries,
+        grid_seeds,
+        fresh_seeds,
+        out,
+        record,
+        run_order,
+        *stall,
+        batch,
+        keep_rows,
+    )
 
 
 def prepare_out(plan: Plan, resume: bool, argv) -> None:

@@ -11,6 +11,7 @@ import numpy as np
 
 from cimppo_jax import analysis
 from cimppo_jax.trainers import get_trainer
+from experiments.fair import keep
 from experiments.fair.plan import Plan, run_options
 from experiments.fair.rows import (
     BATCHES_FILE,
@@ -139,6 +140,14 @@ def _batch_major(plan: Plan, stage: str, jobs) -> list:
     return [job for _, job in sorted(split, key=lambda x: x[0])]
 
 
+def _keep(plan: Plan, run_dir: str, tag: str) -> None:
+    # A finished run's rows to --keep-rows (experiments/fair/keep.py).
+    if plan.keep_rows:
+        copied = keep.keep(plan.out, run_dir, plan.keep_rows)
+        if copied:
+            print(f"{tag}: {copied} file(s) kept in {plan.keep_rows}", flush=True)
+
+
 def run_stage(plan: Plan, stage: str, jobs, progress: bool) -> dict:
     """Runs ``jobs`` (``[(label, entry, values, seeds, run_dir)]``), one stage-level line per
     run started and finished (env-steps/s, the stage's ETA). Returns ``{label: rate}``.
@@ -164,6 +173,7 @@ def run_stage(plan: Plan, stage: str, jobs, progress: bool) -> dict:
         num_updates = entry.config.num_updates
         if run_complete(run_dir, entry.field, values, seeds, num_updates):
             print(f"{tag}: finished earlier, skipped ({run_dir})", flush=True)
+            _keep(plan, run_dir, tag)
             continue
         print(
             f"{tag}: {entry.field} {list(values)} x seeds {seeds}, "
@@ -190,6 +200,8 @@ def run_stage(plan: Plan, stage: str, jobs, progress: bool) -> dict:
             run_options(num_updates, progress, plan.stall_timeout, plan.stall_factor),
         )
         dt = time.perf_counter() - t0
+        if run_complete(run_dir, entry.field, values, seeds, num_updates):
+            _keep(plan, run_dir, tag)
         done_steps, busy = done_steps + steps, busy + dt
         rates[label] = steps / dt
         left = sum(total[n:]) / (done_steps / busy) if busy > 0 else float("nan")
