@@ -153,3 +153,39 @@ def test_member_is_no_sweep_flag_nor_grid_axis():
     from cimppo_jax.ppo.grid import grid_names
 
     assert "member" not in grid_names()
+
+
+@pytest.fixture
+def mean_shift_penalty():
+    """A toy penalty with a diagnostic of its own, registered for one test."""
+    from cimppo_jax.penalties import Penalty, register_penalty, unregister_penalty
+
+    def shift(terms):
+        return jnp.mean(jnp.sum((terms.mean_new - terms.mean_old) ** 2, axis=-1))
+
+    def objective(config, terms):
+        return jnp.mean(terms.ratio * terms.advantages) - config.alpha * shift(terms)
+
+    register_penalty(
+        Penalty(
+            "shift_toy",
+            objective,
+            fields=("alpha",),
+            diagnostics=lambda c, t: {"mean_shift": shift(t)},
+        )
+    )
+    yield "shift_toy"
+    unregister_penalty("shift_toy")
+
+
+def test_a_members_own_diagnostics_are_logged_and_nan_for_the_others(mean_shift_penalty):
+    """A registered penalty's extra diagnostics reach the switched loss: its own values
+    for its rows, NaN for the other members' rows (a column every row has)."""
+    name = switched_name(("clip", mean_shift_penalty))
+    args = sample_terms(jax.random.PRNGKey(5))
+    loss = jax.jit(lambda c: policy_loss(c, *args, beta=jnp.float32(0.4)))
+    _, own = policy_loss(PenaltyConfig(penalty=mean_shift_penalty), *args, beta=jnp.float32(0.4))
+    _, mine = loss(PenaltyConfig(penalty=name, member=1.0))
+    _, clip = loss(PenaltyConfig(penalty=name, member=0.0))
+    np.testing.assert_allclose(mine["mean_shift"], own["mean_shift"], rtol=1e-6)
+    assert np.isnan(clip["mean_shift"])

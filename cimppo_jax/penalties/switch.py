@@ -111,14 +111,10 @@ def switch_penalty(name: str, specs: tuple[Penalty, ...]) -> Penalty:
     if any(s.diagnostics is not None for s in specs):
 
         def diagnostics(config, terms):
-            # Every branch returns every member's keys (NaN where a member has none).
-            shapes = [
-                jax.eval_shape(functools.partial(s.diagnostics, config, terms))
-                if s.diagnostics is not None
-                else {}
-                for s in specs
-            ]
-            keys = list(dict.fromkeys(k for shape in shapes for k in shape))
+            # Every branch returns every member's keys (NaN where a member has none); the
+            # calls here only name the keys, and jit drops their unused values.
+            named = [s.diagnostics(config, terms) for s in specs if s.diagnostics is not None]
+            keys = list(dict.fromkeys(k for d in named for k in d))
 
             def branch(s):
                 def fn():
