@@ -44,20 +44,22 @@ def sample_terms(key, b=32, d=2):
     return lp_new, lp_old, adv, mean_old, std_old, mean_new, std_new
 
 
+def _loss(config, mean_new, args):
+    a = list(args)
+    a[5] = mean_new
+    return policy_loss(config, *a, beta=jnp.float32(0.4))
+
+
+#: One compiled loss and gradient for every member of the switched penalty.
+SWITCHED_LOSS = jax.jit(jax.value_and_grad(_loss, argnums=1, has_aux=True))
+
+
 @pytest.mark.parametrize("index", range(len(MEMBERS)))
 def test_each_member_computes_its_own_loss_and_gradient(index):
     args = sample_terms(jax.random.PRNGKey(index))
-    own, mixed = member_config(MEMBERS[index]), switched(index)
-
-    def loss(config, mean_new):
-        a = list(args)
-        a[5] = mean_new
-        return policy_loss(config, *a, beta=jnp.float32(0.4))
-
-    (l_own, d_own), g_own = jax.value_and_grad(loss, argnums=1, has_aux=True)(own, args[5])
-    (l_mix, d_mix), g_mix = jax.jit(jax.value_and_grad(loss, argnums=1, has_aux=True))(
-        mixed, args[5]
-    )
+    own = member_config(MEMBERS[index])
+    (l_own, d_own), g_own = jax.value_and_grad(_loss, argnums=1, has_aux=True)(own, args[5], args)
+    (l_mix, d_mix), g_mix = SWITCHED_LOSS(switched(index), args[5], args)
     np.testing.assert_allclose(l_mix, l_own, rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(g_mix, g_own, rtol=1e-5, atol=1e-7)
     for key in ("approx_kl", "clip_fraction", "kl", "beta"):
