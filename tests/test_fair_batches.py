@@ -150,3 +150,15 @@ def test_keep_rows_of_another_comparison_is_refused_before_anything_is_written(t
         fair.main([*TINY, "--keep-rows", str(kept), "--out", str(out)])
     assert f"--keep-rows {str(kept)!r} holds another comparison" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_keep_rows_are_never_restored_into_a_folder_of_other_files(tmp_path, capsys):
+    kept = tmp_path / "kept"
+    (kept / "rows").mkdir(parents=True)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    with pytest.raises(SystemExit):
+        fair.main([*TINY, "--keep-rows", str(kept), "--out", str(out)])
+    assert "is not empty and holds no config.json" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]

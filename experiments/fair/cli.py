@@ -240,6 +240,12 @@ def main(argv=None) -> int:
         if plan.keep_rows:
             keep.check_records(plan.keep_rows, plan.record, NOT_COMPARED)
             keep.check_records(plan.out, plan.record, NOT_COMPARED, "--out")  # before a copy
+            has_record = os.path.exists(os.path.join(plan.out, "config.json"))
+            if not has_record and os.path.isdir(plan.out) and os.listdir(plan.out):
+                raise ValueError(
+                    f"--out {plan.out!r} is not empty and holds no config.json; "
+                    "choose another --out"
+                )
             restored = keep.restore(plan.keep_rows, plan.out)
             if restored:
                 print(f"restored {restored} file(s) from {plan.keep_rows}", flush=True)
