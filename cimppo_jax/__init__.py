@@ -69,6 +69,10 @@ _EXPORTS = {
     "load_exported": "cimppo_jax.policy",
     "load_policy": "cimppo_jax.policy",
     "cim_variant": "cimppo_jax.penalties.cim",
+    "Label": "cimppo_jax.penalties.labels",
+    "labels": "cimppo_jax.penalties.labels",
+    "named_penalty": "cimppo_jax.penalties.labels",
+    "register_label": "cimppo_jax.penalties.labels",
 }
 
 __all__ = sorted(_EXPORTS)

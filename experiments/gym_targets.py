@@ -45,6 +45,7 @@ import sys
 from cimppo_jax import analysis, tasks
 from cimppo_jax.analysis.results import RETURN_RANGES
 from cimppo_jax.penalties import PAPER_PENALTIES
+from cimppo_jax.penalties.labels import labels
 from cimppo_jax.runs.watchdog import (
     DEFAULT_STALL_FACTOR,
     DEFAULT_STALL_TIMEOUT,
@@ -62,9 +63,9 @@ TARGET_TASKS = {
 }
 
 
-#: The penalty labels a task can be split into: the paper's three and CIM variants,
-#: ``cim_<variant>`` (the label the sweep gives a variant's runs) -> ``--cim-variant``.
-VARIANT_PENALTIES = {"cim_paper": "paper", "cim_authors": "authors"}
+#: The run labels a task can be split into: the paper's three and the CIM variants that are
+#: the comparison's entries (:mod:`cimppo_jax.penalties.labels`), label -> ``--cim-variant``.
+VARIANT_PENALTIES = {n: lb.variant for n, lb in labels().items() if lb.variant and lb.entry}
 PENALTIES = (*PAPER_PENALTIES, *VARIANT_PENALTIES)
 
 

@@ -162,3 +162,23 @@ def test_keep_rows_are_never_restored_into_a_folder_of_other_files(tmp_path, cap
         fair.main([*TINY, "--keep-rows", str(kept), "--out", str(out)])
     assert "is not empty and holds no config.json" in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+
+
+def test_the_committed_bipedal_run_still_plans_as_recorded():
+    # The 5M-step BipedalWalker comparison continues from its committed rows: the command of
+    # its PLAN.md must plan exactly the record in config.json (else it would be refused).
+    pytest.importorskip("envpool")
+    from experiments.fair import keep
+    from experiments.fair.cli import build_parser
+
+    kept = os.path.join(os.path.dirname(__file__), "..", "docs", "results", "fair-bipedal-5m")
+    argv = [
+        "--task", "BipedalWalker-v3", "--backend", "envpool",
+        "--entries", "clip,cim_authors,kl,cim_adaptive", "--total-steps", "5000000",
+        "--stage", "transfer", "--fresh-seeds", "200..219", "--seed-batch", "4",
+        "--eval-episodes", "50", "--out", "/nonexistent/never",
+    ]  # fmt: skip
+    plan = fair_plan.make_plan(build_parser().parse_args(argv))
+    keep.check_records(kept, plan.record, fair_plan.NOT_COMPARED)  # raises on a difference
+    with open(os.path.join(kept, "config.json")) as f:
+        assert json.load(f)["entries"] == plan.record["entries"]

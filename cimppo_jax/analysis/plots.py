@@ -148,11 +148,14 @@ EXTRA_COLORS = ("tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive"
 
 
 def _label(pen, kern):
-    if pen.startswith("cim_"):  # a CIM variant's runs (cimppo_jax.penalties.cim)
-        return f"CIM-PPO, {pen[4:]} variant ({kern})"
-    if pen not in COLORS:  # an entry's own name, as it is
+    from cimppo_jax.penalties.labels import labels  # the run labels' table
+
+    label = labels().get(pen)
+    if label is not None and label.title:  # e.g. a CIM variant's runs
+        return f"{label.title} ({kern})"
+    if pen not in COLORS:  # a name the table does not hold, as it is
         return pen
-    return f"{pen.upper()}-PPO" + (f" ({kern})" if pen == "cim" else "")
+    return f"{pen.upper()}-PPO" + (f" ({kern})" if label is not None and label.per_kernel else "")
 
 
 def _draw_panel(ax, curves, env, markers, keys=None):

@@ -13,6 +13,15 @@ from cimppo_jax.penalties.cim_adaptive import adapt_cim_alpha
 from cimppo_jax.penalties.cim_quadratic import cim_quadratic_objective, quadratic_cim
 from cimppo_jax.penalties.clip import clip_objective
 from cimppo_jax.penalties.kl import adapt_kl_beta, kl_objective
+from cimppo_jax.penalties.labels import (
+    Label,
+    get_label,
+    label_of_variant,
+    labels,
+    named_penalty,
+    register_label,
+    unregister_label,
+)
 from cimppo_jax.penalties.registry import (
     PENALTIES,
     Penalty,
@@ -27,6 +36,7 @@ PAPER_PENALTIES = ("clip", "kl", "cim")
 
 __all__ = [
     "CIM_VARIANTS",
+    "Label",
     "PAPER_PENALTIES",
     "PENALTIES",
     "Penalty",
@@ -37,10 +47,16 @@ __all__ = [
     "cim_quadratic_objective",
     "cim_variant",
     "clip_objective",
+    "get_label",
     "get_penalty",
     "kl_objective",
+    "label_of_variant",
+    "labels",
+    "named_penalty",
     "quadratic_cim",
+    "register_label",
     "register_penalty",
+    "unregister_label",
     "unregister_penalty",
     "variant_of",
 ]

@@ -43,8 +43,8 @@ from typing import TYPE_CHECKING
 
 import jax.numpy as jnp
 
+from cimppo_jax.penalties.labels import Label, label_of_variant, named_penalty, register_label
 from cimppo_jax.penalties.registry import Penalty, PolicyTerms, check_batch, register_penalty
-from cimppo_jax.validation import check_choice
 
 if TYPE_CHECKING:
     from cimppo_jax.penalties.config import PenaltyConfig
@@ -98,7 +98,8 @@ CIM = register_penalty(
 DEFAULT_CIM_VARIANT = "squared"
 
 #: ``name -> PenaltyConfig fields`` (``kernel`` of ``squared`` and ``paper`` is the task's,
-#: given by the caller).
+#: given by the caller). Each is a run label (:mod:`cimppo_jax.penalties.labels`): ``cim``
+#: for the default form, ``cim_<name>`` for the others.
 CIM_VARIANTS = {
     "squared": dict(penalty="cim", squared=True, estimator="params", alpha=1.0, sigma=1.0),
     "paper": dict(penalty="cim", squared=False, estimator="params", alpha=1.0, sigma=1.0),
@@ -121,6 +122,24 @@ CIM_VARIANTS = {
     ),
 }
 
+#: The variants that are entries of the equal-budget comparison, each in place of its
+#: penalty's own label (the authors' CIM-1 stands for ``cim_quadratic``).
+_ENTRIES = ("paper", "authors")
+
+for _name, _fields in CIM_VARIANTS.items():
+    _fields = dict(_fields)
+    register_label(
+        Label(
+            name="cim" if _name == DEFAULT_CIM_VARIANT else f"cim_{_name}",
+            penalty=_fields.pop("penalty"),
+            fields=_fields,
+            variant=_name,
+            per_kernel=True,
+            entry=True if _name in _ENTRIES else None,
+            title="" if _name == DEFAULT_CIM_VARIANT else f"CIM-PPO, {_name} variant",
+        )
+    )
+
 
 def cim_variant(name: str, kernel: str = "gaussian", **overrides) -> PenaltyConfig:
     """The :class:`~cimppo_jax.PenaltyConfig` of a named variant (see the module table).
@@ -129,11 +148,7 @@ def cim_variant(name: str, kernel: str = "gaussian", **overrides) -> PenaltyConf
     task's kernel).
     ``overrides`` (e.g. ``alpha=0.1``) replace the variant's fields, as explicit flags do.
     """
-    from cimppo_jax.penalties.config import PenaltyConfig  # flax loads with a config only
-
-    check_choice("cim variant", name, tuple(CIM_VARIANTS))
-    fields = {"kernel": kernel, **CIM_VARIANTS[name], **overrides}
-    return PenaltyConfig(**fields)
+    return named_penalty(label_of_variant(name), kernel, **overrides)
 
 
 def variant_of(config: PenaltyConfig) -> str | None:

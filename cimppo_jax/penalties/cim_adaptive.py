@@ -44,6 +44,7 @@ from cimppo_jax.divergences.cim import policy_cim
 from cimppo_jax.divergences.kernels import kernel_sigma
 from cimppo_jax.penalties.cim import cim_objective
 from cimppo_jax.penalties.kl import adapt_kl_beta
+from cimppo_jax.penalties.labels import Label, register_label
 from cimppo_jax.penalties.registry import Penalty, PolicyTerms, register_penalty
 
 #: The target CIM^2 an equal-budget comparison tunes: 5 points, 1e-4 to 1e-2 (docstring).
@@ -111,3 +112,6 @@ CIM_ADAPTIVE = register_penalty(
         init=initial_alpha,
     )
 )
+
+# Its legend in plots, as a CIM form.
+register_label(Label("cim_adaptive", "cim_adaptive", title="CIM-PPO, adaptive variant"))

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from cimppo_jax.penalties.labels import Label, register_label
 from cimppo_jax.penalties.registry import Penalty, PolicyTerms, check_batch, register_penalty
 
 
@@ -70,3 +71,6 @@ CIM_QUADRATIC = register_penalty(
         tuning=("alpha", (0.1, 1.0, 10.0, 100.0, 1000.0)),
     )
 )
+
+# Its legend in plots, as a CIM form.
+register_label(Label("cim_quadratic", "cim_quadratic", title="CIM-PPO, quadratic variant"))

@@ -17,6 +17,7 @@ import math
 
 import jax.numpy as jnp
 
+from cimppo_jax.penalties.labels import Label, register_label
 from cimppo_jax.penalties.registry import Penalty, PolicyTerms, register_penalty
 
 
@@ -43,3 +44,6 @@ CIM_TAYLOR = register_penalty(
         summary="the authors' CIM-2: second-order Taylor form of the gaussian CIM^2",
     )
 )
+
+# Its legend in plots, as a CIM form.
+register_label(Label("cim_taylor", "cim_taylor", title="CIM-PPO, taylor variant"))

@@ -19,10 +19,11 @@ seeds N at a time, each batch a committable run of its own; ``--keep-rows DIR`` 
 finished run's rows to ``DIR`` and continues an empty ``--out`` from them
 (:mod:`experiments.fair.keep`).
 
-Entries (:data:`ENTRIES`, from the penalty table's ``Penalty.tuning``): ``clip``
-(epsilon), ``kl`` (the KL target ``d_targ``), ``cim_paper`` and ``cim_authors`` (alpha; the
-CIM variants of :mod:`cimppo_jax.penalties.cim` of those names: ``cim_authors`` is the
-authors' literal CIM-1, tuned on alpha 0.1 to 1000) and ``cim_adaptive`` (its target).
+Entries (:data:`ENTRIES`: the run labels of :mod:`cimppo_jax.penalties.labels` that are
+entries, each tuned on its penalty's ``Penalty.tuning``): ``clip`` (epsilon), ``kl`` (the
+KL target ``d_targ``), ``cim_paper`` and ``cim_authors`` (alpha; the CIM variants of
+:mod:`cimppo_jax.penalties.cim`: ``cim_authors`` is the authors' literal CIM-1, tuned on
+alpha 0.1 to 1000) and ``cim_adaptive`` (its target).
 ``--backend envpool`` runs a Gymnasium task fused on envpool.
 
 Stages:

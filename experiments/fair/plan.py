@@ -11,9 +11,8 @@ import os
 import numpy as np
 
 from cimppo_jax import analysis, compat, tasks
-from cimppo_jax.penalties import PENALTIES
 from cimppo_jax.penalties.cim import ALPHA_GRID as CIM_ALPHA_GRID
-from cimppo_jax.penalties.cim import CIM_VARIANTS
+from cimppo_jax.penalties.labels import labels
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs.configio import config_to_dict, dict_diff
 from cimppo_jax.runs.loop import UNRECORDED_OPTIONS, RunOptions
@@ -25,27 +24,19 @@ from cimppo_jax.runs.watchdog import (
 from cimppo_jax.trainers import get_trainer
 from experiments import sweep
 
-#: The CIM variants that are entries of their own (``cim_<variant>``).
-CIM_ENTRIES = ("paper", "authors")
-
 
 def _entries() -> dict:
-    # Every penalty of the table with a ``tuning`` is an entry: its coefficient and grid.
-    # CIM's entries are its variants (``cim_<variant>``), each tuned as its own penalty is
-    # (the authors' CIM-1 is the penalty ``cim_quadratic``) or else as ``cim``.
-    own = {CIM_VARIANTS[v]["penalty"] for v in CIM_ENTRIES} - {"cim"}
+    # The comparison's entries are the run labels marked as entries (every penalty with a
+    # ``tuning``, CIM's by its paper and authors forms), each tuned as its penalty is.
     out = {}
-    for name, penalty in PENALTIES.items():
-        if penalty.tuning is None or name in own:
-            continue
-        for v in CIM_ENTRIES if name == "cim" else (None,):
-            tuning = PENALTIES[CIM_VARIANTS[v]["penalty"]].tuning if v else None
-            field, values = tuning or penalty.tuning
-            out[name if v is None else f"{name}_{v}"] = (name, v, field, tuple(values))
+    for name, label in labels().items():
+        if label.entry:
+            field, values = label.tuning
+            out[name] = (label.penalty, label.variant, field, tuple(values))
     return out
 
 
-#: ``entry -> (sweep penalty, cim variant or None, swept field)``, from the penalty table.
+#: ``entry -> (penalty, cim variant or None, swept field)``, from the run labels' table.
 ENTRIES = {n: e[:3] for n, e in _entries().items()}
 #: Each entry's points of its own coefficient (``Penalty.tuning``): the same count for all.
 GRIDS = {n: e[3] for n, e in _entries().items()}
@@ -154,7 +145,6 @@ class Plan:
 def _sweep_config(env, name, args):
     """``(kernel, config)`` of entry ``name`` on ``env``: the sweep's tuned preset, built from
     a :class:`~experiments.sweep.SweepSpec` by :func:`experiments.sweep.cell_config`."""
-    penalty, variant, _ = ENTRIES[name]
     given = {
         f: getattr(args, f)
         for f in (
@@ -171,10 +161,9 @@ def _sweep_config(env, name, args):
     }
     spec = sweep.SweepSpec(
         env=[env],
-        penalty=[penalty],
+        penalty=[name],  # the entry's run label
         preset="tuned",
         no_progress=True,
-        cim_variant=variant or "paper",
         **given,
     )
     (cell,) = sweep.make_cells(spec)

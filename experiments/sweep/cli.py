@@ -16,7 +16,8 @@ from cimppo_jax.divergences.kernels import KERNELS, SIGMA_RULES
 from cimppo_jax.gym.envs import VECTOR_MODES
 from cimppo_jax.penalties import PAPER_PENALTIES
 from cimppo_jax.penalties.cim import CIM_VARIANTS, DEFAULT_CIM_VARIANT
-from cimppo_jax.penalties.config import PENALTIES, PenaltyConfig
+from cimppo_jax.penalties.config import PenaltyConfig
+from cimppo_jax.penalties.labels import labels
 from cimppo_jax.ppo.grid import grid_points
 from cimppo_jax.ppo.networks import NetworkConfig
 from cimppo_jax.runs.configio import field_docs
@@ -144,7 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--penalty",
         nargs="+",
         default=["all"],
-        help=f"one or more of {list(PENALTIES)}, or 'all' (the paper's {list(PAPER_PENALTIES)})",
+        help=f"one or more of {list(labels())} (cimppo_jax.penalties.labels), or 'all' (the "
+        f"paper's {list(PAPER_PENALTIES)})",
     )
     pen.add_argument(
         "--kernel",
@@ -236,12 +238,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--cim-variant",
         default=DEFAULT_CIM_VARIANT,
         choices=list(CIM_VARIANTS),
-        help="named CIM form (cimppo_jax.penalties.cim): 'squared' (the default: CIM^2 of the "
-        "task's kernel, alpha 1; runs labelled cim), 'paper' (the paper's literal sqrt CIM, "
-        "alpha 1; a dead zone at pi_old, docs/PAPER.md), 'authors' (their CIM-1 literally: "
-        "mean(D^2 / 2), alpha 5), 'authors_gap' "
-        "(its gaussian-gap form, squared gaussian CIM), 'authors2' (their CIM-2), 'samples'; "
-        "--kernel, --alpha, --sigma, --squared, --estimator override it",
+        help="the CIM form --penalty cim runs (default %(default)s), with the label its runs "
+        "get: "
+        + ", ".join(f"{lb.variant} -> {n}" for n, lb in labels().items() if lb.variant)
+        + " (each described in cimppo_jax.penalties.cim; the label also works as --penalty); "
+        "--kernel, --alpha, --sigma, --squared, --estimator override its fields",
     )
     pen.add_argument("--sigma-rule", default="fixed", choices=list(SIGMA_RULES))
     pen.add_argument(

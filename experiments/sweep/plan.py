@@ -16,8 +16,9 @@ from cimppo_jax.divergences.kernels import KERNELS
 from cimppo_jax.gym.envs import PAPER_ALIAS, PAPER_TASKS, is_gym_env, paper_kernel
 from cimppo_jax.gym.envs import expand_envs as expand_gym_envs
 from cimppo_jax.penalties import PAPER_PENALTIES
-from cimppo_jax.penalties.cim import CIM_VARIANTS, DEFAULT_CIM_VARIANT, cim_variant
-from cimppo_jax.penalties.config import PENALTIES, PenaltyConfig
+from cimppo_jax.penalties.cim import DEFAULT_CIM_VARIANT
+from cimppo_jax.penalties.config import PenaltyConfig
+from cimppo_jax.penalties.labels import label_of_variant, labels, named_penalty
 from cimppo_jax.penalties.registry import get_penalty
 from cimppo_jax.penalties.switch import is_switched, switched_name
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
@@ -68,13 +69,18 @@ def expand_envs(names):
     return list(dict.fromkeys(out))
 
 
-def expand_penalties(names):
-    if names == ["all"] or "all" in names:
-        return list(PAPER_PENALTIES)
+def expand_penalties(names, cim_variant: str = DEFAULT_CIM_VARIANT):
+    """The run labels of ``--penalty`` (:func:`cimppo_jax.penalties.labels.labels`), in order:
+    ``all`` is the paper's three, and the default CIM form's label stands for ``cim_variant``'s
+    (``--penalty cim --cim-variant authors`` runs ``cim_authors``)."""
+    table = labels()
+    if "all" in names:
+        names = list(PAPER_PENALTIES)
     for n in names:
-        if n not in PENALTIES:
-            raise ValueError(f"unknown penalty {n!r}; valid choices are {list(PENALTIES)} or 'all'")
-    return list(dict.fromkeys(names))
+        if n not in table:
+            raise ValueError(f"unknown penalty {n!r}; valid choices are {list(table)} or 'all'")
+    default, chosen = label_of_variant(DEFAULT_CIM_VARIANT), label_of_variant(cim_variant)
+    return list(dict.fromkeys(chosen if n == default else n for n in names))
 
 
 def trainer_of(kind: str, env: str, backend: str) -> str:
@@ -101,7 +107,8 @@ def make_cells(spec: SweepSpec) -> list[Cell]:
         raise ValueError(f"--video: the {no_video[0]} trainer records no video; leave --video out")
     for name in spec.logger or ():
         check_choice("--logger", name, tuple(LOGGERS))
-    penalties = expand_penalties(spec.penalty)
+    penalties = expand_penalties(spec.penalty, spec.cim_variant)
+    table = labels()
     for k in spec.kernel or []:
         if k not in KERNELS:
             raise ValueError(f"unknown kernel {k!r}; valid choices are {list(KERNELS)}")
@@ -116,30 +123,28 @@ def make_cells(spec: SweepSpec) -> list[Cell]:
         else:  # a paper task's Table III kernel
             kernels = [paper_kernel(env) if is_gym_env(env) else DEFAULT_BRAX_KERNEL]
         for pen in penalties:
-            # The kernel only matters for CIM; the other penalties run once, labelled with
+            # A CIM form runs once per kernel; the other penalties run once, labelled with
             # the first kernel so that every row of metrics.csv has one.
-            if pen != "cim":
+            if not table[pen].per_kernel:
                 cells.append(Cell(kind, env, pen, kernels[0]))
                 continue
-            fixed = CIM_VARIANTS[spec.cim_variant].get("kernel")  # e.g. the authors' gaussian
+            fixed = table[pen].fields.get("kernel")  # e.g. the authors' gaussian
             for kern in spec.kernel or ([fixed] if fixed else kernels):
-                cells.append(Cell(kind, env, cim_label(spec.cim_variant), kern))
+                cells.append(Cell(kind, env, pen, kern))
     return cells
 
 
 def cim_label(variant: str) -> str:
     """The penalty column of a CIM variant's runs: ``cim`` (the default form,
     :data:`~cimppo_jax.penalties.cim.DEFAULT_CIM_VARIANT`) or ``cim_<variant>``."""
-    return "cim" if variant == DEFAULT_CIM_VARIANT else f"cim_{variant}"
+    return label_of_variant(variant)
 
 
 def penalty_of(spec: SweepSpec, penalty: str, kernel: str) -> PenaltyConfig:
-    """The cell's penalty: a CIM variant, or a penalty's Table III constants; the explicit
-    static flags (``--sigma-rule``, ``--estimator``, ``--squared``) applied on top."""
-    if penalty == cim_label(spec.cim_variant):
-        config = cim_variant(spec.cim_variant, kernel=kernel)
-    else:
-        config = PenaltyConfig(penalty=penalty, kernel=kernel)
+    """The cell's penalty: its label's configuration (a CIM variant's fields, or a penalty's
+    Table III constants); the explicit static flags (``--sigma-rule``, ``--estimator``,
+    ``--squared``) applied on top."""
+    config = named_penalty(penalty, kernel)
     changes = {"sigma_rule": spec.sigma_rule}
     if spec.estimator is not None:
         changes["estimator"] = spec.estimator
