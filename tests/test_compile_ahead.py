@@ -8,8 +8,10 @@ import types
 
 import pytest
 
+from cimppo_jax.plan import Run
+from experiments import sweep
 from experiments.sweep import run as sweep_run
-from experiments.sweep.spec import Cell, SweepSpec
+from experiments.sweep.spec import SweepSpec
 
 
 class FakeTrainer:
@@ -26,17 +28,19 @@ class FakeTrainer:
             raise RuntimeError("no such program")
 
 
-def _cells(n):
-    cells = [Cell("brax", "inverted_pendulum", p, "biweight") for p in ("clip", "kl", "cim")]
-    configs = [types.SimpleNamespace(name=c.penalty, num_updates=61) for c in cells]
-    return cells[:n], configs[:n]
+def _runs(spec, configs):
+    return [
+        Run("brax", "inverted_pendulum", p, "biweight", config=c, seeds=sweep.seeds_of(spec),
+            options=sweep.run_options(spec, c.num_updates))
+        for p, c in zip(("clip", "kl", "cim"), configs, strict=False)
+    ]  # fmt: skip
 
 
 def _ahead(monkeypatch, trainer, spec, n=3, configs=None):
     monkeypatch.setattr(sweep_run, "get_trainer", lambda kind: trainer)
-    cells, default = _cells(n)
-    configs = default if configs is None else configs
-    ready = sweep_run.compile_ahead(spec, cells, configs)
+    default = [types.SimpleNamespace(name=p, num_updates=61) for p in ("clip", "kl", "cim")]
+    configs = default[:n] if configs is None else configs
+    ready = sweep_run.compile_ahead(spec, _runs(spec, configs))
     assert all(e.wait(30) for e in ready)
     return ready
 
@@ -94,5 +98,6 @@ def test_nothing_compiles_ahead_on_resume_or_for_a_trainer_without_it(monkeypatc
     "chunk, num_updates, lengths", [(None, 61, (1,)), (10, 61, (10, 1)), (10, 60, (10,))]
 )
 def test_chunk_lengths_are_the_chunk_and_the_remainder(chunk, num_updates, lengths):
-    config = types.SimpleNamespace(num_updates=num_updates)
-    assert sweep_run.chunk_lengths(SweepSpec(chunk_updates=chunk), config) == lengths
+    spec = SweepSpec(chunk_updates=chunk)
+    (run,) = _runs(spec, [types.SimpleNamespace(num_updates=num_updates)])
+    assert run.chunk_lengths() == lengths

@@ -156,7 +156,13 @@ def test_user_errors_exit_2_before_out_is_created(tmp_path, capsys, flags, messa
 
 def _plan(*argv):
     args = sweep.parse_spec(list(argv))
-    return args, sweep.plan(args)
+    return args, _triple(sweep.plan(args))
+
+
+def _triple(runs):
+    # (cells, configs, config.json's records) of planned runs
+    cells = [sweep.Cell(r.kind, r.env, r.penalty, r.kernel) for r in runs]
+    return cells, [r.config for r in runs], sweep.records_of(runs)
 
 
 def test_seed_is_the_first_seed():

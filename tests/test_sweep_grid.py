@@ -75,7 +75,8 @@ def _check_evaluation(out, capsys, field, values, seeds, update, cells):
 
 def test_several_values_make_a_grid_recorded_in_every_cell():
     args = _args([*BRAX, "--alpha", "0.1", "1", "10", "--actor-lr", "1e-3", "--epsilon", "0.1"])
-    cells, configs, records = sweep.plan(args)
+    runs = sweep.plan(args)
+    configs, records = [r.config for r in runs], sweep.records_of(runs)
     assert sweep.grid_of(args) == {"alpha": ALPHAS}
     assert args.hparams["actor_lr"] == 1e-3 and args.hparams["alpha"] == ALPHAS  # one: a number
     (record,) = records

@@ -17,8 +17,8 @@ from experiments import sweep
 
 def _records(argv):
     args = sweep.parse_spec(argv)
-    cells, configs, records = sweep.plan(args)
-    return args, configs, records
+    runs = sweep.plan(args)
+    return args, runs, sweep.records_of(runs)
 
 
 def test_records_hold_the_resolved_config_of_every_cell():
@@ -35,7 +35,8 @@ def test_records_hold_the_resolved_config_of_every_cell():
         "--ent-coef",
         "0.01",
     ]
-    _, configs, records = _records(argv)
+    _, runs, records = _records(argv)
+    configs = [r.config for r in runs]
     assert [r["name"] for r in records] == [
         "inverted_pendulum_clip_gaussian",
         "inverted_pendulum_cim_gaussian",
@@ -55,17 +56,17 @@ def test_records_hold_the_resolved_config_of_every_cell():
 def test_resume_compares_resolved_configs_and_upgrades_an_older_record(tmp_path):
     argv = ["--env", "Pendulum-v1", "--penalty", "clip", "--preset", "paper"]
     out = tmp_path / "run"
-    args, configs, records = _records(argv + ["--out", str(out)])
-    assert sweep.prepare_out_dir(args, records, configs) == str(out)
+    args, runs, records = _records(argv + ["--out", str(out)])
+    assert sweep.prepare_out_dir(args, runs) == str(out)
     (out / "metrics.csv").write_text("")
-    args, configs, records = _records(argv + ["--out", str(out), "--resume"])
-    sweep.prepare_out_dir(args, records, configs)  # same configs: fine
+    args, runs, records = _records(argv + ["--out", str(out), "--resume"])
+    sweep.prepare_out_dir(args, runs)  # same configs: fine
     # An explicit flag equal to the preset's value is the same run.
-    args, configs, records = _records(argv + ["--out", str(out), "--resume", "--alpha", "1"])
-    sweep.prepare_out_dir(args, records, configs)
-    args, configs, records = _records(argv + ["--out", str(out), "--resume", "--gamma", "0.5"])
+    args, runs, records = _records(argv + ["--out", str(out), "--resume", "--alpha", "1"])
+    sweep.prepare_out_dir(args, runs)
+    args, runs, records = _records(argv + ["--out", str(out), "--resume", "--gamma", "0.5"])
     with pytest.raises(ValueError, match=r"config\.hparams\.gamma: was 0\.9, now 0\.5"):
-        sweep.prepare_out_dir(args, records, configs)
+        sweep.prepare_out_dir(args, runs)
 
     # A record written before configs were (flags then defaulted to Table III's numbers).
     legacy = {
@@ -75,11 +76,11 @@ def test_resume_compares_resolved_configs_and_upgrades_an_older_record(tmp_path)
     for k in ("actor_lr", "sigma_floor"):  # flags that did not exist then
         legacy["args"].pop(k)
     (out / "config.json").write_text(json.dumps(legacy))
-    args, configs, records = _records(argv + ["--out", str(out), "--resume", "--alpha", "0.5"])
+    args, runs, records = _records(argv + ["--out", str(out), "--resume", "--alpha", "0.5"])
     with pytest.raises(ValueError, match=r"alpha: was 1\.0, now 0\.5"):
-        sweep.prepare_out_dir(args, records, configs)
-    args, configs, records = _records(argv + ["--out", str(out), "--resume"])
-    sweep.prepare_out_dir(args, records, configs)
+        sweep.prepare_out_dir(args, runs)
+    args, runs, records = _records(argv + ["--out", str(out), "--resume"])
+    sweep.prepare_out_dir(args, runs)
     upgraded = json.loads((out / "config.json").read_text())
     assert upgraded["command"] == legacy["command"] and upgraded["args"] == legacy["args"]
     assert [c["name"] for c in upgraded["cells"]] == ["Pendulum-v1_clip_triangular"]
@@ -87,14 +88,14 @@ def test_resume_compares_resolved_configs_and_upgrades_an_older_record(tmp_path)
 
 def test_a_non_empty_out_needs_resume(tmp_path):
     (tmp_path / "x").write_text("")
-    args, configs, records = _records(["--env", "Pendulum-v1", "--out", str(tmp_path)])
+    args, runs, records = _records(["--env", "Pendulum-v1", "--out", str(tmp_path)])
     with pytest.raises(FileExistsError, match="pass --resume"):
-        sweep.prepare_out_dir(args, records, configs)
-    args, configs, records = _records(
+        sweep.prepare_out_dir(args, runs)
+    args, runs, records = _records(
         ["--env", "Pendulum-v1", "--resume", "--out", str(tmp_path / "none")]
     )
     with pytest.raises(FileNotFoundError, match="nothing to resume"):
-        sweep.prepare_out_dir(args, records, configs)
+        sweep.prepare_out_dir(args, runs)
 
 
 def test_devices_are_checked_before_anything_is_written(tmp_path):
@@ -152,8 +153,7 @@ def test_config_reruns_a_recorded_sweep_with_flags_on_top(tmp_path):
     out = tmp_path / "first"
     argv = ["--env", "Pendulum-v1", "--penalty", "clip", "--gamma", "0.8", "--num-epochs", "2"]
     spec = sweep.parse_spec([*argv, "--out", str(out)])
-    _, configs, records = sweep.plan(spec)
-    sweep.prepare_out_dir(spec, records, configs)
+    sweep.prepare_out_dir(spec, sweep.plan(spec))
     again = sweep.parse_spec(["--config", str(out / "config.json"), "--seeds", "5"])
     assert again.hparams == {"gamma": 0.8} and again.static == {"num_epochs": 2}
     assert again.seeds == 5 and again.out is None  # --out is never taken from the record

@@ -18,7 +18,9 @@ plan_module = importlib.import_module("experiments.sweep.plan")
 
 
 def _plan(*argv):
-    return sweep.plan(sweep.parse_spec(list(argv)))
+    runs = sweep.plan(sweep.parse_spec(list(argv)))
+    cells = [sweep.Cell(r.kind, r.env, r.penalty, r.kernel) for r in runs]
+    return cells, [r.config for r in runs], sweep.records_of(runs)
 
 
 def _traced(pen):

@@ -47,13 +47,13 @@ def test_a_new_trainer_is_one_row_and_its_entry(monkeypatch):
     register_trainer(Trainer("fake", "gym", "fake_entry", "a test's"))
     try:
         spec = sweep.parse_spec(["--env", "Pendulum-v1", "--backend", "fake", "--seeds", "2"])
-        cells, configs, _ = sweep.plan(spec)
-        assert [c.kind for c in cells] == ["fake"] * 3 and calls[0] == ("check", 2)
-        run_cell(spec, cells[0], configs[0], "/nonexistent/never-written")
+        runs = sweep.plan(spec)
+        assert [r.kind for r in runs] == ["fake"] * 3 and calls[0] == ("check", 2)
+        run_cell(spec, runs[0], "/nonexistent/never-written")
         assert calls[-1] == (
             "run",
             [0, 1],
-            {"env": "Pendulum-v1", "penalty": "clip", "kernel": cells[0].kernel},
+            {"env": "Pendulum-v1", "penalty": "clip", "kernel": runs[0].kernel},
         )
     finally:
         unregister_trainer("fake")

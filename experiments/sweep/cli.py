@@ -40,6 +40,7 @@ from experiments.sweep.run import (
 )
 from experiments.sweep.spec import (
     CHECKPOINT_INTERVAL,
+    Cell,
     SweepSpec,
     flag_name,
     hyperparam_flags,
@@ -415,8 +416,8 @@ def run_sweep(spec: SweepSpec, error=None) -> int:
     """Plans ``spec`` (every config validated), creates its output and trains every cell;
     ``error(message)`` reports a bad setting (default: raise it). Returns an exit code."""
     try:
-        cells, configs, records = plan(spec)
-        out_dir = prepare_out_dir(spec, records, configs)
+        runs = plan(spec)
+        out_dir = prepare_out_dir(spec, runs)
     except (ValueError, OSError, compat.IncompatibleVersionsError) as e:
         if error is None:
             raise
@@ -424,12 +425,13 @@ def run_sweep(spec: SweepSpec, error=None) -> int:
     swept = list(grid_of(spec))
     points = len(grid_points(grid_of(spec)))
     grid = f" x {points} grid points" if points > 1 else ""
-    print(f"sweep: {len(cells)} runs x {spec.seeds} seeds{grid} -> {out_dir}")
+    print(f"sweep: {len(runs)} runs x {spec.seeds} seeds{grid} -> {out_dir}")
+    cells = [Cell(r.kind, r.env, r.penalty, r.kernel) for r in runs]
     try:
-        ready = compile_ahead(spec, cells, configs)
-        for cell, config, compiled in zip(cells, configs, ready, strict=True):
+        ready = compile_ahead(spec, runs)
+        for run, compiled in zip(runs, ready, strict=True):
             compiled.wait(AHEAD_WAIT)  # else the run compiles what it needs by itself
-            run_cell(spec, cell, config, out_dir)
+            run_cell(spec, run, out_dir)
     except KeyboardInterrupt:
         print(f"stopped; continue with: {resume_command(spec.to_argv(), out_dir)}")
         analysis.summarize(out_dir, cells, swept=swept)

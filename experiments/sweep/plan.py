@@ -21,10 +21,11 @@ from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.penalties.labels import label_of_variant, labels, named_penalty
 from cimppo_jax.penalties.registry import get_penalty
 from cimppo_jax.penalties.switch import is_switched, switched_name
+from cimppo_jax.plan import Run
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
-from cimppo_jax.runs.configio import config_to_dict, traced_fields
+from cimppo_jax.runs.configio import traced_fields
 from cimppo_jax.runs.loggers import LOGGERS
-from cimppo_jax.runs.loop import UNRECORDED_OPTIONS, RunOptions
+from cimppo_jax.runs.loop import RunOptions
 from cimppo_jax.trainers import TRAINERS, PresetRequest, get_trainer, trainers_for
 from cimppo_jax.validation import check_choice
 from experiments.sweep.spec import (
@@ -293,28 +294,22 @@ def run_options(spec: SweepSpec, num_updates: int) -> RunOptions:
     )
 
 
+def run_of(spec: SweepSpec, cell: Cell, config) -> Run:
+    """The resolved :class:`~cimppo_jax.plan.Run` of one cell of ``config``."""
+    return Run(
+        *cell,
+        config=config,
+        seeds=seeds_of(spec),
+        options=run_options(spec, config.num_updates),
+        grid=grid_of(spec),
+        devices=spec.devices,
+        placement=spec.placement,
+    )
+
+
 def cell_record(spec: SweepSpec, cell: Cell, config) -> dict:
-    """What ``config.json`` holds of one run: its ids, seeds, options and resolved config."""
-    kind, env, penalty, kernel = cell
-    options = dataclasses.asdict(run_options(spec, config.num_updates))
-    # What is shown, watched or saved, not what runs: a resume may change them.
-    for key in (*UNRECORDED_OPTIONS, "tensorboard"):
-        options.pop(key)
-    record = {
-        "name": cell.name,
-        "kind": kind,
-        "env": env,
-        "penalty": penalty,
-        "kernel": kernel,
-        "seeds": seeds_of(spec),
-        "options": options,
-        "config": config_to_dict(config),
-    }
-    grid = grid_of(spec)
-    if grid:  # the swept fields' values override the config's, point by point
-        record["grid"] = grid
-        record["grid_points"] = grid_points(grid)
-    return record
+    """What ``config.json`` holds of one run (:meth:`~cimppo_jax.plan.Run.record`)."""
+    return run_of(spec, cell, config).record()
 
 
 def share_programs(cells, configs) -> list:
@@ -379,14 +374,20 @@ def _merged_static(pens, static) -> dict | None:
     return merged
 
 
-def plan(spec: SweepSpec):
-    """``(cells, configs, records)`` of the sweep, every config built (validated)."""
+def plan(spec: SweepSpec) -> list[Run]:
+    """The sweep's runs, resolved once: every config built (validated), the programs shared
+    where they can be, every trainer's pre-flight check passed (before ``--out`` exists)."""
     cells = make_cells(spec)
     configs = [cell_config(spec, c) for c in cells]
     if not spec.separate_programs:
         configs = share_programs(cells, configs)
-    rows = spec.seeds * len(grid_points(grid_of(spec)))  # grid points x seeds
-    for cell, config in zip(cells, configs, strict=True):  # before --out exists
-        get_trainer(cell.kind).preflight(config, rows, spec.devices, spec.placement)
-    records = [cell_record(spec, c, cfg) for c, cfg in zip(cells, configs, strict=True)]
-    return cells, configs, json.loads(json.dumps(records))
+    runs = [run_of(spec, c, cfg) for c, cfg in zip(cells, configs, strict=True)]
+    for run in runs:
+        rows = len(run.seeds) * len(run.points)  # grid points x seeds
+        get_trainer(run.kind).preflight(run.config, rows, run.devices, run.placement)
+    return runs
+
+
+def records_of(runs) -> list[dict]:
+    """``config.json``'s ``cells``: each run's record, as JSON reads it back."""
+    return json.loads(json.dumps([r.record() for r in runs]))

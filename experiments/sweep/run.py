@@ -12,17 +12,19 @@ import threading
 import jax
 
 from cimppo_jax import analysis, compat
+from cimppo_jax.plan import Run
 from cimppo_jax.ppo.grid import grid_points
 from cimppo_jax.runs import default_loggers
 from cimppo_jax.runs.configio import config_to_dict, dict_diff
 from cimppo_jax.runs.loggers import LOGGERS
 from cimppo_jax.trainers import VideoRequest, get_trainer
-from experiments.sweep.plan import _get_at, grid_of, run_options, seeds_of
+from experiments.sweep.plan import _get_at, grid_of, records_of
 from experiments.sweep.spec import Cell, SweepSpec, hyperparam_flags
 
 
-def _resume_diff(saved: dict, spec: SweepSpec, records, configs) -> list[str]:
+def _resume_diff(saved: dict, spec: SweepSpec, runs) -> list[str]:
     """How this sweep differs from the recorded one (``[]``: it may resume)."""
+    records = records_of(runs)
     if "cells" in saved:  # the resolved configs: compare what runs
         was = {c["name"]: c for c in saved["cells"]}
         now = {c["name"]: c for c in records}
@@ -39,7 +41,7 @@ def _resume_diff(saved: dict, spec: SweepSpec, records, configs) -> list[str]:
     now = json.loads(json.dumps(spec.comparable()))
     for name, _, path in hyperparam_flags():
         if now.get(name) is None and old.get(name) is not None:
-            values = {_get_at(cfg, (*path, name)) for cfg in configs}
+            values = {_get_at(r.config, (*path, name)) for r in runs}
             if len(values) == 1:
                 now[name] = values.pop()
     return [
@@ -49,7 +51,7 @@ def _resume_diff(saved: dict, spec: SweepSpec, records, configs) -> list[str]:
     ]
 
 
-def prepare_out_dir(spec: SweepSpec, records, configs) -> str:
+def prepare_out_dir(spec: SweepSpec, runs) -> str:
     """Creates ``--out`` and its ``config.json`` (never reusing a non-empty one unless
     resuming the same sweep: the same runs with the same resolved configs)."""
     out = spec.out or os.path.join(
@@ -65,7 +67,7 @@ def prepare_out_dir(spec: SweepSpec, records, configs) -> str:
             )
         if os.path.exists(cfg_path):
             saved = analysis.load_record(out)
-            diff = _resume_diff(saved, spec, records, configs)
+            diff = _resume_diff(saved, spec, runs)
             if diff:
                 raise ValueError(
                     f"--resume with different settings than {cfg_path}: " + "; ".join(diff)
@@ -73,6 +75,7 @@ def prepare_out_dir(spec: SweepSpec, records, configs) -> str:
     elif spec.resume:
         raise FileNotFoundError(f"--resume: nothing to resume in {out!r}")
     os.makedirs(out, exist_ok=True)
+    records = records_of(runs)
     if saved is None:
         record = {
             "args": spec.comparable(),
@@ -81,7 +84,7 @@ def prepare_out_dir(spec: SweepSpec, records, configs) -> str:
             "created": datetime.datetime.now().isoformat(timespec="seconds"),
             "cells": records,
         }
-        grid = grid_of(spec)
+        grid = grid_of(spec)  # every run's (one sweep, one grid)
         if grid:
             record["grid"] = {"axes": grid, "points": grid_points(grid)}
         analysis.write_json(cfg_path, record)
@@ -91,12 +94,12 @@ def prepare_out_dir(spec: SweepSpec, records, configs) -> str:
     return out
 
 
-def row_config(spec: SweepSpec, cell: Cell, config):
-    """What the dashboards record of a row: ``row_config(ids, seed, point)`` is the cell's
+def row_config(spec: SweepSpec, run: Run):
+    """What the dashboards record of a row: ``row_config(ids, seed, point)`` is the run's
     name, kind, resolved config (the row's grid point set in it) and the sweep's flags."""
-    base = config_to_dict(config)
+    base = config_to_dict(run.config)
     paths = {name: path for name, _, path in hyperparam_flags()}
-    sweep, grid = spec.comparable(), grid_of(spec)
+    sweep, grid = spec.comparable(), {k: list(v) for k, v in run.grid.items()}
 
     def of(ids, seed, point):
         resolved = copy.deepcopy(base)
@@ -105,16 +108,16 @@ def row_config(spec: SweepSpec, cell: Cell, config):
             for key in paths[name]:
                 inner = inner[key]
             inner[name] = value
-        record = {"run": cell.name, "kind": cell.kind, "config": resolved, "sweep": sweep}
+        record = {"run": run.name, "kind": run.kind, "config": resolved, "sweep": sweep}
         return {**record, "grid": grid} if grid else record
 
     return of
 
 
-def track_of(spec: SweepSpec, cell: Cell, out_dir) -> dict:
-    """The :class:`~cimppo_jax.runs.loggers.WandbLogger` arguments of a cell: its project
-    and entity, one W&B run per row named after the cell and grouped by it, ids derived
-    from the output directory (its path and creation time), the cell and the row, resumed
+def track_of(spec: SweepSpec, run: Run | Cell, out_dir) -> dict:
+    """The :class:`~cimppo_jax.runs.loggers.WandbLogger` arguments of a run: its project
+    and entity, one W&B run per row named after the run and grouped by it, ids derived
+    from the output directory (its path and creation time), the run and the row, resumed
     on ``--resume``."""
     created = ""
     cfg_path = os.path.join(out_dir, "config.json")
@@ -125,59 +128,49 @@ def track_of(spec: SweepSpec, cell: Cell, out_dir) -> dict:
     return {
         "project": project,
         "entity": spec.wandb_entity,
-        "name": cell.name,
-        "group": cell.name,
+        "name": run.name,
+        "group": run.name,
         "id_base": f"{os.path.realpath(out_dir)}\n{created}",
         "resume": spec.resume,
     }
 
 
-def loggers_of(spec: SweepSpec, cell: Cell, config, out_dir):
-    """The cell's loggers: ``None`` (the loop's CSV and JSONL) unless a dashboard or a
+def loggers_of(spec: SweepSpec, run: Run, out_dir):
+    """The run's loggers: ``None`` (the loop's CSV and JSONL) unless a dashboard or a
     registered logger (``--logger``) is on."""
     if not (spec.track or spec.tensorboard or spec.logger):
         return None
-    row = row_config(spec, cell, config)
-    grid = list(grid_of(spec))
+    row = row_config(spec, run)
+    grid = list(run.grid)
     loggers = default_loggers(
         out_dir,
         tensorboard=spec.tensorboard,
-        track=track_of(spec, cell, out_dir) if spec.track else None,
+        track=track_of(spec, run, out_dir) if spec.track else None,
         config=row,
         grid=grid,
     )
     return loggers + [LOGGERS[name](out_dir, config=row, grid=grid) for name in spec.logger or ()]
 
 
-def run_cell(spec: SweepSpec, cell: Cell, config, out_dir):
-    """Trains one cell's seeds into ``out_dir`` with the cell's trainer
-    (:mod:`cimppo_jax.trainers`); with ``--video``, one deterministic episode of its first
-    row goes to ``videos/<run>``."""
-    kind, env, penalty, kernel = cell
-    grid = grid_of(spec)
+def run_cell(spec: SweepSpec, run: Run, out_dir):
+    """Trains one run's seeds into ``out_dir`` with its trainer (:mod:`cimppo_jax.trainers`);
+    with ``--video``, one deterministic episode of its first row goes to ``videos/<run>``."""
     video = None
     if spec.video:
-        point = grid_points(grid)[0] if grid else {}
-        stem = os.path.join(out_dir, "videos", cell.name)
-        video = VideoRequest(stem, cell.name, seeds_of(spec)[0], point)
-    return get_trainer(kind).run(
-        config,
-        seeds_of(spec),
-        **program_args(spec),
+        stem = os.path.join(out_dir, "videos", run.name)
+        video = VideoRequest(stem, run.name, run.seeds[0], run.points[0])
+    return get_trainer(run.kind).run(
+        run.config,
+        list(run.seeds),
+        **run.program_args(),
         out_dir=out_dir,
         resume=spec.resume,
-        ids={"env": env, "penalty": penalty, "kernel": kernel},
-        options=run_options(spec, config.num_updates),
+        ids=run.ids,
+        options=run.options,
         # Built per run: the loop closes its loggers when the run ends.
-        loggers=loggers_of(spec, cell, config, out_dir),
+        loggers=loggers_of(spec, run, out_dir),
         video=video,
     )
-
-
-def program_args(spec: SweepSpec) -> dict:
-    """The trainer arguments besides config and seeds that shape a run's programs: the
-    same for its run and for compiling it ahead."""
-    return dict(grid=grid_of(spec) or None, devices=spec.devices, placement=spec.placement)
 
 
 #: How long a run waits for its programs compiling ahead (seconds) before it compiles them
@@ -185,41 +178,35 @@ def program_args(spec: SweepSpec) -> dict:
 AHEAD_WAIT = 600.0
 
 
-def chunk_lengths(spec: SweepSpec, config) -> tuple[int, ...]:
-    """The chunk lengths a run of ``config`` calls: the sweep's chunk and the remainder."""
-    chunk = run_options(spec, config.num_updates).chunk_updates
-    rest = config.num_updates % chunk
-    return (chunk, rest) if rest else (chunk,)
-
-
-def compile_ahead(spec: SweepSpec, cells, configs) -> list[threading.Event]:
-    """Compiles, in one background thread and in order, the programs of every cell after
+def compile_ahead(spec: SweepSpec, runs) -> list[threading.Event]:
+    """Compiles, in one background thread and in order, the programs of every run after
     the first whose trainer can (:meth:`cimppo_jax.trainers.Trainer.precompile`); returns
-    one event per cell, set once its programs are compiled or its compilation failed (the
+    one event per run, set once its programs are compiled or its compilation failed (the
     run then compiles, and raises, by itself). Each run's compilation so overlaps the
     training of the runs before it, on a core they leave idle. A resumed sweep compiles
     nothing ahead: its finished runs need no programs.
     """
-    ready = [threading.Event() for _ in cells]
+    ready = [threading.Event() for _ in runs]
     ahead, seen = [], set()
-    for i, (cell, config) in enumerate(zip(cells, configs, strict=True)):
-        trainer = get_trainer(cell.kind)
+    for i, run in enumerate(runs):
+        trainer = get_trainer(run.kind)
         # A run of the same static settings as an earlier one compiles nothing new.
-        programs = (cell.kind, jax.tree.structure(config)) if trainer.shares_programs else i
+        programs = (run.kind, jax.tree.structure(run.config)) if trainer.shares_programs else i
         if i > 0 and not spec.resume and trainer.can_precompile() and programs not in seen:
             ahead.append(i)
         seen.add(programs)
-    for i in set(range(len(cells))) - set(ahead):
+    for i in set(range(len(runs))) - set(ahead):
         ready[i].set()
 
     def work():
         for i in ahead:
+            run = runs[i]
             try:
-                get_trainer(cells[i].kind).precompile(
-                    configs[i],
-                    seeds_of(spec),
-                    chunk_lengths=chunk_lengths(spec, configs[i]),
-                    **program_args(spec),
+                get_trainer(run.kind).precompile(
+                    run.config,
+                    list(run.seeds),
+                    chunk_lengths=run.chunk_lengths(),
+                    **run.program_args(),
                 )
             except Exception:  # noqa: BLE001 - the run meets the same error and reports it
                 pass
