@@ -54,11 +54,11 @@ def test_batches_run_batch_major_across_entries(tmp_path, monkeypatch, capsys):
     calls = []
     monkeypatch.setattr(stages, "run_complete", lambda *a: False)
     monkeypatch.setattr(stages, "diverged_points", lambda *a: {})
-    monkeypatch.setattr(
-        stages, "_run_entry", lambda kind, cfg, seeds, f, v, d, ids, o: calls.append((d, seeds))
-    )
-    config = SimpleNamespace(num_updates=2, steps_per_update=8)
-    entries = [SimpleNamespace(name=n, field="x", config=config, ids={}) for n in ("clip", "kl")]
+    monkeypatch.setattr(stages, "_run_entry", lambda run, d: calls.append((d, list(run.seeds))))
+    config = SimpleNamespace(env="Pendulum-v1", num_updates=2, steps_per_update=8)
+    entries = [
+        SimpleNamespace(name=n, field="x", config=config, kernel="gaussian") for n in ("clip", "kl")
+    ]
     plan = SimpleNamespace(run_order=["kl", "clip"], seed_batch=2, kind="gym", keep_rows=None)
     plan.stall_timeout, plan.stall_factor = None, 10.0
     jobs = [(e.name, e, (0.1,), [5, 6, 7], str(tmp_path / e.name)) for e in entries]
@@ -87,7 +87,8 @@ def test_kept_rows_continue_a_comparison_in_an_empty_out(tmp_path, monkeypatch, 
 
     ran = []
 
-    def fake_run(kind, cfg, seeds, field, values, d, ids, options):
+    def fake_run(run, d):
+        seeds = list(run.seeds)
         ran.append((d.split("/")[-1], seeds))
         rows = "".join(f"{s},{u}\n" for s in seeds for u in (1, 2))
         os.makedirs(os.path.join(d, "checkpoints"), exist_ok=True)
@@ -101,8 +102,8 @@ def test_kept_rows_continue_a_comparison_in_an_empty_out(tmp_path, monkeypatch, 
     monkeypatch.setattr(stages, "_run_entry", fake_run)
     monkeypatch.setattr(stages, "run_complete", complete)
     monkeypatch.setattr(stages, "diverged_points", lambda *a: {})
-    config = SimpleNamespace(num_updates=2, steps_per_update=8)
-    entry = SimpleNamespace(name="clip", field="x", config=config, ids={})
+    config = SimpleNamespace(env="Pendulum-v1", num_updates=2, steps_per_update=8)
+    entry = SimpleNamespace(name="clip", field="x", config=config, kernel="gaussian")
 
     def plan_in(out, kept):
         plan = SimpleNamespace(run_order=[], seed_batch=2, kind="gym", keep_rows=str(kept))

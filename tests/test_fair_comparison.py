@@ -136,9 +136,7 @@ def test_bad_arguments_fail_before_anything_is_written(tmp_path, capsys, extra, 
 
 def test_entries_run_in_the_order_given_and_the_comparison_is_the_same(tmp_path, monkeypatch):
     ran = []
-    monkeypatch.setattr(
-        stages, "_run_entry", lambda kind, config, seeds, field, *a: ran.append(field)
-    )
+    monkeypatch.setattr(stages, "_run_entry", lambda run, run_dir: ran.append(next(iter(run.grid))))
     monkeypatch.setattr(stages, "run_complete", lambda *a: False)
     plans = []
     for order in ("cim_paper,clip", "clip,cim_paper"):
@@ -278,8 +276,7 @@ def test_a_one_point_run_that_diverges_is_recorded_where_it_is(diverged, tmp_pat
         plan = fair.make_plan(args)
     e = plan.entry("cim_paper")
     run_dir = str(tmp_path / "fresh")
-    options = fair.run_options(e.config.num_updates)
-    stages._run_entry("brax", e.config, [100], "alpha", (3e38,), run_dir, e.ids, options)
+    stages._run_entry(fair.entry_run(plan, e, (3e38,), [100]), run_dir)
     assert not fair.is_split(run_dir)  # nothing to split: the point itself is recorded
     assert fair.diverged_points(run_dir, "alpha", [3e38])[0]["update"] >= 1
     assert fair.run_complete(run_dir, "alpha", [3e38], [100], e.config.num_updates)

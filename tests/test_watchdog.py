@@ -174,7 +174,7 @@ def test_the_fair_comparison_passes_the_watchdog_on_and_says_a_run_stalled(
     point.mkdir(parents=True)
     (point / "stall-20260101-000000.txt").write_text("stalled: ...")
     seen = []
-    monkeypatch.setattr(stages, "_run_entry", lambda *a: seen.append(a[-1]))
+    monkeypatch.setattr(stages, "_run_entry", lambda run, run_dir: seen.append(run.options))
     stages.run_stage(plan, "grid", [(entry.name, entry, entry.values, [0], str(run_dir))], False)
     (options,) = seen
     assert (options.stall_timeout, options.stall_factor) == (30, 3)

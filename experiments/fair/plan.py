@@ -9,6 +9,7 @@ import json
 import os
 
 import numpy as np
+from cimppo_jax.plan import Run
 
 from cimppo_jax import analysis, compat, tasks
 from cimppo_jax.penalties.cim import ALPHA_GRID as CIM_ALPHA_GRID
@@ -185,6 +186,23 @@ def run_options(
         progress=progress,
         stall_timeout=stall_timeout,
         stall_factor=stall_factor,
+    )
+
+
+def entry_run(plan: Plan, entry: Entry, values, seeds, progress: bool = False) -> Run:
+    """The :class:`~cimppo_jax.plan.Run` of ``entry``'s points ``values`` on ``seeds``:
+    one program, its grid the entry's one swept field."""
+    return Run(
+        plan.kind,
+        entry.config.env,
+        entry.name,
+        entry.kernel,
+        config=entry.config,
+        seeds=seeds,
+        options=run_options(
+            entry.config.num_updates, progress, plan.stall_timeout, plan.stall_factor
+        ),
+        grid={entry.field: list(values)},
     )
 
 

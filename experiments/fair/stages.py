@@ -3,16 +3,18 @@ diverges, with a line per run and the stage's ETA."""
 
 from __future__ import annotations
 
+import dataclasses
 import glob
 import os
 import time
 
 import numpy as np
+from cimppo_jax.plan import Run
 
 from cimppo_jax import analysis
 from cimppo_jax.trainers import get_trainer
 from experiments.fair import keep
-from experiments.fair.plan import Plan, run_options
+from experiments.fair.plan import Plan, entry_run
 from experiments.fair.rows import (
     BATCHES_FILE,
     DIVERGED_FILE,
@@ -27,10 +29,16 @@ from experiments.fair.rows import (
 )
 
 
-def _train(kind, config, seeds, grid, run_dir, ids, options) -> None:
-    # One program: every point of ``grid`` x seed a row, resumed from its checkpoint.
-    get_trainer(kind).run(
-        config, seeds, out_dir=run_dir, ids=ids, resume=True, options=options, grid=grid
+def _train(run: Run, run_dir) -> None:
+    # One program: every point of the run's grid x seed a row, resumed from its checkpoint.
+    get_trainer(run.kind).run(
+        run.config,
+        list(run.seeds),
+        out_dir=run_dir,
+        ids=run.ids,
+        resume=True,
+        options=run.options,
+        grid=run.program_args()["grid"],
     )
 
 
@@ -50,8 +58,8 @@ def _record_divergence(run_dir, field, value, error) -> dict:
     return record
 
 
-def _run_entry(kind, config, seeds, field, values, run_dir, ids, options):
-    """Trains every point of ``values`` x ``seeds`` of ``config`` into ``run_dir``.
+def _run_entry(run: Run, run_dir):
+    """Trains every point of ``run``'s one-axis grid x its seeds into ``run_dir``.
 
     One program on either backend (``grid={field: values}``): rows point-major, a column
     per swept field. A non-finite loss or parameter in any row stops that program
@@ -61,20 +69,21 @@ def _run_entry(kind, config, seeds, field, values, run_dir, ids, options):
     others complete. A one-point run that diverges is recorded as diverged where it is.
     A finished or diverged point is not rerun.
     """
-    num_updates = config.num_updates
+    ((field, values),) = run.grid.items()
+    seeds, num_updates = list(run.seeds), run.config.num_updates
     batches = batches_of(run_dir)
     if batches is not None:  # each batch of seeds a run of its own (--seed-batch)
         for batch in batches:
             d = batch_dir(run_dir, batch)
             if not run_complete(d, field, values, batch, num_updates):
                 os.makedirs(d, exist_ok=True)
-                _run_entry(kind, config, batch, field, values, d, ids, options)
+                _run_entry(dataclasses.replace(run, seeds=batch), d)
         return
     if not is_split(run_dir):
         if os.path.exists(os.path.join(run_dir, DIVERGED_FILE)):
             return
         try:
-            _train(kind, config, seeds, {field: list(values)}, run_dir, ids, options)
+            _train(run, run_dir)
             return
         except FloatingPointError as e:  # NonFiniteError: one row stops the whole program
             if len(values) == 1:
@@ -94,7 +103,7 @@ def _run_entry(kind, config, seeds, field, values, run_dir, ids, options):
             continue
         os.makedirs(d, exist_ok=True)
         try:
-            _train(kind, config, seeds, {field: [value]}, d, ids, options)
+            _train(dataclasses.replace(run, grid={field: [value]}), d)
         except FloatingPointError as e:
             r = _record_divergence(d, field, value, e)
             print(f"{field}={value:g} diverged at update {r['update']}: {e}", flush=True)
@@ -189,16 +198,7 @@ def run_stage(plan: Plan, stage: str, jobs, progress: bool) -> dict:
             )
         os.makedirs(run_dir, exist_ok=True)
         t0 = time.perf_counter()
-        _run_entry(
-            plan.kind,
-            entry.config,
-            seeds,
-            entry.field,
-            values,
-            run_dir,
-            entry.ids,
-            run_options(num_updates, progress, plan.stall_timeout, plan.stall_factor),
-        )
+        _run_entry(entry_run(plan, entry, values, seeds, progress), run_dir)
         dt = time.perf_counter() - t0
         if run_complete(run_dir, entry.field, values, seeds, num_updates):
             _keep(plan, run_dir, tag)
