@@ -81,6 +81,27 @@ class Run:
         rest = self.config.num_updates % chunk
         return (chunk, rest) if rest else (chunk,)
 
+    @classmethod
+    def from_record(cls, record: Mapping) -> Run:
+        """The run a ``config.json`` record (:meth:`record`) describes, its config rebuilt
+        as its trainer's config class; options not recorded take their defaults."""
+        from cimppo_jax.runs.configio import config_from_dict
+        from cimppo_jax.trainers import get_trainer
+
+        config = config_from_dict(get_trainer(record["kind"]).config_class(), record["config"])
+        fields = {f.name for f in dataclasses.fields(RunOptions)}
+        options = {k: v for k, v in record.get("options", {}).items() if k in fields}
+        return cls(
+            record["kind"],
+            record["env"],
+            record["penalty"],
+            record["kernel"],
+            config=config,
+            seeds=record["seeds"],
+            options=RunOptions(**options),
+            grid=record.get("grid") or {},
+        )
+
     def record(self) -> dict:
         """What ``config.json`` holds of it: ids, seeds, the options that change what runs,
         the resolved config and, with a grid, its axes and points."""

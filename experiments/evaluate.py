@@ -33,36 +33,28 @@ import numpy as np
 
 from cimppo_jax import analysis
 from cimppo_jax.compat import training_jit
+from cimppo_jax.plan import Run
 from cimppo_jax.ppo.grid import grid_points
-from cimppo_jax.runs.configio import config_from_dict
 from cimppo_jax.trainers import TRAINERS, get_trainer
 
 #: Offset of the evaluation rounds here from the sweep's (which use the update number).
 EVAL_ROUND = 10**6
 
 
-def config_classes() -> dict:
-    """``{kind: config class}`` of the recorded runs (:mod:`cimppo_jax.trainers`)."""
-    return {name: t.config_class() for name, t in TRAINERS.items()}
-
-
-def row_policies(out_dir, cell) -> list:
-    """The :class:`~cimppo_jax.policy.Policy` of each row of a run, in its row order
-    (grid points x seeds, point-major), from ``<out>/policies/``; ``[]`` if it wrote none."""
+def row_policies(out_dir, name, seeds, grid=None) -> list:
+    """The :class:`~cimppo_jax.policy.Policy` of each row of run ``name``, in its row order
+    (the points of ``grid`` x ``seeds``, point-major), from ``<out>/policies/``; ``[]`` if it
+    wrote none."""
     from cimppo_jax.policy import load_policy, policy_paths
 
-    points = grid_points(cell["grid"]) if cell.get("grid") else [{}]
-    if not any(f"{os.sep}{cell['name']}{os.sep}" in p for p in policy_paths(out_dir)):
+    points = grid_points(dict(grid)) if grid else [{}]
+    if not any(f"{os.sep}{name}{os.sep}" in p for p in policy_paths(out_dir)):
         return []
-    return [
-        load_policy(out_dir, seed=s, run=cell["name"], **point)
-        for point in points
-        for s in cell["seeds"]
-    ]
+    return [load_policy(out_dir, seed=s, run=name, **point) for point in points for s in seeds]
 
 
 def has_policies(out_dir, cell) -> bool:
-    return bool(row_policies(out_dir, cell))
+    return bool(row_policies(out_dir, cell["name"], cell["seeds"], cell.get("grid")))
 
 
 def evaluate_brax(config, policies, episodes, update) -> np.ndarray:
@@ -121,20 +113,19 @@ def record_video(config, policy, path, max_frames: int = 300, fps: int = 30):
     )
 
 
-def evaluate_cell(out_dir, cell, config, episodes, video=None, seed_index=0) -> dict:
-    """The evaluation record of one run, from its policy files (no trainer is rebuilt):
-    per-row mean returns (and, Gymnasium, each episode).
+def evaluate_cell(out_dir, run: Run, episodes, video=None, seed_index=0) -> dict:
+    """The evaluation record of one recorded run, from its policy files (no trainer is
+    rebuilt): per-row mean returns (and, Gymnasium, each episode).
 
-    A grid run (``cell["grid"]``) has a row per point x seed: ``mean_return_per_seed``
-    then lists every row (point-major), and ``points`` holds each point's own
+    A grid run (``run.grid``) has a row per point x seed: ``mean_return_per_seed`` then
+    lists every row (point-major), and ``points`` holds each point's own
     ``mean_return_per_seed`` and ``mean_return``.
     """
-    seeds = [int(s) for s in cell["seeds"]]
-    grid = cell.get("grid") or None
-    policies = row_policies(out_dir, cell)
+    config, seeds, grid = run.config, list(run.seeds), run.grid or None
+    policies = row_policies(out_dir, run.name, seeds, grid)
     update = int(policies[0].info["update"])
-    result = {k: cell[k] for k in ("name", "kind", "env", "penalty", "kernel")}
-    if not get_trainer(cell["kind"]).host_episodes:  # a Brax policy plays in Brax
+    result = {"name": run.name, "kind": run.kind, **run.ids}
+    if not get_trainer(run.kind).host_episodes:  # a Brax policy plays in Brax
         per_seed = evaluate_brax(config, policies, episodes, update)
     else:
         returns, lengths = evaluate_gym(config, policies, episodes)
@@ -142,9 +133,7 @@ def evaluate_cell(out_dir, cell, config, episodes, video=None, seed_index=0) -> 
         result.update(returns=returns.tolist(), lengths=lengths.tolist())
         if video:
             os.makedirs(os.path.join(out_dir, "videos"), exist_ok=True)
-            path = os.path.join(
-                out_dir, "videos", f"{cell['name']}_seed{seeds[seed_index]}.{video}"
-            )
+            path = os.path.join(out_dir, "videos", f"{run.name}_seed{seeds[seed_index]}.{video}")
             ret, length = record_video(config, policies[seed_index], path)
             result["video"] = {"path": path, "return": ret, "length": length}
     per_seed = np.asarray(per_seed)
@@ -164,13 +153,14 @@ def evaluate_cell(out_dir, cell, config, episodes, video=None, seed_index=0) -> 
                 "mean_return_per_seed": returns.tolist(),
                 "mean_return": float(np.mean(returns)),
             }
-            for point, returns in zip(grid_points(grid), by_point, strict=True)
+            for point, returns in zip(run.points, by_point, strict=True)
         ]
     return result
 
 
-def select(record, out_dir, envs, penalties, kinds):
-    """The recorded runs to evaluate and their rebuilt configs; ValueError names the choices."""
+def select(record, out_dir, envs, penalties, kinds) -> list[Run]:
+    """The recorded runs to evaluate, rebuilt from their records; ValueError names the
+    choices."""
     if "cells" not in record:
         raise ValueError(
             f"{out_dir}/config.json holds no resolved configs (written by an older sweep); "
@@ -208,14 +198,13 @@ def select(record, out_dir, envs, penalties, kinds):
             f"no policy of {missing} in {out_dir}/policies (a run writes them when it "
             f"finishes: --resume it); runs that can be evaluated: {ready}"
         )
-    classes = config_classes()
-    configs = []
+    runs = []
     for c in cells:
         try:
-            configs.append(config_from_dict(classes[c["kind"]], c["config"]))
+            runs.append(Run.from_record(c))
         except (ValueError, TypeError) as e:
             raise ValueError(f"cannot rebuild the config of {c['name']}: {e}") from e
-    return cells, configs
+    return runs
 
 
 def main(argv=None, kinds=tuple(TRAINERS), prog="python -m experiments.evaluate"):
@@ -239,16 +228,16 @@ def main(argv=None, kinds=tuple(TRAINERS), prog="python -m experiments.evaluate"
     path = os.path.join(a.out, "evaluation.json")
     try:
         record = analysis.load_record(a.out)
-        cells, configs = select(record, a.out, a.env, a.penalty, kinds)
+        runs = select(record, a.out, a.env, a.penalty, kinds)
         earlier = analysis.load_json(path) if os.path.exists(path) else []
     except ValueError as e:
         p.error(str(e))
-    brax = [c["name"] for c in cells if not get_trainer(c["kind"]).host_episodes]
+    brax = [r.name for r in runs if not get_trainer(r.kind).host_episodes]
     if a.video and brax:
         p.error(f"--video renders Gymnasium runs only; leave out the Brax runs {brax} with --env")
     results = []
-    for cell, config in zip(cells, configs, strict=True):
-        r = evaluate_cell(a.out, cell, config, a.episodes, a.video_format if a.video else None)
+    for run in runs:
+        r = evaluate_cell(a.out, run, a.episodes, a.video_format if a.video else None)
         results.append(r)
         lines = [("", r["mean_return_per_seed"])]
         if "points" in r:  # a line per grid point

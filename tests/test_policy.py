@@ -126,8 +126,7 @@ def test_evaluating_from_policy_files_matches_the_trainers_evaluation(gym_run):
     from experiments import evaluate
 
     out, backend, result = gym_run
-    cell = {"name": "Pendulum-v1_cim_triangular", "seeds": [0, 1], "grid": GRID}
-    policies = evaluate.row_policies(out, cell)
+    policies = evaluate.row_policies(out, "Pendulum-v1_cim_triangular", [0, 1], GRID)
     assert [(p.info["seed"], p.info["grid_point"]["alpha"]) for p in policies] == [
         (0, 0.5), (1, 0.5), (0, 2.0), (1, 2.0)
     ]  # fmt: skip

@@ -11,6 +11,7 @@ import pytest
 
 from cimppo_jax.brax.trainer import TrainConfig
 from cimppo_jax.gym.trainer import GymTrainConfig
+from cimppo_jax.plan import Run
 from cimppo_jax.runs.configio import config_from_dict
 from experiments import sweep
 
@@ -50,7 +51,12 @@ def test_records_hold_the_resolved_config_of_every_cell():
         assert config_from_dict(classes[record["kind"]], record["config"]) == config
         assert record["config"]["hparams"]["ent_coef"] == 0.01
         assert record["seeds"] == [0, 1] and record["options"]["chunk_updates"] >= 1
+        # config.json is the list of Runs: a record rebuilds the run it was written from.
+        again = Run.from_record(record)
+        assert again.config == config and again.record() == record
     json.dumps(records, allow_nan=False)
+    grid = sweep.records_of(sweep.plan(sweep.parse_spec([*argv[:5], "--alpha", "0.5", "2"])))
+    assert Run.from_record(grid[-1]).grid == {"alpha": (0.5, 2.0)}
 
 
 def test_resume_compares_resolved_configs_and_upgrades_an_older_record(tmp_path):

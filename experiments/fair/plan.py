@@ -9,11 +9,11 @@ import json
 import os
 
 import numpy as np
-from cimppo_jax.plan import Run
 
 from cimppo_jax import analysis, compat, tasks
 from cimppo_jax.penalties.cim import ALPHA_GRID as CIM_ALPHA_GRID
 from cimppo_jax.penalties.labels import labels
+from cimppo_jax.plan import Run
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs.configio import config_to_dict, dict_diff
 from cimppo_jax.runs.loop import UNRECORDED_OPTIONS, RunOptions

@@ -9,9 +9,9 @@ import os
 import time
 
 import numpy as np
-from cimppo_jax.plan import Run
 
 from cimppo_jax import analysis
+from cimppo_jax.plan import Run
 from cimppo_jax.trainers import get_trainer
 from experiments.fair import keep
 from experiments.fair.plan import Plan, entry_run
