@@ -33,8 +33,8 @@ import numpy as np
 
 from cimppo_jax import analysis
 from cimppo_jax.compat import training_jit
-from cimppo_jax.plan import Run
 from cimppo_jax.ppo.grid import grid_points
+from cimppo_jax.sweep.run import Run
 from cimppo_jax.trainers import TRAINERS, get_trainer
 
 #: Offset of the evaluation rounds here from the sweep's (which use the update number).

@@ -8,10 +8,10 @@ import types
 
 import pytest
 
-from cimppo_jax.plan import Run
+from cimppo_jax.sweep.run import Run
+from cimppo_jax.sweep.spec import SweepSpec
 from experiments import sweep
 from experiments.sweep import run as sweep_run
-from experiments.sweep.spec import SweepSpec
 
 
 class FakeTrainer:

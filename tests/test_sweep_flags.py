@@ -16,6 +16,7 @@ from cimppo_jax.gym.trainer import GymTrainConfig
 from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.ppo.config import Hyperparams
 from cimppo_jax.runs.configio import traced_fields
+from cimppo_jax.sweep import spec as sweep_spec
 from experiments import sweep
 
 TRACED = [(n, Hyperparams) for n in traced_fields(Hyperparams)] + [
@@ -69,7 +70,7 @@ def test_a_field_added_later_gets_its_flag(monkeypatch):
         new_rate: float = 0.5
         mode: str = struct.field(pytree_node=False, default="x")
 
-    monkeypatch.setattr(sweep.spec, "TRACED", (*sweep.TRACED, (Extra, ("extra",))))
+    monkeypatch.setattr(sweep_spec, "TRACED", (*sweep.TRACED, (Extra, ("extra",))))
     action = _options(sweep.build_parser())["new_rate"]
     assert action.option_strings == ["--new-rate"] and "a rate that is new" in action.help
     assert "mode" not in _options(sweep.build_parser())

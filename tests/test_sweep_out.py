@@ -11,8 +11,8 @@ import pytest
 
 from cimppo_jax.brax.trainer import TrainConfig
 from cimppo_jax.gym.trainer import GymTrainConfig
-from cimppo_jax.plan import Run
 from cimppo_jax.runs.configio import config_from_dict
+from cimppo_jax.sweep.run import Run
 from experiments import sweep
 
 

@@ -14,7 +14,7 @@ from cimppo_jax import get_penalty
 from cimppo_jax.penalties.switch import member_name
 from experiments import sweep
 
-plan_module = importlib.import_module("experiments.sweep.plan")
+plan_module = importlib.import_module("cimppo_jax.sweep.plan")
 
 
 def _plan(*argv):

@@ -13,7 +13,6 @@ import numpy as np
 from cimppo_jax import analysis, compat, tasks
 from cimppo_jax.penalties.cim import ALPHA_GRID as CIM_ALPHA_GRID
 from cimppo_jax.penalties.labels import labels
-from cimppo_jax.plan import Run
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs.configio import config_to_dict, dict_diff
 from cimppo_jax.runs.loop import UNRECORDED_OPTIONS, RunOptions
@@ -22,6 +21,7 @@ from cimppo_jax.runs.watchdog import (
     DEFAULT_STALL_TIMEOUT,
     check_stall_options,
 )
+from cimppo_jax.sweep.run import Run
 from cimppo_jax.trainers import get_trainer
 from experiments import sweep
 
@@ -190,7 +190,7 @@ def run_options(
 
 
 def entry_run(plan: Plan, entry: Entry, values, seeds, progress: bool = False) -> Run:
-    """The :class:`~cimppo_jax.plan.Run` of ``entry``'s points ``values`` on ``seeds``:
+    """The :class:`~cimppo_jax.sweep.run.Run` of ``entry``'s points ``values`` on ``seeds``:
     one program, its grid the entry's one swept field."""
     return Run(
         plan.kind,

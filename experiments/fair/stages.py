@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from cimppo_jax import analysis
-from cimppo_jax.plan import Run
+from cimppo_jax.sweep.run import Run
 from cimppo_jax.trainers import get_trainer
 from experiments.fair import keep
 from experiments.fair.plan import Plan, entry_run

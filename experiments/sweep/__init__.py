@@ -26,7 +26,7 @@ have one entry per point. Every value is validated before ``--out`` is created.
 (``--num-epochs``, ``--max-grad-norm``, ``--anneal-lr``, ``--normalize-advantages``,
 ``--actor-widths``, ``--max-episode-steps``, ...) have one flag each, generated from
 :class:`~cimppo_jax.ppo.config.PPOConfig` and its network. Scripts build a
-:class:`~experiments.sweep.spec.SweepSpec` and call :func:`run_sweep`, never an argv.
+:class:`~cimppo_jax.sweep.spec.SweepSpec` and call :func:`run_sweep`, never an argv.
 
 Modules: ``spec`` (SweepSpec, Cell, the generated flags), ``plan`` (cells and their
 validated configs), ``run`` (the output directory, training, resuming), ``cli``.
@@ -38,8 +38,7 @@ Gymnasium tasks), ``checkpoints/`` for ``--resume`` and, with ``--video``, ``vid
 Every run's config is built (validated) before ``--out`` is created.
 """
 
-from experiments.sweep.cli import build_parser, main, parse_spec, run_sweep
-from experiments.sweep.plan import (
+from cimppo_jax.sweep.plan import (
     DEFAULT_BRAX_KERNEL,
     cell_config,
     cell_record,
@@ -56,8 +55,7 @@ from experiments.sweep.plan import (
     seeds_of,
     trainer_of,
 )
-from experiments.sweep.run import prepare_out_dir, resume_command, run_cell, track_of
-from experiments.sweep.spec import (
+from cimppo_jax.sweep.spec import (
     RUN_ONLY,
     STATIC,
     TRACED,
@@ -67,6 +65,8 @@ from experiments.sweep.spec import (
     hyperparam_flags,
     static_flags,
 )
+from experiments.sweep.cli import build_parser, main, parse_spec, run_sweep
+from experiments.sweep.run import prepare_out_dir, resume_command, run_cell, track_of
 
 __all__ = [
     "DEFAULT_BRAX_KERNEL",

@@ -29,22 +29,22 @@ from cimppo_jax.runs.watchdog import (
     STALL_MIN_SECONDS,
     stall_timeout_type,
 )
-from cimppo_jax.trainers import TRAINERS
-from experiments.sweep.plan import DEFAULT_BRAX_KERNEL, grid_of, plan
-from experiments.sweep.run import (
-    AHEAD_WAIT,
-    compile_ahead,
-    prepare_out_dir,
-    resume_command,
-    run_cell,
-)
-from experiments.sweep.spec import (
+from cimppo_jax.sweep.plan import DEFAULT_BRAX_KERNEL, grid_of, plan
+from cimppo_jax.sweep.spec import (
     CHECKPOINT_INTERVAL,
     Cell,
     SweepSpec,
     flag_name,
     hyperparam_flags,
     static_flags,
+)
+from cimppo_jax.trainers import TRAINERS
+from experiments.sweep.run import (
+    AHEAD_WAIT,
+    compile_ahead,
+    prepare_out_dir,
+    resume_command,
+    run_cell,
 )
 from experiments.xla_cache import enable_compilation_cache
 

@@ -12,14 +12,14 @@ import threading
 import jax
 
 from cimppo_jax import analysis, compat
-from cimppo_jax.plan import Run
 from cimppo_jax.ppo.grid import grid_points
 from cimppo_jax.runs import default_loggers
 from cimppo_jax.runs.configio import config_to_dict, dict_diff
 from cimppo_jax.runs.loggers import LOGGERS
+from cimppo_jax.sweep.plan import _get_at, grid_of, records_of
+from cimppo_jax.sweep.run import Run
+from cimppo_jax.sweep.spec import Cell, SweepSpec, hyperparam_flags
 from cimppo_jax.trainers import VideoRequest, get_trainer
-from experiments.sweep.plan import _get_at, grid_of, records_of
-from experiments.sweep.spec import Cell, SweepSpec, hyperparam_flags
 
 
 def _resume_diff(saved: dict, spec: SweepSpec, runs) -> list[str]:

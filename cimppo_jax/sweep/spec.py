@@ -1,6 +1,6 @@
 """A sweep as data: :class:`SweepSpec` (what the command line says) and :class:`Cell` (one run).
 
-The command line builds a spec (:func:`experiments.sweep.cli.parse_spec`); scripts build
+The command line builds a spec (``experiments.sweep``'s ``parse_spec``); scripts build
 one directly. Every other part of the sweep reads the spec, never an ``argparse``
 namespace. Flags for the configs' fields are generated from the fields:
 

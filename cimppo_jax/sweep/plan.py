@@ -1,6 +1,6 @@
 """Planning a sweep: its cells, each cell's validated config, and what ``config.json`` records.
 
-Everything here reads a :class:`~experiments.sweep.spec.SweepSpec`; nothing is written.
+Everything here reads a :class:`~cimppo_jax.sweep.spec.SweepSpec`; nothing is written.
 """
 
 from __future__ import annotations
@@ -21,14 +21,12 @@ from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.penalties.labels import label_of_variant, labels, named_penalty
 from cimppo_jax.penalties.registry import get_penalty
 from cimppo_jax.penalties.switch import is_switched, switched_name
-from cimppo_jax.plan import Run
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
 from cimppo_jax.runs.configio import traced_fields
 from cimppo_jax.runs.loggers import LOGGERS
 from cimppo_jax.runs.loop import RunOptions
-from cimppo_jax.trainers import TRAINERS, PresetRequest, get_trainer, trainers_for
-from cimppo_jax.validation import check_choice
-from experiments.sweep.spec import (
+from cimppo_jax.sweep.run import Run
+from cimppo_jax.sweep.spec import (
     TRACED,
     Cell,
     SweepSpec,
@@ -36,6 +34,8 @@ from experiments.sweep.spec import (
     hyperparam_flags,
     static_flags,
 )
+from cimppo_jax.trainers import TRAINERS, PresetRequest, get_trainer, trainers_for
+from cimppo_jax.validation import check_choice
 
 #: The CIM kernel of a Brax env when --kernel names none: the smooth kernel of Table I with
 #: the largest curvature at pi_old (15/8), whose squared CIM learned inverted_pendulum on every
@@ -170,7 +170,7 @@ def _get_at(obj, path):
 
 def _with_static(config, static: dict):
     """``config`` with the static settings of ``static`` (``--num-epochs``, ...) set where
-    :data:`~experiments.sweep.spec.STATIC` says they live; an invalid value names its flag."""
+    :data:`~cimppo_jax.sweep.spec.STATIC` says they live; an invalid value names its flag."""
     for name, _, path, _ in static_flags():
         if name in static:
             value = None if static[name] == "none" else static[name]
@@ -295,7 +295,7 @@ def run_options(spec: SweepSpec, num_updates: int) -> RunOptions:
 
 
 def run_of(spec: SweepSpec, cell: Cell, config) -> Run:
-    """The resolved :class:`~cimppo_jax.plan.Run` of one cell of ``config``."""
+    """The resolved :class:`~cimppo_jax.sweep.run.Run` of one cell of ``config``."""
     return Run(
         *cell,
         config=config,
@@ -308,7 +308,7 @@ def run_of(spec: SweepSpec, cell: Cell, config) -> Run:
 
 
 def cell_record(spec: SweepSpec, cell: Cell, config) -> dict:
-    """What ``config.json`` holds of one run (:meth:`~cimppo_jax.plan.Run.record`)."""
+    """What ``config.json`` holds of one run (:meth:`~cimppo_jax.sweep.run.Run.record`)."""
     return run_of(spec, cell, config).record()
 
 

@@ -1,6 +1,6 @@
 """A resolved run: everything one training of one sweep cell reads, said once.
 
-A planner (``experiments.sweep``'s :func:`plan`) resolves each cell of a sweep into a
+The planner (:func:`cimppo_jax.sweep.plan.plan`) resolves each cell of a sweep into a
 :class:`Run`: its trainer, task, label, kernel, the validated config (every grid point
 checked against it), its seeds, its grid, its options and its program layout. The run, the
 compilation ahead of it, the loggers and ``config.json`` (:meth:`Run.record`) then all
