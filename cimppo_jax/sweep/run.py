@@ -69,6 +69,32 @@ class Run:
 
         return grid_points(dict(self.grid)) if self.grid else [{}]
 
+    @classmethod
+    def of_config(cls, kind: str, config, seeds, options: RunOptions, **layout) -> Run:
+        """The run of ``config`` on trainer ``kind``, its ids read from the config (its env,
+        its penalty, or a switched penalty's member, and its kernel)."""
+        from cimppo_jax.ppo.rows import default_ids
+
+        ids = default_ids(config)
+        return cls(kind, *ids.values(), config=config, seeds=seeds, options=options, **layout)
+
+    def train(self, out_dir, *, resume: bool = False, loggers=None, video=None):
+        """Trains it into ``out_dir`` with its trainer (:mod:`cimppo_jax.trainers`); returns
+        the trainer's result (:class:`~cimppo_jax.runs.loop.RunResult`)."""
+        from cimppo_jax.trainers import get_trainer
+
+        return get_trainer(self.kind).run(
+            self.config,
+            list(self.seeds),
+            **self.program_args(),
+            out_dir=out_dir,
+            resume=resume,
+            ids=self.ids,
+            options=self.options,
+            loggers=loggers,
+            video=video,
+        )
+
     def program_args(self) -> dict:
         """The trainer arguments besides config and seeds that shape its programs: the same
         for its run and for compiling it ahead."""

@@ -12,7 +12,6 @@ import numpy as np
 
 from cimppo_jax import analysis
 from cimppo_jax.sweep.run import Run
-from cimppo_jax.trainers import get_trainer
 from experiments.fair import keep
 from experiments.fair.plan import Plan, entry_run
 from experiments.fair.rows import (
@@ -31,15 +30,7 @@ from experiments.fair.rows import (
 
 def _train(run: Run, run_dir) -> None:
     # One program: every point of the run's grid x seed a row, resumed from its checkpoint.
-    get_trainer(run.kind).run(
-        run.config,
-        list(run.seeds),
-        out_dir=run_dir,
-        ids=run.ids,
-        resume=True,
-        options=run.options,
-        grid=run.program_args()["grid"],
-    )
+    run.train(run_dir, resume=True)
 
 
 def _record_divergence(run_dir, field, value, error) -> dict:

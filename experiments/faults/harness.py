@@ -13,7 +13,7 @@ import os
 import jax
 
 from cimppo_jax.runs import RunOptions
-from cimppo_jax.trainers import get_trainer
+from cimppo_jax.sweep.run import Run
 
 RUNNERS = ("brax", "gym")
 KINDS = ("sigkill", "sigterm", "sigint", "tear", "damage", "stall")
@@ -104,8 +104,8 @@ def train(runner: str, out_dir, resume=False, stop_after=None, loggers=None, sta
     options = RunOptions(chunk_updates=1, eval_every=4, stop_after=stop_after, progress=False)
     if stall_timeout is not None:
         options = dataclasses.replace(options, stall_timeout=stall_timeout)
-    common = dict(out_dir=out_dir, resume=resume, options=options, loggers=loggers)
-    return get_trainer(runner).run(make_config(runner), SEEDS, **common)
+    run = Run.of_config(runner, make_config(runner), SEEDS, options)
+    return run.train(out_dir, resume=resume, loggers=loggers)
 
 
 def checkpoint_dir(out_dir) -> str:

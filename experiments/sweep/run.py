@@ -159,17 +159,9 @@ def run_cell(spec: SweepSpec, run: Run, out_dir):
     if spec.video:
         stem = os.path.join(out_dir, "videos", run.name)
         video = VideoRequest(stem, run.name, run.seeds[0], run.points[0])
-    return get_trainer(run.kind).run(
-        run.config,
-        list(run.seeds),
-        **run.program_args(),
-        out_dir=out_dir,
-        resume=spec.resume,
-        ids=run.ids,
-        options=run.options,
-        # Built per run: the loop closes its loggers when the run ends.
-        loggers=loggers_of(spec, run, out_dir),
-        video=video,
+    # The loggers are built per run: the loop closes them when the run ends.
+    return run.train(
+        out_dir, resume=spec.resume, loggers=loggers_of(spec, run, out_dir), video=video
     )
 
 
