@@ -8,10 +8,10 @@ import types
 
 import pytest
 
+from cimppo_jax.sweep import runner as sweep_run
 from cimppo_jax.sweep.run import Run
 from cimppo_jax.sweep.spec import SweepSpec
 from experiments import sweep
-from experiments.sweep import run as sweep_run
 
 
 class FakeTrainer:

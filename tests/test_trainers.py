@@ -10,6 +10,7 @@ import types
 
 import pytest
 
+from cimppo_jax.sweep.runner import run_cell
 from cimppo_jax.trainers import (
     TRAINERS,
     Trainer,
@@ -19,7 +20,6 @@ from cimppo_jax.trainers import (
     unregister_trainer,
 )
 from experiments import sweep
-from experiments.sweep.run import run_cell
 
 
 def test_every_entry_defines_what_the_planners_call():

@@ -24,6 +24,7 @@ _EXPORTS = {
     "make_cells": "cimppo_jax.sweep.plan",
     "plan": "cimppo_jax.sweep.plan",
     "records_of": "cimppo_jax.sweep.plan",
+    "run_sweep": "cimppo_jax.sweep.runner",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

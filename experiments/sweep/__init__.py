@@ -55,6 +55,7 @@ from cimppo_jax.sweep.plan import (
     seeds_of,
     trainer_of,
 )
+from cimppo_jax.sweep.runner import prepare_out_dir, resume_command, run_cell, track_of
 from cimppo_jax.sweep.spec import (
     RUN_ONLY,
     STATIC,
@@ -66,7 +67,6 @@ from cimppo_jax.sweep.spec import (
     static_flags,
 )
 from experiments.sweep.cli import build_parser, main, parse_spec, run_sweep
-from experiments.sweep.run import prepare_out_dir, resume_command, run_cell, track_of
 
 __all__ = [
     "DEFAULT_BRAX_KERNEL",

@@ -10,7 +10,7 @@ import types
 import typing
 from collections.abc import Sequence
 
-from cimppo_jax import analysis, compat
+from cimppo_jax import analysis
 from cimppo_jax.brax.trainer import PHYSICS_BACKENDS
 from cimppo_jax.divergences.kernels import KERNELS, SIGMA_RULES
 from cimppo_jax.gym.envs import VECTOR_MODES
@@ -18,7 +18,6 @@ from cimppo_jax.penalties import PAPER_PENALTIES
 from cimppo_jax.penalties.cim import CIM_VARIANTS, DEFAULT_CIM_VARIANT
 from cimppo_jax.penalties.config import PenaltyConfig
 from cimppo_jax.penalties.labels import labels
-from cimppo_jax.ppo.grid import grid_points
 from cimppo_jax.ppo.networks import NetworkConfig
 from cimppo_jax.runs.configio import field_docs
 from cimppo_jax.runs.loop import check_checkpoint_interval
@@ -29,23 +28,16 @@ from cimppo_jax.runs.watchdog import (
     STALL_MIN_SECONDS,
     stall_timeout_type,
 )
-from cimppo_jax.sweep.plan import DEFAULT_BRAX_KERNEL, grid_of, plan
+from cimppo_jax.sweep.plan import DEFAULT_BRAX_KERNEL
+from cimppo_jax.sweep.runner import run_sweep
 from cimppo_jax.sweep.spec import (
     CHECKPOINT_INTERVAL,
-    Cell,
     SweepSpec,
     flag_name,
     hyperparam_flags,
     static_flags,
 )
 from cimppo_jax.trainers import TRAINERS
-from experiments.sweep.run import (
-    AHEAD_WAIT,
-    compile_ahead,
-    prepare_out_dir,
-    resume_command,
-    run_cell,
-)
 from experiments.xla_cache import enable_compilation_cache
 
 #: Env steps per run of ``--budget quick`` (the default): a few minutes a run here.
@@ -410,36 +402,6 @@ def parse_spec(argv, parser: argparse.ArgumentParser | None = None) -> SweepSpec
     if flat.pop("budget") == "quick" and flat["total_steps"] is None:
         flat["total_steps"] = QUICK_STEPS
     return SweepSpec.from_flat(flat)
-
-
-def run_sweep(spec: SweepSpec, error=None) -> int:
-    """Plans ``spec`` (every config validated), creates its output and trains every cell;
-    ``error(message)`` reports a bad setting (default: raise it). Returns an exit code."""
-    try:
-        runs = plan(spec)
-        out_dir = prepare_out_dir(spec, runs)
-    except (ValueError, OSError, compat.IncompatibleVersionsError) as e:
-        if error is None:
-            raise
-        error(str(e))  # OSError: FileExistsError, an unwritable --out, ...
-    swept = list(grid_of(spec))
-    points = len(grid_points(grid_of(spec)))
-    grid = f" x {points} grid points" if points > 1 else ""
-    print(f"sweep: {len(runs)} runs x {spec.seeds} seeds{grid} -> {out_dir}")
-    cells = [Cell(r.kind, r.env, r.penalty, r.kernel) for r in runs]
-    try:
-        ready = compile_ahead(spec, runs)
-        for run, compiled in zip(runs, ready, strict=True):
-            compiled.wait(AHEAD_WAIT)  # else the run compiles what it needs by itself
-            run_cell(spec, run, out_dir)
-    except KeyboardInterrupt:
-        print(f"stopped; continue with: {resume_command(spec.to_argv(), out_dir)}")
-        analysis.summarize(out_dir, cells, swept=swept)
-        return 130
-    summary, comparisons = analysis.summarize(out_dir, cells, swept=swept)
-    print("\n" + analysis.format_table(summary, comparisons))
-    print(f"\nresults in {out_dir}/ (metrics.csv, summary.json, curves.png)")
-    return 0
 
 
 def main(argv=None) -> int:

@@ -1,5 +1,6 @@
 """Running a planned sweep: its output directory (created once, resumed only when the same),
-each cell's training, and the command that continues it."""
+each run's training (the later ones compiled ahead), its summary, and the command that
+continues it. :func:`run_sweep` is ``python -m experiments.sweep`` without its flags."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from cimppo_jax.ppo.grid import grid_points
 from cimppo_jax.runs import default_loggers
 from cimppo_jax.runs.configio import config_to_dict, dict_diff
 from cimppo_jax.runs.loggers import LOGGERS
-from cimppo_jax.sweep.plan import _get_at, grid_of, records_of
+from cimppo_jax.sweep.plan import _get_at, grid_of, plan, records_of
 from cimppo_jax.sweep.run import Run
 from cimppo_jax.sweep.spec import Cell, SweepSpec, hyperparam_flags
 from cimppo_jax.trainers import VideoRequest, get_trainer
@@ -223,3 +224,33 @@ def resume_command(argv, out_dir) -> str:
         else:
             kept.append(a)
     return " ".join(["python -m experiments.sweep", *kept, "--resume", "--out", str(out_dir)])
+
+
+def run_sweep(spec: SweepSpec, error=None) -> int:
+    """Plans ``spec`` (every config validated), creates its output and trains every cell;
+    ``error(message)`` reports a bad setting (default: raise it). Returns an exit code."""
+    try:
+        runs = plan(spec)
+        out_dir = prepare_out_dir(spec, runs)
+    except (ValueError, OSError, compat.IncompatibleVersionsError) as e:
+        if error is None:
+            raise
+        error(str(e))  # OSError: FileExistsError, an unwritable --out, ...
+    swept = list(grid_of(spec))
+    points = len(grid_points(grid_of(spec)))
+    grid = f" x {points} grid points" if points > 1 else ""
+    print(f"sweep: {len(runs)} runs x {spec.seeds} seeds{grid} -> {out_dir}")
+    cells = [Cell(r.kind, r.env, r.penalty, r.kernel) for r in runs]
+    try:
+        ready = compile_ahead(spec, runs)
+        for run, compiled in zip(runs, ready, strict=True):
+            compiled.wait(AHEAD_WAIT)  # else the run compiles what it needs by itself
+            run_cell(spec, run, out_dir)
+    except KeyboardInterrupt:
+        print(f"stopped; continue with: {resume_command(spec.to_argv(), out_dir)}")
+        analysis.summarize(out_dir, cells, swept=swept)
+        return 130
+    summary, comparisons = analysis.summarize(out_dir, cells, swept=swept)
+    print("\n" + analysis.format_table(summary, comparisons))
+    print(f"\nresults in {out_dir}/ (metrics.csv, summary.json, curves.png)")
+    return 0
