@@ -42,6 +42,7 @@ SLOW_FILES = (
     "test_bench.py",
     "test_grid.py",
     "test_sweep_brax.py",
+    "test_brax_peer.py",
     # the default run, slowest first
     "test_brax_runner.py",
     "test_envpool.py",

@@ -1,0 +1,227 @@
+"""Our Clip-PPO against Brax's own PPO trainer on one task: the same settings, the same seeds.
+
+    python -m experiments.brax_peer --env CartpoleSwingup --total-steps 10000000 --seeds 5 \\
+        --out runs/peer-cartpole
+
+Ours is the sweep's Clip-PPO run of the task's ``tuned`` preset (for a MuJoCo Playground DM
+Control task: Playground's published Brax-PPO settings with the CPU env count and epochs,
+:func:`cimppo_jax.brax.presets.playground_preset`), trained into ``<out>/ours`` by
+:func:`cimppo_jax.sweep.run_sweep`. Brax's trainer (``brax.training.agents.ppo.train``,
+unmodified) runs the same settings, mapped argument by argument by :func:`brax_arguments`,
+on the env Playground trains with (its ``wrap_for_brax_training``), and each finished seed is
+a file ``<out>/brax/seed=S.json``. The same command continues a cut-off comparison: the sweep
+resumes from its checkpoints, and a Brax seed with its file is not run again.
+
+The endpoint is each seed's final deterministic evaluation return (ours: the run's last
+evaluation, ``num_eval_episodes`` episodes; Brax's: its last evaluation, as many envs, one
+episode each). ``report.json`` holds, paired by seed, the difference ours - Brax with its 95%
+interval, the non-inferiority test (one-sided paired t of the difference against
+``-margin``: "not worse" when p < 0.05) and the equivalence test (TOST at ``+-margin``).
+
+What differs between the two trainers, beyond their code: Brax's trainer has one Adam (eps
+1e-8) over both networks and one gradient; ours has one per network (eps ``adam_eps``, the
+same learning rate given to both). Both normalise observations and advantages, clip the
+policy ratio at epsilon, use no value clipping here and no gradient-norm clip where the
+preset has none.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import os
+import warnings
+
+import numpy as np
+
+from cimppo_jax import analysis
+from cimppo_jax.ppo.networks import ACTIVATIONS
+from cimppo_jax.sweep import SweepSpec, plan, run_sweep
+
+#: The equivalence and non-inferiority margin: 5% of a DM Control task's 0-1000 returns.
+DEFAULT_MARGIN = 50.0
+#: Evaluations Brax runs after its initial one, at most (a divisor of the update count, so
+#: that both trainers train the same number of updates).
+MAX_EVALS = 10
+
+
+def _spec(args, resume: bool) -> SweepSpec:
+    return SweepSpec(
+        env=[args.env],
+        penalty=["clip"],
+        preset="tuned",
+        seeds=args.seeds,
+        seed_offset=args.seed,
+        total_steps=args.total_steps,
+        out=os.path.join(args.out, "ours"),
+        resume=resume,
+        no_progress=True,
+    )
+
+
+def brax_arguments(config, seed: int) -> dict:
+    """The keyword arguments of ``brax.training.agents.ppo.train`` at ``config``'s settings
+    (our ``TrainConfig``): one unroll of ``num_envs x unroll_length`` per update
+    (``batch_size x num_minibatches == num_envs``), as many epochs, minibatches, updates and
+    evaluation episodes, the same discount, GAE, learning rate, entropy and value weights,
+    reward scale and clip range; ValueError where a setting has no Brax counterpart."""
+    ppo, hp = config.ppo, config.hparams
+    if hp.actor_lr != hp.critic_lr:
+        raise ValueError(
+            f"Brax's trainer has one learning rate; this config has actor_lr {hp.actor_lr} "
+            f"and critic_lr {hp.critic_lr}"
+        )
+    if hp.penalty.penalty != "clip" or ppo.clip_value_loss or ppo.anneal_lr:
+        raise ValueError("Brax's trainer runs Clip-PPO without value clipping or annealing")
+    if config.num_envs % ppo.num_minibatches:
+        raise ValueError(
+            f"num_envs {config.num_envs} is not a multiple of num_minibatches {ppo.num_minibatches}"
+        )
+    updates = config.num_updates
+    evals = next(d for d in range(MAX_EVALS, 0, -1) if updates % d == 0)
+    return dict(
+        num_timesteps=updates * config.steps_per_update,
+        num_evals=evals + 1,  # Brax also evaluates before training
+        num_envs=config.num_envs,
+        batch_size=config.num_envs // ppo.num_minibatches,
+        num_minibatches=ppo.num_minibatches,
+        unroll_length=config.unroll_length,
+        num_updates_per_batch=ppo.num_epochs,
+        episode_length=config.max_episode_steps,
+        action_repeat=config.action_repeat,
+        normalize_observations=ppo.normalize_obs,
+        normalize_advantage=ppo.normalize_advantages,
+        learning_rate=hp.actor_lr,
+        entropy_cost=hp.ent_coef,
+        discounting=hp.gamma,
+        gae_lambda=hp.gae_lambda,
+        reward_scaling=hp.reward_scale,
+        clipping_epsilon=hp.penalty.epsilon,
+        vf_loss_coefficient=hp.vf_coef,
+        max_grad_norm=ppo.max_grad_norm,
+        num_eval_envs=config.num_eval_episodes,
+        deterministic_eval=True,
+        seed=seed,
+    )
+
+
+def run_brax_seed(config, seed: int) -> dict:
+    """Trains Brax's PPO at ``config``'s settings on ``seed``; ``{"seed", "evals": [[step,
+    return], ...], "final_return"}``."""
+    from brax.training.agents.ppo import networks as ppo_networks
+    from brax.training.agents.ppo import train as ppo_train
+
+    from experiments.bench.brax_reference import _environment, device_put_replicated_shim
+    from experiments.bench.settings import Setting
+
+    net = config.ppo.network
+    factory = functools.partial(
+        ppo_networks.make_ppo_networks,
+        policy_hidden_layer_sizes=net.actor_widths,
+        value_hidden_layer_sizes=net.critic_widths,
+        activation=ACTIVATIONS[net.activation],
+        # ours: an unsquashed Gaussian with a state-independent std
+        distribution_type="normal",
+        noise_std_type="log",
+        init_noise_std=float(np.exp(net.init_log_std)),
+    )
+    env, wrap_env_fn = _environment(
+        Setting(config.env, config.num_envs, config.unroll_length, 1, backend=config.backend)
+    )
+    evals = []
+
+    def progress(step, metrics):
+        evals.append([int(step), float(metrics["eval/episode_reward"])])
+        print(f"brax seed {seed}: step {int(step):,} eval return {evals[-1][1]:.1f}", flush=True)
+
+    with device_put_replicated_shim(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ppo_train.train(
+            env,
+            network_factory=factory,
+            wrap_env_fn=wrap_env_fn,
+            progress_fn=progress,
+            **brax_arguments(config, seed),
+        )
+    return {"seed": seed, "evals": evals, "final_return": evals[-1][1]}
+
+
+def our_finals(out_dir) -> dict[int, float]:
+    """``{seed: final evaluation return}`` of our runs in ``out_dir`` (their last update)."""
+    rows = [r for r in analysis.read_rows(out_dir) if r.get("eval_return") not in (None, "")]
+    last = {}
+    for r in rows:
+        seed, update = int(r["seed"]), int(r["update"])
+        if update >= last.get(seed, (-1, None))[0]:
+            last[seed] = (update, float(r["eval_return"]))
+    return {s: v for s, (_, v) in sorted(last.items())}
+
+
+def compare(ours: dict, brax: dict, margin: float) -> dict:
+    """The paired comparison of ``{seed: return}`` of ours against Brax's (module doc)."""
+    from scipy import stats as st
+
+    seeds = sorted(set(ours) & set(brax))
+    d = np.array([ours[s] - brax[s] for s in seeds])
+    result = {
+        "seeds": seeds,
+        "ours": [ours[s] for s in seeds],
+        "brax": [brax[s] for s in seeds],
+        "difference": analysis.difference(
+            {s: ours[s] for s in seeds}, {s: brax[s] for s in seeds}, margin=margin
+        ),
+        "margin": margin,
+    }
+    if len(seeds) >= 2:
+        p = float(st.ttest_1samp(d, -margin, alternative="greater").pvalue)
+        result["non_inferiority"] = {"p": p, "not_worse": p < 0.05}
+    return result
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m experiments.brax_peer",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        allow_abbrev=False,
+    )
+    p.add_argument("--env", default="CartpoleSwingup", help="a Brax or Playground env")
+    p.add_argument("--total-steps", type=int, default=10_000_000, help="env steps per run")
+    p.add_argument("--seeds", type=int, default=5, help="seeds S, S+1, ..., S+N-1")
+    p.add_argument("--seed", type=int, default=0, help="the first seed S")
+    p.add_argument("--margin", type=float, default=DEFAULT_MARGIN)
+    p.add_argument("--out", required=True)
+    args = p.parse_args(argv)
+    if args.seeds < 1 or args.total_steps < 1 or args.margin <= 0:
+        p.error("--seeds and --total-steps must be >= 1 and --margin > 0")
+    ours_dir = os.path.join(args.out, "ours")
+    resume = os.path.exists(os.path.join(ours_dir, "config.json"))
+    try:
+        (run,) = plan(_spec(args, resume))
+        brax_arguments(run.config, 0)  # every setting maps, before anything is written
+    except ValueError as e:
+        p.error(str(e))
+    run_sweep(_spec(args, resume), error=p.error)
+    brax_dir = os.path.join(args.out, "brax")
+    os.makedirs(brax_dir, exist_ok=True)
+    brax = {}
+    for seed in run.seeds:
+        path = os.path.join(brax_dir, f"seed={seed}.json")
+        if not os.path.exists(path):
+            analysis.write_json(path, run_brax_seed(run.config, seed))
+        with open(path) as f:
+            brax[seed] = float(json.load(f)["final_return"])
+    result = compare(our_finals(ours_dir), brax, args.margin)
+    analysis.write_json(os.path.join(args.out, "report.json"), result)
+    diff, ni = result["difference"], result.get("non_inferiority", {})
+    print(
+        f"{args.env}: ours - Brax {diff['estimate']:+.1f} (95% CI {diff['ci95'][0]:.1f} to "
+        f"{diff['ci95'][1]:.1f}, {len(result['seeds'])} seeds); not worse by {args.margin:g}: "
+        f"{ni.get('not_worse')} (p {ni.get('p')}); report in {args.out}/report.json"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
