@@ -202,7 +202,9 @@ def main(argv=None) -> int:
         brax_arguments(run.config, 0)  # every setting maps, before anything is written
     except ValueError as e:
         p.error(str(e))
-    run_sweep(_spec(args, resume), error=p.error)
+    code = run_sweep(_spec(args, resume), error=p.error)
+    if code:  # stopped (Ctrl-C): the same command continues it
+        return code
     brax_dir = os.path.join(args.out, "brax")
     os.makedirs(brax_dir, exist_ok=True)
     brax = {}

@@ -78,6 +78,20 @@ def test_a_registered_label_joins_the_sweep_with_its_defaults():
     assert "clip_tight" not in labels()
 
 
+def test_a_label_of_an_untuned_or_unknown_penalty_is_no_entry():
+    register_label(Label("cim_taylor_entry", "cim_taylor", entry=True))  # no tuning
+    register_label(Label("later", "later"))  # its penalty is not registered (yet)
+    try:
+        table = labels()
+        assert table["later"].tuning is None and not table["later"].entry
+        from experiments.fair.plan import _entries
+
+        assert "cim_taylor_entry" not in _entries() and "later" not in _entries()
+    finally:
+        unregister_label("cim_taylor_entry")
+        unregister_label("later")
+
+
 def test_labels_are_identifiers():
     with pytest.raises(ValueError, match="identifier"):
         Label("cim paper", "cim")

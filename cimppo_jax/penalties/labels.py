@@ -52,8 +52,10 @@ class Label:
 
     @property
     def tuning(self) -> tuple[str, tuple[float, ...]] | None:
-        """The coefficient an equal-budget comparison tunes and its grid: its penalty's."""
-        return PENALTIES[self.penalty].tuning
+        """The coefficient an equal-budget comparison tunes and its grid: its penalty's
+        (``None`` while its penalty is not registered)."""
+        penalty = PENALTIES.get(self.penalty)
+        return None if penalty is None else penalty.tuning
 
     def config(self, kernel: str = "gaussian", **overrides):
         """Its :class:`~cimppo_jax.PenaltyConfig`: ``kernel`` where the label fixes none,

@@ -76,7 +76,10 @@ class Run:
         from cimppo_jax.ppo.rows import default_ids
 
         ids = default_ids(config)
-        return cls(kind, *ids.values(), config=config, seeds=seeds, options=options, **layout)
+        env, penalty, kernel = ids["env"], ids["penalty"], ids["kernel"]
+        return cls(
+            kind, env, penalty, kernel, config=config, seeds=seeds, options=options, **layout
+        )
 
     def train(self, out_dir, *, resume: bool = False, loggers=None, video=None):
         """Trains it into ``out_dir`` with its trainer (:mod:`cimppo_jax.trainers`); returns

@@ -31,7 +31,7 @@ def _entries() -> dict:
     # ``tuning``, CIM's by its paper and authors forms), each tuned as its penalty is.
     out = {}
     for name, label in labels().items():
-        if label.entry:
+        if label.entry and label.tuning is not None:  # an untuned penalty has no grid
             field, values = label.tuning
             out[name] = (label.penalty, label.variant, field, tuple(values))
     return out
