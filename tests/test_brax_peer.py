@@ -15,16 +15,17 @@ pytest.importorskip("mujoco_playground")
 
 
 @pytest.fixture(scope="module")
-def run():
-    from cimppo_jax.sweep import SweepSpec, plan
+def config():
+    # The planner's config without its pre-flight check (12 s of building the env here).
+    from cimppo_jax.sweep import SweepSpec, cell_config, make_cells
 
     spec = SweepSpec(env=["CartpoleSwingup"], penalty=["clip"], seeds=2, total_steps=10_000_000)
-    (r,) = plan(spec)
-    return r
+    (cell,) = make_cells(spec)
+    return cell_config(spec, cell)
 
 
-def test_brax_gets_our_settings_and_trains_as_many_updates(run):
-    c, ppo, hp = run.config, run.config.ppo, run.config.hparams
+def test_brax_gets_our_settings_and_trains_as_many_updates(config):
+    c, ppo, hp = config, config.ppo, config.hparams
     a = brax_peer.brax_arguments(c, seed=7)
     assert a["batch_size"] * a["num_minibatches"] == c.num_envs  # one unroll per update
     assert (a["num_envs"], a["unroll_length"], a["num_updates_per_batch"]) == (
@@ -46,10 +47,10 @@ def test_brax_gets_our_settings_and_trains_as_many_updates(run):
     assert a["deterministic_eval"] and a["num_eval_envs"] == c.num_eval_episodes and a["seed"] == 7
 
 
-def test_a_setting_brax_cannot_take_is_refused(run):
-    hp = dataclasses.replace(run.config.hparams, critic_lr=run.config.hparams.actor_lr / 2)
+def test_a_setting_brax_cannot_take_is_refused(config):
+    hp = dataclasses.replace(config.hparams, critic_lr=config.hparams.actor_lr / 2)
     with pytest.raises(ValueError, match="one learning rate"):
-        brax_peer.brax_arguments(dataclasses.replace(run.config, hparams=hp), 0)
+        brax_peer.brax_arguments(dataclasses.replace(config, hparams=hp), 0)
 
 
 def test_not_worse_is_decided_by_the_one_sided_paired_test():
