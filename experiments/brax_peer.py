@@ -28,7 +28,6 @@ preset has none.
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import os
 import warnings
@@ -36,7 +35,6 @@ import warnings
 import numpy as np
 
 from cimppo_jax import analysis
-from cimppo_jax.ppo.networks import ACTIVATIONS
 from cimppo_jax.sweep import SweepSpec, plan, run_sweep
 
 #: The equivalence and non-inferiority margin: 5% of a DM Control task's 0-1000 returns.
@@ -109,22 +107,18 @@ def brax_arguments(config, seed: int) -> dict:
 def run_brax_seed(config, seed: int) -> dict:
     """Trains Brax's PPO at ``config``'s settings on ``seed``; ``{"seed", "evals": [[step,
     return], ...], "final_return"}``."""
-    from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as ppo_train
 
-    from experiments.bench.brax_reference import _environment, device_put_replicated_shim
+    from experiments.bench.brax_reference import (
+        _environment,
+        device_put_replicated_shim,
+        ppo_network_factory,
+    )
     from experiments.bench.settings import Setting
 
     net = config.ppo.network
-    factory = functools.partial(
-        ppo_networks.make_ppo_networks,
-        policy_hidden_layer_sizes=net.actor_widths,
-        value_hidden_layer_sizes=net.critic_widths,
-        activation=ACTIVATIONS[net.activation],
-        # ours: an unsquashed Gaussian with a state-independent std
-        distribution_type="normal",
-        noise_std_type="log",
-        init_noise_std=float(np.exp(net.init_log_std)),
+    factory = ppo_network_factory(
+        net.actor_widths, net.critic_widths, net.activation, float(np.exp(net.init_log_std))
     )
     env, wrap_env_fn = _environment(
         Setting(config.env, config.num_envs, config.unroll_length, 1, backend=config.backend)

@@ -118,6 +118,24 @@ def _environment(s: Setting):
     return env, wrapper.wrap_for_brax_training
 
 
+def ppo_network_factory(actor, critic, activation: str, init_noise_std: float = 1.0):
+    """Brax PPO's ``network_factory`` for this project's networks: ``actor`` / ``critic``
+    hidden widths, ``activation`` a name of :data:`~cimppo_jax.ppo.networks.ACTIVATIONS`, and
+    an unsquashed Gaussian with a state-independent std, as ours (Brax's default is
+    tanh-squashed with a state-dependent std)."""
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    return functools.partial(
+        ppo_networks.make_ppo_networks,
+        policy_hidden_layer_sizes=tuple(actor),
+        value_hidden_layer_sizes=tuple(critic),
+        activation=ACTIVATIONS[activation],
+        distribution_type="normal",
+        noise_std_type="log",
+        init_noise_std=init_noise_std,
+    )
+
+
 def brax_ppo(s: Setting, repeats: int, between: Callable[[int], None], seed: int = 0) -> dict:
     """Runs Brax's PPO trainer at ``s``, timing ``repeats`` epochs of ``train_steps`` each.
 
@@ -129,21 +147,10 @@ def brax_ppo(s: Setting, repeats: int, between: Callable[[int], None], seed: int
     ``between(i)`` runs after timed epoch ``i`` (from Brax's ``progress_fn``), which is how
     our runs are interleaved with Brax's.
     """
-    from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as ppo_train
 
     net = NETS[s.net]
-    factory = functools.partial(
-        ppo_networks.make_ppo_networks,
-        policy_hidden_layer_sizes=net.actor,
-        value_hidden_layer_sizes=net.critic,
-        activation=ACTIVATIONS[net.activation],
-        # An unsquashed Gaussian with a state-independent std, as ours (Brax's default is
-        # tanh-squashed with a state-dependent std).
-        distribution_type="normal",
-        noise_std_type="log",
-        init_noise_std=1.0,
-    )
+    factory = ppo_network_factory(net.actor, net.critic, net.activation)
     env, wrap_env_fn = _environment(s)
     epochs = []  # (sps, walltime) per epoch
     cpu = {"mark": None, "epochs": []}  # process CPU time of each timed epoch

@@ -57,14 +57,20 @@ def check_records(keep_dir: str, record: dict, not_compared, flag: str = "--keep
         )
 
 
+def _copy_records(src_dir: str, dst_dir: str) -> int:
+    # The comparison's records (config.json, the picks) that src_dir holds, where dst_dir has none.
+    copied = 0
+    for name in RECORDS:
+        src = os.path.join(src_dir, name)
+        if os.path.exists(src):
+            copied += _copy_new(src, os.path.join(dst_dir, name))
+    return copied
+
+
 def restore(keep_dir: str, out: str) -> int:
     """Copies the kept records and rows into ``out`` where ``out`` has none of them;
     returns how many files were copied."""
-    copied = 0
-    for name in RECORDS:
-        src = os.path.join(keep_dir, name)
-        if os.path.exists(src):
-            copied += _copy_new(src, os.path.join(out, name))
+    copied = _copy_records(keep_dir, out)
     rows = os.path.join(keep_dir, ROWS)
     for root, _, files in os.walk(rows):
         for name in files:
@@ -78,11 +84,7 @@ def keep(out: str, run_dir: str, keep_dir: str) -> int:
     """Copies the records of ``out`` and the row files of the finished ``run_dir`` (its
     point directories and the batches file above it included) into ``keep_dir``; returns
     how many files were copied."""
-    copied = 0
-    for name in RECORDS:
-        src = os.path.join(out, name)
-        if os.path.exists(src):
-            copied += _copy_new(src, os.path.join(keep_dir, name))
+    copied = _copy_records(out, keep_dir)
     rel = os.path.relpath(run_dir, out)
     parent = os.path.join(out, os.path.dirname(rel))
     batches = os.path.join(parent, BATCHES_FILE)
