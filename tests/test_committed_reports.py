@@ -115,8 +115,9 @@ def test_a_comparison_in_progress_still_resumes_at_this_code(out):
     from cimppo_jax.runs.configio import dict_diff
     from experiments.fair.cli import build_parser
     from experiments.fair.plan import NOT_COMPARED, make_plan
+    from experiments.fair.record import normalise
 
-    saved = analysis.load_json(os.path.join(out, "config.json"))
+    saved = normalise(analysis.load_json(os.path.join(out, "config.json")))
     prefix = "python -m experiments.fair_comparison "
     assert saved["command"].startswith(prefix)
     plan = make_plan(build_parser().parse_args(saved["command"][len(prefix) :].split()))

@@ -14,6 +14,18 @@ from experiments.fair import plan as fair_plan
 from experiments.fair.rows import seed_batches, stage_rows
 
 
+def _entry(name):
+    # An entry whose training the test records instead of running.
+    from types import SimpleNamespace
+
+    from cimppo_jax.runs.loop import RunOptions
+    from cimppo_jax.sweep.run import Run
+
+    config = SimpleNamespace(env="Pendulum-v1", num_updates=2, steps_per_update=8)
+    run = Run("gym", "Pendulum-v1", name, "gaussian", config, (0,), RunOptions(), {"x": (0.1,)})
+    return fair_plan.Entry(run)
+
+
 def test_seed_batches_split_in_order():
     assert seed_batches([100, 101, 102, 103, 104], 2) == [[100, 101], [102, 103], [104]]
     assert seed_batches([7], 3) == [[7]]
@@ -55,10 +67,7 @@ def test_batches_run_batch_major_across_entries(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(stages, "run_complete", lambda *a: False)
     monkeypatch.setattr(stages, "diverged_points", lambda *a: {})
     monkeypatch.setattr(stages, "_run_entry", lambda run, d: calls.append((d, list(run.seeds))))
-    config = SimpleNamespace(env="Pendulum-v1", num_updates=2, steps_per_update=8)
-    entries = [
-        SimpleNamespace(name=n, field="x", config=config, kernel="gaussian") for n in ("clip", "kl")
-    ]
+    entries = [_entry(n) for n in ("clip", "kl")]
     plan = SimpleNamespace(run_order=["kl", "clip"], seed_batch=2, kind="gym", keep_rows=None)
     plan.stall_timeout, plan.stall_factor = None, 10.0
     jobs = [(e.name, e, (0.1,), [5, 6, 7], str(tmp_path / e.name)) for e in entries]
@@ -102,8 +111,7 @@ def test_kept_rows_continue_a_comparison_in_an_empty_out(tmp_path, monkeypatch, 
     monkeypatch.setattr(stages, "_run_entry", fake_run)
     monkeypatch.setattr(stages, "run_complete", complete)
     monkeypatch.setattr(stages, "diverged_points", lambda *a: {})
-    config = SimpleNamespace(env="Pendulum-v1", num_updates=2, steps_per_update=8)
-    entry = SimpleNamespace(name="clip", field="x", config=config, kernel="gaussian")
+    entry = _entry("clip")
 
     def plan_in(out, kept):
         plan = SimpleNamespace(run_order=[], seed_batch=2, kind="gym", keep_rows=str(kept))

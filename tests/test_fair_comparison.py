@@ -10,6 +10,7 @@ import pytest
 
 from experiments import fair
 from experiments.fair import plan as fair_plan
+from experiments.fair import record as fair_record
 from experiments.fair import stages
 
 # End to end (subprocesses, whole runs): CI runs them with `pytest -m slow`.
@@ -54,8 +55,12 @@ def _csv(path):
 def test_every_stage_runs_and_the_picks_come_first(tiny):
     out, _, _ = tiny
     record = json.loads((out / "config.json").read_text())
-    assert record["grids"]["clip"] == {"field": "epsilon", "values": [0.1, 0.3]}
-    assert record["num_updates"] == {"clip": 2, "cim_paper": 2}
+    assert record["layout"] == 2 and record["entries"] == ["clip", "cim_paper"]
+    assert fair_record.swept(record, "clip") == ("epsilon", [0.1, 0.3])
+    for entry in ("clip", "cim_paper"):  # each entry is the Run its grid stage trained
+        run = fair_record.entry_run(record, entry)
+        assert run.config.num_updates == 2 and list(run.seeds) == [0]
+        assert run.record() == fair_record.run_record(record, entry)
     picks = json.loads((out / "picks.json").read_text())
     report = json.loads((out / "report.json").read_text())
     for entry, field in (("clip", "epsilon"), ("cim_paper", "alpha")):
@@ -153,7 +158,7 @@ def test_grid_overrides_keep_the_same_count_and_are_recorded(tmp_path):
     argv = [*TINY, "--out", str(tmp_path), "--grid", "clip=0.1,0.2", "--grid", "cim_paper=1,3"]
     plan = fair.make_plan(fair.build_parser().parse_args(argv))
     assert [e.values for e in plan.entries] == [(0.1, 0.2), (1.0, 3.0)]
-    assert plan.record["grids"]["clip"] == {"field": "epsilon", "values": [0.1, 0.2]}
+    assert fair_record.swept(plan.record, "clip") == ("epsilon", [0.1, 0.2])
 
 
 def test_a_transfer_source_must_hold_picks(tmp_path, capsys):

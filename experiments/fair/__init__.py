@@ -43,12 +43,13 @@ Stages:
    when the flag is given. Its report compares each entry at the source's best point with
    clip, paired by seed (the comparison chosen before the run).
 
-Output in ``--out`` (default ``runs/fair-<task>``): ``config.json`` (the settings and every
-entry's resolved config), ``grid/<entry>/``, ``fresh/<entry>/``,
-``transfer/<source task>/<entry>/`` (each a run directory: ``metrics.csv``,
-``checkpoints/``), ``picks.json``, ``transfer_picks.json``, and the report
-(:func:`write_report`): ``report.md``, ``report.json``, ``plots/sensitivity.png``,
-``plots/fresh_curves.png``. ``--report-only`` rebuilds the report from those files.
+Output in ``--out`` (default ``runs/fair-<task>``): ``config.json`` (the task, trainer and
+seeds, and every entry's grid-stage Run record, :mod:`experiments.fair.record`),
+``grid/<entry>/``, ``fresh/<entry>/``, ``transfer/<source task>/<entry>/`` (each a run
+directory: ``metrics.csv``, ``checkpoints/``), ``picks.json``, ``transfer_picks.json``, and
+the report (:func:`write_report`): ``report.md``, ``report.json``,
+``plots/sensitivity.png``, ``plots/fresh_curves.png``. ``--report-only`` rebuilds the
+report from those files.
 
 Diverging points: a non-finite loss or parameter in one row stops its whole program. That
 run directory is then split (``split.json``): each of its points runs on its own in

@@ -44,11 +44,15 @@ def check_records(keep_dir: str, record: dict, not_compared, flag: str = "--keep
     """``ValueError`` (one line, naming ``flag``) if ``keep_dir`` holds another comparison
     than ``record``; nothing is written."""
     from cimppo_jax.runs.configio import dict_diff
+    from experiments.fair.record import normalise
 
     path = os.path.join(keep_dir, "config.json")
     if not os.path.exists(path):
         return
-    saved = analysis.load_json(path)
+    try:
+        saved = normalise(analysis.load_json(path), path)
+    except ValueError as e:
+        raise ValueError(f"{flag} {keep_dir!r} holds another comparison: {e}") from None
     diffs = dict_diff({k: v for k, v in saved.items() if k not in not_compared}, record)
     if diffs:
         key, a, b = diffs[0]

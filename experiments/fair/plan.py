@@ -14,8 +14,8 @@ from cimppo_jax import analysis, compat, tasks
 from cimppo_jax.penalties.cim import ALPHA_GRID as CIM_ALPHA_GRID
 from cimppo_jax.penalties.labels import labels
 from cimppo_jax.ppo.grid import grid_points, stack_hparams
-from cimppo_jax.runs.configio import config_to_dict, dict_diff
-from cimppo_jax.runs.loop import UNRECORDED_OPTIONS, RunOptions
+from cimppo_jax.runs.configio import dict_diff
+from cimppo_jax.runs.loop import RunOptions
 from cimppo_jax.runs.watchdog import (
     DEFAULT_STALL_FACTOR,
     DEFAULT_STALL_TIMEOUT,
@@ -24,6 +24,7 @@ from cimppo_jax.runs.watchdog import (
 from cimppo_jax.sweep.run import Run
 from cimppo_jax.trainers import get_trainer
 from experiments import sweep
+from experiments.fair.record import make_record, normalise
 
 
 def _entries() -> dict:
@@ -102,19 +103,38 @@ def parse_seeds(text: str, flag: str) -> list[int]:
     return seeds
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class Entry:
-    """One entry of the comparison: its grid and the config every point shares."""
+    """One entry of the comparison: its grid-stage :class:`~cimppo_jax.sweep.run.Run` (its
+    grid the entry's one swept field, its seeds the grid seeds), which the fresh and
+    transfer stages run again on other points and seeds (:func:`entry_run`)."""
 
-    name: str
-    field: str
-    values: tuple
-    kernel: str
-    config: object  # TrainConfig or GymTrainConfig, the preset's coefficient
+    run: Run
+
+    @property
+    def name(self) -> str:
+        return self.run.penalty
+
+    @property
+    def field(self) -> str:
+        (field,) = self.run.grid
+        return field
+
+    @property
+    def values(self) -> tuple:
+        return self.run.grid[self.field]
+
+    @property
+    def kernel(self) -> str:
+        return self.run.kernel
+
+    @property
+    def config(self):  # TrainConfig or GymTrainConfig, the preset's coefficient
+        return self.run.config
 
     @property
     def ids(self) -> dict:
-        return {"env": self.config.env, "penalty": self.name, "kernel": self.kernel}
+        return self.run.ids
 
 
 @dataclasses.dataclass
@@ -143,9 +163,9 @@ class Plan:
         return next(e for e in self.entries if e.name == name)
 
 
-def _sweep_config(env, name, args):
-    """``(kernel, config)`` of entry ``name`` on ``env``: the sweep's tuned preset, built from
-    a :class:`~experiments.sweep.SweepSpec` by :func:`experiments.sweep.cell_config`."""
+def _sweep_run(env, name, args) -> Run:
+    """Entry ``name``'s run on ``env`` at the sweep's tuned preset: the one Run the sweep's
+    planner (:func:`cimppo_jax.sweep.plan`) resolves for it."""
     given = {
         f: getattr(args, f)
         for f in (
@@ -167,8 +187,8 @@ def _sweep_config(env, name, args):
         no_progress=True,
         **given,
     )
-    (cell,) = sweep.make_cells(spec)
-    return cell.kernel, sweep.cell_config(spec, cell)
+    (run,) = sweep.plan(spec)
+    return run
 
 
 def run_options(
@@ -190,19 +210,14 @@ def run_options(
 
 
 def entry_run(plan: Plan, entry: Entry, values, seeds, progress: bool = False) -> Run:
-    """The :class:`~cimppo_jax.sweep.run.Run` of ``entry``'s points ``values`` on ``seeds``:
-    one program, its grid the entry's one swept field."""
-    return Run(
-        plan.kind,
-        entry.config.env,
-        entry.name,
-        entry.kernel,
-        config=entry.config,
+    """Entry ``entry``'s Run on its points ``values`` and ``seeds``: one program."""
+    return dataclasses.replace(
+        entry.run,
         seeds=seeds,
+        grid={entry.field: list(values)},
         options=run_options(
             entry.config.num_updates, progress, plan.stall_timeout, plan.stall_factor
         ),
-        grid={entry.field: list(values)},
     )
 
 
@@ -240,32 +255,20 @@ def make_plan(args) -> Plan:
     entries = []
     for name in names:
         field = ENTRIES[name][2]
-        kernel, config = _sweep_config(env, name, args)
+        run = _sweep_run(env, name, args)
         values = grids.get(name) or tuple(float(v) for v in GRIDS[name])
-        stack_hparams(config.hparams, grid_points({field: values}))  # every point is valid
-        entries.append(Entry(name, field, values, kernel, config))
+        stack_hparams(run.config.hparams, grid_points({field: values}))  # every point is valid
+        run = dataclasses.replace(
+            run,
+            seeds=grid_seeds,
+            grid={field: values},
+            options=run_options(run.config.num_updates),
+        )
+        entries.append(Entry(run))
     for e in entries:  # before --out exists; the runs place each row's envs on the devices
         get_trainer(kind).preflight(e.config, len(fresh_seeds))
     out = args.out or os.path.join("runs", f"fair-{env}")
-    record = {
-        "task": env,
-        "kind": kind,
-        "entries": names,
-        "grids": {e.name: {"field": e.field, "values": list(e.values)} for e in entries},
-        "grid_seeds": grid_seeds,
-        "fresh_seeds": fresh_seeds,
-        "configs": {e.name: config_to_dict(e.config) for e in entries},
-        "num_updates": {e.name: e.config.num_updates for e in entries},
-        "steps_per_update": {e.name: e.config.steps_per_update for e in entries},
-        "options": {
-            e.name: {
-                k: v
-                for k, v in dataclasses.asdict(run_options(e.config.num_updates)).items()
-                if k not in UNRECORDED_OPTIONS
-            }
-            for e in entries
-        },
-    }
+    record = make_record(env, kind, grid_seeds, fresh_seeds, [e.run for e in entries])
     record = json.loads(json.dumps(record))
     stall = (
         getattr(args, "stall_timeout", DEFAULT_STALL_TIMEOUT),
@@ -295,7 +298,10 @@ def prepare_out(plan: Plan, resume: bool, argv) -> None:
     """Creates ``--out`` and its ``config.json``, or checks that the one there is this plan."""
     path = os.path.join(plan.out, "config.json")
     if os.path.exists(path):
-        saved = analysis.load_json(path)
+        try:
+            saved = normalise(analysis.load_json(path), path)
+        except ValueError as e:
+            raise ValueError(f"{e}; choose another --out") from None
         was = {k: v for k, v in saved.items() if k not in NOT_COMPARED}
         diffs = dict_diff(was, plan.record)
         if diffs:

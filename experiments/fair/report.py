@@ -14,13 +14,14 @@ from cimppo_jax.tasks import column
 from experiments.fair.falls import fall_rates
 from experiments.fair.markdown import report_markdown
 from experiments.fair.plots import write_plots
+from experiments.fair.record import entry_run, normalise, run_record, swept
 from experiments.fair.rows import _f, diverged_points, is_split, runs_of, stage_rows
 from experiments.fair.score import point_stats
 from experiments.fair.verdicts import _first_points, verdict
 
 
 def _num_updates(record, name) -> int:
-    return int(record["num_updates"][name])
+    return int(entry_run(record, name).config.num_updates)
 
 
 def run_rate(programs, field) -> dict:
@@ -109,19 +110,23 @@ def _add_rate(report, name, run_dir, field, values) -> None:
 def build_report(out) -> dict:
     """The report's numbers, from the files in ``out`` (``config.json``, rows, picks)."""
     record = analysis.load_record(out)
-    missing = [k for k in ("task", "grids", "entries", "configs") if k not in record]
-    if missing:
+    try:
+        record = normalise(record, os.path.join(out, "config.json"))
+    except ValueError:
         what = "a sweep's directory" if "cells" in record else "another kind of directory"
         raise ValueError(
             f"{out!r} is not a fair comparison's directory (its config.json has no "
-            f"{missing[0]!r}: {what}); give the --out of an experiments.fair_comparison run"
-        )
-    task, grids = record["task"], record["grids"]
+            f"'runs': {what}); give the --out of an experiments.fair_comparison run"
+        ) from None
+    task = record["task"]
+    grids = {n: swept(record, n) for n in record["entries"]}  # (field, values)
     report = {
         "task": task,
         "grid_seeds": record["grid_seeds"],
         "fresh_seeds": record["fresh_seeds"],
-        "total_steps": {n: record["configs"][n]["total_steps"] for n in record["entries"]},
+        "total_steps": {
+            n: run_record(record, n)["config"]["total_steps"] for n in record["entries"]
+        },
         "grid": {},
         "picks": None,
         "fresh": {},
@@ -132,7 +137,7 @@ def build_report(out) -> dict:
         "rates": {},
     }
     for n in record["entries"]:
-        run_dir, field, values = os.path.join(out, "grid", n), grids[n]["field"], grids[n]["values"]
+        run_dir, (field, values) = os.path.join(out, "grid", n), grids[n]
         _add_rate(report, f"grid/{n}", run_dir, field, values)
         report["grid"][n] = {
             "field": field,
@@ -145,7 +150,7 @@ def build_report(out) -> dict:
         picks = analysis.load_json(picks_path)
         report["picks"] = {n: d["best"] for n, d in picks["entries"].items()}
         for n, best in report["picks"].items():
-            run_dir, field = os.path.join(out, "fresh", n), grids[n]["field"]
+            run_dir, field = os.path.join(out, "fresh", n), grids[n][0]
             _add_rate(report, f"fresh/{n}", run_dir, field, [best])
             (p,) = _stage_points(
                 run_dir, field, [best], record["fresh_seeds"], _num_updates(record, n)
@@ -157,7 +162,7 @@ def build_report(out) -> dict:
         for source, t in analysis.load_json(tpath).items():
             report["transfer"][source] = {}
             for n, values in t["entries"].items():
-                run_dir, field = os.path.join(out, "transfer", source, n), grids[n]["field"]
+                run_dir, field = os.path.join(out, "transfer", source, n), grids[n][0]
                 _add_rate(report, f"transfer/{source}/{n}", run_dir, field, values)
                 report["transfer"][source][n] = {
                     "field": field,

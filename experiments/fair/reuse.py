@@ -20,11 +20,13 @@ import os
 
 from cimppo_jax import analysis
 from cimppo_jax.runs.configio import dict_diff
+from experiments.fair.record import normalise, run_record, swept
 from experiments.fair.rows import SPLIT_FILE, diverged_points, point_dir, point_of, run_complete
 
 #: What must match between the two comparisons' config.json for an entry's rows to be reused.
 SAME = ("task", "kind", "grid_seeds")
-SAME_PER_ENTRY = ("configs", "num_updates", "steps_per_update", "options")
+#: What must match between the entry's Run records (not its grid: the points may differ).
+SAME_PER_ENTRY = ("kernel", "config", "options")
 
 
 def parse_reuse(items, names) -> dict:
@@ -50,22 +52,27 @@ def _source_dir(source, entry) -> str:
 
 
 def check_reuse(record: dict, entry: str, source: str) -> dict:
-    """The earlier comparison's config.json if ``entry`` may reuse its grid rows; ValueError
-    (naming the first difference) otherwise."""
-    saved = analysis.load_json(os.path.join(source, "config.json"))
-    if entry not in saved.get("entries", ()):
+    """The earlier comparison's record (:func:`~experiments.fair.record.normalise`d) if
+    ``entry`` may reuse its grid rows; ValueError (naming the first difference) otherwise."""
+    path = os.path.join(source, "config.json")
+    saved = analysis.load_json(path)
+    try:
+        normal = normalise(saved, path)
+    except ValueError as e:
+        raise ValueError(f"--reuse-grid {entry}={source}: {e}") from None
+    if entry not in normal["entries"]:
         raise ValueError(f"--reuse-grid {entry}={source}: that comparison has no entry {entry}")
-    was = {k: saved.get(k) for k in SAME}
-    was.update({k: saved.get(k, {}).get(entry) for k in SAME_PER_ENTRY})
+    was = {k: normal.get(k) for k in SAME}
+    was.update({k: run_record(normal, entry).get(k) for k in SAME_PER_ENTRY})
     now = {k: record.get(k) for k in SAME}
-    now.update({k: record[k][entry] for k in SAME_PER_ENTRY})
+    now.update({k: run_record(record, entry).get(k) for k in SAME_PER_ENTRY})
     diffs = dict_diff(was, now)
     if diffs:
         key, a, b = diffs[0]
         raise ValueError(
             f"--reuse-grid {entry}={source}: another setting there, {key} was {a!r}, now {b!r}"
         )
-    return saved
+    return normal
 
 
 def _filtered_csv(path, field, value) -> str:
@@ -111,7 +118,7 @@ def reuse_grid(plan, entry, source) -> list:
         return []  # begun (or reused) earlier: its own rows decide
     saved = check_reuse(plan.record, entry, source)
     src = _source_dir(source, entry)
-    src_values = saved["grids"][entry]["values"]
+    src_values = swept(saved, entry)[1]
     shared = [v for v in e.values if point_of({e.field: v}, e.field, src_values) is not None]
     # Finished points only (a diverged one runs again here).
     done = [
