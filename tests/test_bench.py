@@ -402,6 +402,7 @@ def test_update_section_times_the_update_beside_its_floor_and_env():
         update_env_steps=4,
         update_train_envs=("Pendulum-v1",),
         update_train_repeats=1,
+        update_host_envs=("Pendulum-v1",),
     )
     data = update.measure(sizes, Context())
     one, grid = data.values()
@@ -421,9 +422,16 @@ def test_update_section_times_the_update_beside_its_floor_and_env():
         return
     for r in (one, grid):
         check_comparison(r["training"]["train_vs_raw"], "raw", "ratio_vs_raw")
+    # one row against the host adapter, and the bound the update alone sets
+    assert "versus_host" not in grid
+    check_comparison(one["versus_host"]["train_vs_host"], "host", "ratio_vs_host")
+    host_s = 64 / one["versus_host"]["train_vs_host"]["host_steps_per_s"]
+    assert one["versus_host"]["bound_vs_host"] == pytest.approx(host_s / one["update_s"])
+    assert "envpool training against the Gymnasium host adapter" in text
     names = [row["target"].split(" (")[0] for row in update.targets(data)]
     assert names == [
         "envpool training >= 0.7x raw stepping",
         "envpool training >= 0.7x raw stepping",
+        "envpool training >= 5x the host adapter",
         "2-row envpool program compiles in <= 2x one row",
     ]

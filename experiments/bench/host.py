@@ -13,7 +13,7 @@ from experiments.bench.configs import HOST_PENALTY, HOST_PRESET, host_config
 from experiments.bench.section import Context, Section
 from experiments.bench.settings import Sizes
 from experiments.bench.stats import compare, median, target_row
-from experiments.bench.timing import interleaved, log, with_cpu
+from experiments.bench.timing import Program, interleaved, log, with_cpu
 
 HOST_NEEDS = (
     "cimppo_jax.gym.presets.make_config",
@@ -48,6 +48,32 @@ class _TimedStep:
             return self.step(action)
         finally:
             self.seconds += time.perf_counter() - t0
+
+
+class HostTrain(Program):
+    """One host-adapter training step per call (``GymTrainer.collect`` then its update,
+    waited for), as its ``train_step`` runs it; one seed."""
+
+    memory = None
+
+    def __init__(self, config):
+        from cimppo_jax.gym.trainer import GymTrainer
+
+        super().__init__()
+        self.trainer = GymTrainer(config, seeds=[0])
+        self.state = self.trainer.init_state()
+        self.steps_per_call = config.num_envs * config.unroll_length
+        t0 = time.perf_counter()
+        jax.block_until_ready(self._call())  # compiles the policy and the update
+        self.compile_s = time.perf_counter() - t0
+
+    def _call(self):
+        state, batch, episodes = self.trainer.collect(self.state)
+        self.state, metrics = self.trainer.update(state, batch, episodes)
+        return self.state, metrics
+
+    def close(self):
+        self.trainer.close()
 
 
 def host_measure(config, repeats: int) -> dict:

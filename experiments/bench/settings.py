@@ -156,6 +156,7 @@ class Sizes:
     update_env_steps: int = 64  # envpool steps per timed call (the rate for the batch)
     update_train_envs: tuple = ()  # envpool tasks whose whole training step is timed too
     update_train_repeats: int = 5
+    update_host_envs: tuple = ()  # envpool tasks whose training is timed against the host's
 
 
 def quick_sizes() -> Sizes:
@@ -190,6 +191,7 @@ def quick_sizes() -> Sizes:
         update_unroll=256,  # BipedalWalker's 2048 would make one 16-row update ~30 s here
         update_train_envs=("BipedalWalker-v3",),
         update_train_repeats=3,
+        update_host_envs=("Pendulum-v1",),
     )
 
 
@@ -234,6 +236,7 @@ def full_sizes() -> Sizes:
         update_repeats=10,
         update_env_steps=256,
         update_train_envs=("BipedalWalker-v3",),
+        update_host_envs=("Pendulum-v1",),
     )
 
 

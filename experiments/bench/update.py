@@ -17,7 +17,6 @@ import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from cimppo_jax.ppo.agent import make_network
 from cimppo_jax.ppo.config import Hyperparams, PPOConfig
@@ -29,8 +28,16 @@ from experiments.bench.memory import memory_stats
 from experiments.bench.programs import RolloutOnly, cached
 from experiments.bench.section import Context, Section
 from experiments.bench.settings import Setting, Sizes
-from experiments.bench.stats import compare, median, pair_ratios, target_row
+from experiments.bench.stats import median, pair_ratios, target_row
 from experiments.bench.timing import Program, compile_ahead, interleaved, log
+from experiments.bench.training import (
+    TARGET_VS_HOST,
+    TARGET_VS_RAW,
+    RawEnvpool,
+    envpool_available,
+    measure_training,
+    measure_versus_host,
+)
 
 # (observation size, action size); envpool's ports have Gymnasium's spaces.
 SPACES = {
@@ -40,7 +47,6 @@ SPACES = {
     "BipedalWalker-v3": (24, 4),
     "BipedalWalkerHardcore-v3": (24, 4),
 }
-TARGET_VS_RAW = 0.7  # envpool training against raw stepping (issue 31)
 TARGET_COMPILE = 2.0  # a grid program's compile time over one row's
 
 
@@ -195,42 +201,12 @@ class UpdateProgram(Program):
         return self.learner, metrics
 
 
-class RawEnvpool(Program):
-    """envpool's raw stepping (uniform random actions, Python API) of ``num_envs`` envs,
-    ``steps`` steps a call: the env's side of an envpool training step."""
-
-    def __init__(self, env: str, num_envs: int, steps: int):
-        from cimppo_jax.envpool.envs import make_pool
-
-        super().__init__()
-        self.pool = make_pool(env, num_envs, list(range(num_envs)))
-        self.pool.reset()
-        space = self.pool.action_space
-        self.rng, self.low, self.high = np.random.default_rng(0), space.low, space.high
-        self.steps, self.num_envs = steps, num_envs
-        self.steps_per_call, self.compile_s, self.memory = num_envs * steps, None, None
-
-    def _call(self):
-        shape = (self.num_envs, *np.shape(self.low))
-        for _ in range(self.steps):
-            self.pool.step(self.rng.uniform(self.low, self.high, shape).astype(np.float32))
-
-    def close(self):
-        self.pool.close()
-
-
-def _envpool_available() -> bool:
-    from cimppo_jax.envpool.envs import envpool_available
-
-    return envpool_available()
-
-
 def _env_program(shape: UpdateShape, sizes: Sizes, ctx: Context):
     """The env's program of ``shape`` and what it is, or ``(None, reason)``."""
     if shape.setting is not None:
         s = dataclasses.replace(shape.setting, train_steps=1)
         return cached(ctx.cache, ("rollout", s), lambda: RolloutOnly(s)), "fused rollout alone"
-    if not _envpool_available():
+    if not envpool_available():
         return None, "envpool not installed"
     steps = min(sizes.update_env_steps, shape.unroll_length)
     return RawEnvpool(shape.env, shape.rows * shape.num_envs, steps), "envpool raw stepping"
@@ -281,61 +257,6 @@ def measure_shape(shape: UpdateShape, sizes: Sizes, ctx: Context, peak_size: int
     return out
 
 
-class EnvpoolTrain(Program):
-    """One envpool training step (rollout and update of every row) per call, as
-    :class:`~cimppo_jax.envpool.runner.EnvpoolBackend` runs it; ``rows > 1`` is a grid of
-    ``rows`` entropy coefficients (stacked hyper-parameters), one seed."""
-
-    def __init__(self, env: str, rows: int, unroll_length: int | None):
-        from cimppo_jax.envpool.runner import EnvpoolBackend
-        from cimppo_jax.envpool.trainer import envpool_config
-
-        super().__init__()
-        config = envpool_config(configs.host_config(env, unroll_length))
-        base = config.hparams.ent_coef
-        grid = {"ent_coef": [base * (1 + i / rows) for i in range(rows)]} if rows > 1 else None
-        self.backend = b = EnvpoolBackend(config, seeds=(0,), grid=grid)
-        self.state = b.start_envs(b.init_state())
-        chunk = b._chunk_of(1)
-        t0 = time.perf_counter()
-        self.compiled = chunk.lower(self.state, b._carry, b._hparams).compile()
-        self.compile_s = time.perf_counter() - t0
-        self.memory = memory_stats(self.compiled)
-        self.steps_per_call = rows * config.num_envs * config.unroll_length
-
-    def _call(self):
-        b = self.backend
-        self.state, b._carry, metrics = self.compiled(self.state, b._carry, b._hparams)
-        return self.state, metrics
-
-    def close(self):
-        self.backend.close()
-
-
-def measure_training(env: str, rows: int, sizes: Sizes) -> dict:
-    """envpool training against raw stepping at the same env count, interleaved."""
-    train = EnvpoolTrain(env, rows, sizes.update_unroll)
-    log(f"  training chunk compile {train.compile_s:.1f} s")
-    raw = RawEnvpool(env, train.steps_per_call // train.backend.config.unroll_length, 64)
-    try:
-        sps = interleaved({"train": train.run, "raw": raw.run}, sizes.update_train_repeats)
-    finally:
-        train.close()
-        raw.close()
-    r = sizes.update_train_repeats
-    return {
-        "compile_s": train.compile_s,
-        "train_vs_raw": compare(
-            sps["train"],
-            sps["raw"],
-            b_name="raw",
-            ratio_key="ratio_vs_raw",
-            target=TARGET_VS_RAW,
-            cpu=(train.cpu_rates(r), raw.cpu_rates(r)),
-        ),
-    }
-
-
 def measure(sizes: Sizes, ctx: Context) -> dict:
     # the limits section's best jnp.dot size when it ran, else the largest
     peak = ctx.results.get("matmul_peak", {}).get("best_size", max(sizes.matmul_sizes))
@@ -349,10 +270,24 @@ def measure(sizes: Sizes, ctx: Context) -> dict:
             f"{r['update_over_floor']:.1f}x its FLOP floor"
             + (f", env {r['env_s'] * 1e3:.0f} ms" if "env_s" in r else "")
         )
-        if shape.env in sizes.update_train_envs and _envpool_available():
+        if shape.env in sizes.update_train_envs and envpool_available():
             r["training"] = measure_training(shape.env, shape.rows, sizes)
             c = r["training"]["train_vs_raw"]
             log(f"  training {c['steps_per_s']:.0f} vs raw {c['raw_steps_per_s']:.0f} steps/s")
+        host_row = shape.rows == 1 and shape.env in sizes.update_host_envs
+        if host_row and envpool_available():
+            r["versus_host"] = v = measure_versus_host(shape.env, sizes)
+            if "skipped" in v:
+                log(f"  against the host adapter: skipped ({v['skipped']})")
+            else:
+                c = v["train_vs_host"]
+                # envpool training at best spends the update's time alone per batch
+                host_s = shape.batch / c["host_steps_per_s"]
+                v["bound_vs_host"] = host_s / r["update_s"]
+                log(
+                    f"  training {c['steps_per_s']:.0f} vs host {c['host_steps_per_s']:.0f} "
+                    f"steps/s (x{c['ratio_vs_host']:.2f}; bound x{v['bound_vs_host']:.2f})"
+                )
     return out
 
 
@@ -375,6 +310,15 @@ def targets(data: dict) -> list[dict]:
                     f"envpool training >= {TARGET_VS_RAW:g}x raw stepping ({label})",
                     r["training"]["train_vs_raw"],
                     "ratio_vs_raw",
+                )
+            )
+    for label, r in data.items():
+        if "train_vs_host" in r.get("versus_host", {}):
+            rows.append(
+                target_row(
+                    f"envpool training >= {TARGET_VS_HOST:g}x the host adapter ({label})",
+                    r["versus_host"]["train_vs_host"],
+                    "ratio_vs_host",
                 )
             )
     for env, one, grid in _grid_pairs(data):
@@ -429,6 +373,25 @@ def report(data: dict, results: dict) -> list:
         "a grid of entropy coefficients) against raw stepping of as many envs, interleaved:",
         t.Table(train_cols, trained),
     ]
+    hosted = [r for r in t.labelled(data) if "train_vs_host" in r.get("versus_host", {})]
+    host_cols = [
+        t.Column("update", "label"),
+        t.Column("envpool training steps/s", "versus_host.train_vs_host.steps_per_s", t.rate),
+        t.Column("host adapter steps/s", "versus_host.train_vs_host.host_steps_per_s", t.rate),
+        t.Column(
+            "envpool / host (CPU time)",
+            ("versus_host.train_vs_host.ratio_vs_host", "versus_host.train_vs_host.cpu_ratio"),
+            t.ratio,
+            template="{} ({})",
+        ),
+        t.Column("bound: host step / update", "versus_host.bound_vs_host", t.num(".2f", "x")),
+    ]
+    versus_host = [
+        "envpool training against the Gymnasium host adapter at the same preset and sizes "
+        "(one row, one step a call each), interleaved; the bound is what envpool would reach "
+        "if its env stepping cost nothing (the host's step over the update above):",
+        t.Table(host_cols, hosted),
+    ]
     peak = {r.get("matmul_peak_flops_per_s") for r in data.values()}
     envs = sorted({r["env"] for r in data.values()})
     return [
@@ -439,6 +402,7 @@ def report(data: dict, results: dict) -> list:
         f"env: the time of the env for the same batch, interleaved ({', '.join(envs)}).",
         t.Table(columns, t.labelled(data)),
         *(training if trained else []),
+        *(versus_host if hosted else []),
     ]
 
 
