@@ -22,7 +22,7 @@ class TaskInfo:
 
     Attributes:
       name: the env id (Gymnasium's current id, or Brax's env name).
-      kind: ``"brax"`` or ``"gym"``.
+      kind: ``"brax"`` (a Brax or MuJoCo Playground env, the fused trainer) or ``"gym"``.
       bounds: ``(random score, max score)`` for normalised scores, or ``None``.
         inverted_pendulum: 1000 steps of reward 1, a random policy falls at once (about 0).
         LunarLanderContinuous counts as solved at 200; its max is taken as 300.
@@ -111,6 +111,14 @@ TASKS = {
             equivalence_margin=468.0,  # 5% of 9,360 (no bounds: see equivalence_margin)
         ),
         TaskInfo("ant", "brax"),
+        TaskInfo(
+            "CartpoleSwingup",  # MuJoCo Playground's DM Control task (the fused trainer)
+            "brax",
+            bounds=(0.0, 1000.0),  # a reward in [0, 1] per step of a 1000-step episode
+            return_range=(0.0, 1000.0),
+            comparison_steps=2_000_000,
+            equivalence_margin=50.0,
+        ),
         TaskInfo(
             "Pendulum-v1",
             "gym",

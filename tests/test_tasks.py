@@ -2,6 +2,7 @@
 
 from cimppo_jax import tasks
 from cimppo_jax.analysis.aggregate import TASK_BOUNDS
+from cimppo_jax.brax.playground import DM_CONTROL_TASKS
 from cimppo_jax.brax.presets import PRESETS
 from cimppo_jax.gym import envs as gym_envs
 from cimppo_jax.gym.presets import PAPER_STEPS, TUNED_STEPS
@@ -12,8 +13,8 @@ def test_every_task_has_a_trainer_row_of_its_kind():
         assert t.kind in ("brax", "gym"), name
         if t.kind == "gym":  # any Gymnasium id; gym/envs.py lists only the paper's aliases
             assert gym_envs.is_gym_env(name) and t.tuned_steps and t.paper_steps, name
-        else:
-            assert name in PRESETS, name
+        else:  # a Brax preset, or a Playground DM Control task (its preset is Playground's)
+            assert name in PRESETS or name in DM_CONTROL_TASKS, name
 
 
 def test_the_derived_tables_read_the_task_rows():
