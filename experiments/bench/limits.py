@@ -129,29 +129,28 @@ def report(data: dict, results: dict) -> list:
         t.Column("setting", "label"),
         t.Column("train steps/s", "train_vs_rollout_limit.steps_per_s", t.rate),
         t.Column("rollout-only steps/s", "train_vs_rollout_limit.rollout_only_steps_per_s", t.rate),
-        t.Column(
+        t.with_cpu(
             "train / rollout (CPU time)",
-            ("train_vs_rollout_limit.ratio_vs_limit", "train_vs_rollout_limit.cpu_ratio"),
-            t.ratio,
-            template="{} ({})",
+            "train_vs_rollout_limit.ratio_vs_limit",
+            "train_vs_rollout_limit.cpu_ratio",
         ),
         t.Column(
             "per step: rollout / update / train (ms)",
             tuple(f"{split}.{k}" for k in ("rollout_s", "update_s", "train_s")),
             t.num(".1f", scale=1e3),
         ),
-        t.Column(
+        t.with_cpu(
             "update share (CPU time)",
-            (f"{split}.update_share", f"{split}.update_share_cpu"),
+            f"{split}.update_share",
+            f"{split}.update_share_cpu",
             t.percent,
-            template="{} ({})",
         ),
         t.Column("update matmul FLOP/s", "update_flops.flops_per_s", t.flops),
-        t.Column(
+        t.with_cpu(
             "of jnp.dot rate (CPU time)",
-            ("update_flops.efficiency_vs_peak", "update_flops.efficiency_vs_peak_cpu"),
+            "update_flops.efficiency_vs_peak",
+            "update_flops.efficiency_vs_peak_cpu",
             t.percent,
-            template="{} ({})",
         ),
     ]
     return [

@@ -119,6 +119,12 @@ class Column:
         return value if isinstance(value, str) else self.fmt(value)
 
 
+def with_cpu(header: str, wall: Getter, cpu: Getter, fmt: Callable[[Any], str] = ratio) -> Column:
+    """A column ``wall (CPU time)``: a figure from wall-clock time beside the same from CPU
+    time (``header`` names the figure and ends in ``(CPU time)``)."""
+    return Column(header, (wall, cpu), fmt, template="{} ({})")
+
+
 def _value(get: Getter, row):
     return pluck(row, get) if isinstance(get, str) else get(row)
 

@@ -79,27 +79,32 @@ class EnvpoolTrain(Program):
         self.backend.close()
 
 
+def _versus(train: Program, other: Program, name: str, target: float, repeats: int) -> dict:
+    # ``train`` against ``other`` (both closed after), interleaved: :func:`compare`'s record
+    # under ``ratio_vs_<name>``.
+    try:
+        sps = interleaved({"train": train.run, name: other.run}, repeats)
+    finally:
+        train.close()
+        other.close()
+    return compare(
+        sps["train"],
+        sps[name],
+        b_name=name,
+        ratio_key=f"ratio_vs_{name}",
+        target=target,
+        cpu=(train.cpu_rates(repeats), other.cpu_rates(repeats)),
+    )
+
+
 def measure_training(env: str, rows: int, sizes: Sizes) -> dict:
     """envpool training against raw stepping at the same env count, interleaved."""
     train = EnvpoolTrain(env, rows, sizes.update_unroll)
     log(f"  training chunk compile {train.compile_s:.1f} s")
     raw = RawEnvpool(env, train.steps_per_call // train.backend.config.unroll_length, 64)
-    try:
-        sps = interleaved({"train": train.run, "raw": raw.run}, sizes.update_train_repeats)
-    finally:
-        train.close()
-        raw.close()
-    r = sizes.update_train_repeats
     return {
         "compile_s": train.compile_s,
-        "train_vs_raw": compare(
-            sps["train"],
-            sps["raw"],
-            b_name="raw",
-            ratio_key="ratio_vs_raw",
-            target=TARGET_VS_RAW,
-            cpu=(train.cpu_rates(r), raw.cpu_rates(r)),
-        ),
+        "train_vs_raw": _versus(train, raw, "raw", TARGET_VS_RAW, sizes.update_train_repeats),
     }
 
 
@@ -114,20 +119,7 @@ def measure_versus_host(env: str, sizes: Sizes) -> dict:
         return {"skipped": reason}
     train = EnvpoolTrain(env, 1, sizes.update_unroll)
     host = HostTrain(configs.host_config(env, sizes.update_unroll))
-    try:
-        sps = interleaved({"train": train.run, "host": host.run}, sizes.update_train_repeats)
-    finally:
-        train.close()
-        host.close()
-    r = sizes.update_train_repeats
     return {
         "host_first_call_s": host.compile_s,
-        "train_vs_host": compare(
-            sps["train"],
-            sps["host"],
-            b_name="host",
-            ratio_key="ratio_vs_host",
-            target=TARGET_VS_HOST,
-            cpu=(train.cpu_rates(r), host.cpu_rates(r)),
-        ),
+        "train_vs_host": _versus(train, host, "host", TARGET_VS_HOST, sizes.update_train_repeats),
     }

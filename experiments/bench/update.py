@@ -360,11 +360,10 @@ def report(data: dict, results: dict) -> list:
         t.Column("update", "label"),
         t.Column("training steps/s", "training.train_vs_raw.steps_per_s", t.rate),
         t.Column("raw envpool steps/s", "training.train_vs_raw.raw_steps_per_s", t.rate),
-        t.Column(
+        t.with_cpu(
             "training / raw (CPU time)",
-            ("training.train_vs_raw.ratio_vs_raw", "training.train_vs_raw.cpu_ratio"),
-            t.ratio,
-            template="{} ({})",
+            "training.train_vs_raw.ratio_vs_raw",
+            "training.train_vs_raw.cpu_ratio",
         ),
         t.Column("chunk compile (s)", "training.compile_s", t.seconds),
     ]
@@ -378,11 +377,10 @@ def report(data: dict, results: dict) -> list:
         t.Column("update", "label"),
         t.Column("envpool training steps/s", "versus_host.train_vs_host.steps_per_s", t.rate),
         t.Column("host adapter steps/s", "versus_host.train_vs_host.host_steps_per_s", t.rate),
-        t.Column(
+        t.with_cpu(
             "envpool / host (CPU time)",
-            ("versus_host.train_vs_host.ratio_vs_host", "versus_host.train_vs_host.cpu_ratio"),
-            t.ratio,
-            template="{} ({})",
+            "versus_host.train_vs_host.ratio_vs_host",
+            "versus_host.train_vs_host.cpu_ratio",
         ),
         t.Column("bound: host step / update", "versus_host.bound_vs_host", t.num(".2f", "x")),
     ]
