@@ -10,7 +10,11 @@ Control task: Playground's published Brax-PPO settings with the CPU env count an
 unmodified) runs the same settings, mapped argument by argument by :func:`brax_arguments`,
 on the env Playground trains with (its ``wrap_for_brax_training``), and each finished seed is
 a file ``<out>/brax/seed=S.json``. The same command continues a cut-off comparison: the sweep
-resumes from its checkpoints, and a Brax seed with its file is not run again.
+resumes from its checkpoints (or is skipped once every seed has its last update), and a Brax
+seed with its file is not run again. With ``--keep-rows DIR`` the finished parts (our
+sweep's rows and record once every seed is done, each Brax seed's file, the report) are
+copied to ``DIR`` as they finish, and restored from it into an empty ``--out``: committing
+``DIR`` lets a fresh clone continue with the same command.
 
 The endpoint is each seed's final deterministic evaluation return (ours: the run's last
 evaluation, ``num_eval_episodes`` episodes; Brax's: its last evaluation, as many envs, one
@@ -36,12 +40,16 @@ import numpy as np
 
 from cimppo_jax import analysis
 from cimppo_jax.sweep import SweepSpec, plan, run_sweep
+from cimppo_jax.sweep.runner import resume_diff
+from experiments.fair.keep import copy_new
 
 #: The equivalence and non-inferiority margin: 5% of a DM Control task's 0-1000 returns.
 DEFAULT_MARGIN = 50.0
 #: Evaluations Brax runs after its initial one, at most (a divisor of the update count, so
 #: that both trainers train the same number of updates).
 MAX_EVALS = 10
+#: Our sweep's files that ``--keep-rows`` keeps (never its checkpoints).
+OUR_FILES = ("config.json", "metrics.csv", "metrics.jsonl")
 
 
 def _spec(args, resume: bool) -> SweepSpec:
@@ -152,6 +160,60 @@ def our_finals(out_dir) -> dict[int, float]:
     return {s: v for s, (_, v) in sorted(last.items())}
 
 
+def ours_complete(ours_dir, seeds, num_updates: int) -> bool:
+    """Whether every one of ``seeds`` has its rows up to update ``num_updates`` in
+    ``ours_dir``."""
+    last = {}
+    for r in analysis.read_rows(ours_dir):
+        seed = int(r["seed"])
+        last[seed] = max(last.get(seed, -1), int(r["update"]))
+    return all(last.get(s, -1) >= num_updates for s in seeds)
+
+
+def check_record(ours_dir, spec: SweepSpec, runs, what: str) -> None:
+    """``ValueError`` (one line, naming ``what``) if ``ours_dir`` records another sweep."""
+    if os.path.exists(os.path.join(ours_dir, "config.json")):
+        diff = resume_diff(analysis.load_record(ours_dir), spec, runs)
+        if diff:
+            raise ValueError(f"{what} holds another comparison: " + "; ".join(diff))
+
+
+def _kept(src_dir, dst_dir, names) -> int:
+    # Copies the named files of src_dir that dst_dir lacks (copy_new: a differing file
+    # already there stays, with one line naming it).
+    return sum(
+        copy_new(os.path.join(src_dir, n), os.path.join(dst_dir, n))
+        for n in names
+        if os.path.exists(os.path.join(src_dir, n))
+    )
+
+
+def _brax_files(d) -> list[str]:
+    return sorted(n for n in os.listdir(d) if n.startswith("seed=") and n.endswith(".json"))
+
+
+def restore(keep_dir, out) -> int:
+    """Copies what ``keep_dir`` kept into ``out`` where ``out`` lacks it; returns how many
+    files were copied."""
+    copied = _kept(os.path.join(keep_dir, "ours"), os.path.join(out, "ours"), OUR_FILES)
+    brax = os.path.join(keep_dir, "brax")
+    if os.path.isdir(brax):
+        copied += _kept(brax, os.path.join(out, "brax"), _brax_files(brax))
+    return copied
+
+
+def keep(out, keep_dir, ours_done: bool) -> int:
+    """Copies the finished parts of ``out`` (our sweep's files once ``ours_done``, the Brax
+    seeds' files, the report) into ``keep_dir``; returns how many files were copied."""
+    copied = 0
+    if ours_done:
+        copied += _kept(os.path.join(out, "ours"), os.path.join(keep_dir, "ours"), OUR_FILES)
+    brax = os.path.join(out, "brax")
+    if os.path.isdir(brax):
+        copied += _kept(brax, os.path.join(keep_dir, "brax"), _brax_files(brax))
+    return copied + _kept(out, keep_dir, ["report.json"])
+
+
 def compare(ours: dict, brax: dict, margin: float) -> dict:
     """The paired comparison of ``{seed: return}`` of ours against Brax's (module doc)."""
     from scipy import stats as st
@@ -186,19 +248,45 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0, help="the first seed S")
     p.add_argument("--margin", type=float, default=DEFAULT_MARGIN)
     p.add_argument("--out", required=True)
+    p.add_argument(
+        "--keep-rows",
+        metavar="DIR",
+        help="copy each finished part to DIR as it finishes; restore them from DIR first",
+    )
     args = p.parse_args(argv)
     if args.seeds < 1 or args.total_steps < 1 or args.margin <= 0:
         p.error("--seeds and --total-steps must be >= 1 and --margin > 0")
     ours_dir = os.path.join(args.out, "ours")
-    resume = os.path.exists(os.path.join(ours_dir, "config.json"))
     try:
-        (run,) = plan(_spec(args, resume))
+        runs = plan(_spec(args, resume=False))
+        (run,) = runs
         brax_arguments(run.config, 0)  # every setting maps, before anything is written
+        if args.keep_rows:
+            where = os.path.join(args.keep_rows, "ours")
+            check_record(where, _spec(args, True), runs, f"--keep-rows {args.keep_rows!r}")
+        check_record(ours_dir, _spec(args, True), runs, f"--out {args.out!r}")
     except ValueError as e:
         p.error(str(e))
-    code = run_sweep(_spec(args, resume), error=p.error)
-    if code:  # stopped (Ctrl-C): the same command continues it
-        return code
+    if args.keep_rows:
+        restored = restore(args.keep_rows, args.out)
+        if restored:
+            print(f"keep-rows: {restored} file(s) restored from {args.keep_rows}", flush=True)
+
+    def kept(ours_done: bool) -> None:
+        copied = keep(args.out, args.keep_rows, ours_done) if args.keep_rows else 0
+        if copied:
+            print(f"keep-rows: {copied} file(s) kept in {args.keep_rows}", flush=True)
+
+    num_updates = run.config.num_updates
+    if ours_complete(ours_dir, run.seeds, num_updates):
+        print(f"ours: finished earlier, skipped ({ours_dir})", flush=True)
+    else:
+        resume = os.path.exists(os.path.join(ours_dir, "config.json"))
+        code = run_sweep(_spec(args, resume), error=p.error)
+        if code:  # stopped (Ctrl-C): the same command continues it
+            return code
+    ours_done = ours_complete(ours_dir, run.seeds, num_updates)
+    kept(ours_done)
     brax_dir = os.path.join(args.out, "brax")
     os.makedirs(brax_dir, exist_ok=True)
     brax = {}
@@ -206,10 +294,12 @@ def main(argv=None) -> int:
         path = os.path.join(brax_dir, f"seed={seed}.json")
         if not os.path.exists(path):
             analysis.write_json(path, run_brax_seed(run.config, seed))
+            kept(ours_done)
         with open(path) as f:
             brax[seed] = float(json.load(f)["final_return"])
     result = compare(our_finals(ours_dir), brax, args.margin)
     analysis.write_json(os.path.join(args.out, "report.json"), result)
+    kept(ours_done)
     diff, ni = result["difference"], result.get("non_inferiority", {})
     print(
         f"{args.env}: ours - Brax {diff['estimate']:+.1f} (95% CI {diff['ci95'][0]:.1f} to "

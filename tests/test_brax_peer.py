@@ -70,11 +70,44 @@ def test_our_finals_are_each_seeds_last_evaluation(tmp_path):
     assert brax_peer.our_finals(tmp_path) == {0: 300.0, 1: 310.0}
 
 
+def test_ours_is_complete_only_when_every_seed_reaches_the_last_update(tmp_path):
+    (tmp_path / "metrics.csv").write_text(
+        "env,penalty,kernel,seed,update,eval_return\ne,clip,k,0,10,300\ne,clip,k,1,9,\n"
+    )
+    assert not brax_peer.ours_complete(tmp_path, [0, 1], 10)
+    assert brax_peer.ours_complete(tmp_path, [0], 10)
+    assert not brax_peer.ours_complete(tmp_path / "none", [0], 10)
+
+
+def _files(d):
+    return {p.relative_to(d).as_posix(): p.read_text() for p in d.rglob("*") if p.is_file()}
+
+
+def test_kept_parts_are_the_finished_ones_and_restore_overwrites_nothing(tmp_path):
+    out, kept = tmp_path / "out", tmp_path / "kept"
+    (out / "ours" / "checkpoints").mkdir(parents=True)
+    (out / "brax").mkdir()
+    for name in (*brax_peer.OUR_FILES, "checkpoints/x.ckpt"):
+        (out / "ours" / name).write_text(name)
+    (out / "brax" / "seed=0.json").write_text("{}")
+    (out / "brax" / "seed=1.json.tmp").write_text("torn")
+    assert brax_peer.keep(out, kept, ours_done=False) == 1  # only the finished Brax seed
+    assert _files(kept) == {"brax/seed=0.json": "{}"}
+    assert brax_peer.keep(out, kept, ours_done=True) == 3  # no checkpoint, nothing again
+    assert set(_files(kept)) == {"brax/seed=0.json", *(f"ours/{n}" for n in brax_peer.OUR_FILES)}
+    fresh = tmp_path / "fresh"
+    (fresh / "brax").mkdir(parents=True)
+    (fresh / "brax" / "seed=0.json").write_text('{"other": 1}')
+    assert brax_peer.restore(kept, fresh) == 3  # the differing seed file stays as it was
+    assert (fresh / "brax" / "seed=0.json").read_text() == '{"other": 1}'
+    assert (fresh / "ours" / "metrics.csv").read_text() == "metrics.csv"
+
+
 @pytest.mark.slow
 def test_a_tiny_comparison_writes_its_report_and_continues(tmp_path, capsys):
-    out = tmp_path / "peer"
+    out, kept = tmp_path / "peer", tmp_path / "kept"
     argv = ["--env", "CartpoleSwingup", "--total-steps", "15360", "--seeds", "2", "--out", str(out)]
-    assert brax_peer.main(argv) == 0
+    assert brax_peer.main([*argv, "--keep-rows", str(kept)]) == 0
     report = json.loads((out / "report.json").read_text())
     assert report["seeds"] == [0, 1] and len(report["ours"]) == len(report["brax"]) == 2
     first = json.loads((out / "brax" / "seed=0.json").read_text())
@@ -83,3 +116,35 @@ def test_a_tiny_comparison_writes_its_report_and_continues(tmp_path, capsys):
     assert brax_peer.main(argv) == 0  # everything finished: nothing trains again
     printed = capsys.readouterr().out
     assert "brax seed" not in printed and json.loads((out / "report.json").read_text()) == report
+    assert set(_files(kept)) == {
+        "report.json",
+        "brax/seed=0.json",
+        "brax/seed=1.json",
+        *(f"ours/{n}" for n in brax_peer.OUR_FILES),
+    }
+    # A fresh clone: the same command restores the kept parts and trains nothing.
+    fresh = tmp_path / "fresh"
+    argv_fresh = [*argv[:-1], str(fresh), "--keep-rows", str(kept)]
+    assert brax_peer.main(argv_fresh) == 0
+    printed = capsys.readouterr().out
+    assert "ours: finished earlier" in printed and "sweep:" not in printed
+    assert "brax seed" not in printed
+    assert json.loads((fresh / "report.json").read_text()) == report
+    # Another budget against the kept parts: one line, before anything is written.
+    other = tmp_path / "other"
+    with pytest.raises(SystemExit):
+        brax_peer.main(
+            [
+                "--env",
+                "CartpoleSwingup",
+                "--total-steps",
+                "30720",
+                "--seeds",
+                "2",
+                "--out",
+                str(other),
+                "--keep-rows",
+                str(kept),
+            ]
+        )
+    assert "holds another comparison" in capsys.readouterr().err and not other.exists()

@@ -23,7 +23,7 @@ from cimppo_jax.sweep.spec import Cell, SweepSpec, hyperparam_flags
 from cimppo_jax.trainers import VideoRequest, get_trainer
 
 
-def _resume_diff(saved: dict, spec: SweepSpec, runs) -> list[str]:
+def resume_diff(saved: dict, spec: SweepSpec, runs) -> list[str]:
     """How this sweep differs from the recorded one (``[]``: it may resume)."""
     records = records_of(runs)
     if "cells" in saved:  # the resolved configs: compare what runs
@@ -68,7 +68,7 @@ def prepare_out_dir(spec: SweepSpec, runs) -> str:
             )
         if os.path.exists(cfg_path):
             saved = analysis.load_record(out)
-            diff = _resume_diff(saved, spec, runs)
+            diff = resume_diff(saved, spec, runs)
             if diff:
                 raise ValueError(
                     f"--resume with different settings than {cfg_path}: " + "; ".join(diff)

@@ -26,7 +26,7 @@ RECORDS = ("config.json", "picks.json", "transfer_picks.json")
 ROWS = "rows"
 
 
-def _copy_new(src: str, dst: str) -> bool:
+def copy_new(src: str, dst: str) -> bool:
     """Copies ``src`` to ``dst`` unless ``dst`` exists; one line if it differs. True if
     copied."""
     if os.path.exists(dst):
@@ -67,7 +67,7 @@ def _copy_records(src_dir: str, dst_dir: str) -> int:
     for name in RECORDS:
         src = os.path.join(src_dir, name)
         if os.path.exists(src):
-            copied += _copy_new(src, os.path.join(dst_dir, name))
+            copied += copy_new(src, os.path.join(dst_dir, name))
     return copied
 
 
@@ -80,7 +80,7 @@ def restore(keep_dir: str, out: str) -> int:
         for name in files:
             if name in ROW_FILES:
                 src = os.path.join(root, name)
-                copied += _copy_new(src, os.path.join(out, os.path.relpath(src, rows)))
+                copied += copy_new(src, os.path.join(out, os.path.relpath(src, rows)))
     return copied
 
 
@@ -93,7 +93,7 @@ def keep(out: str, run_dir: str, keep_dir: str) -> int:
     parent = os.path.join(out, os.path.dirname(rel))
     batches = os.path.join(parent, BATCHES_FILE)
     if os.path.exists(batches):
-        copied += _copy_new(
+        copied += copy_new(
             batches, os.path.join(keep_dir, ROWS, os.path.dirname(rel), BATCHES_FILE)
         )
     for root, dirs, files in os.walk(run_dir):
@@ -102,5 +102,5 @@ def keep(out: str, run_dir: str, keep_dir: str) -> int:
             if name in ROW_FILES:
                 src = os.path.join(root, name)
                 dst = os.path.join(keep_dir, ROWS, os.path.relpath(src, out))
-                copied += _copy_new(src, dst)
+                copied += copy_new(src, dst)
     return copied
