@@ -98,12 +98,18 @@ def test_fig5_claim_regenerates():
         assert text == f.read()
 
 
-#: Comparisons in progress (no report, no finished grid's picks.json): a later session
-#: continues them from their committed rows.
+def _grid_done(out):
+    # A grid-only comparison (--stage grid) ends with its picks.json; any other goes on.
+    with open(os.path.join(out, "config.json")) as f:
+        return _has(out, "picks.json") and "--stage grid" in json.load(f).get("command", "")
+
+
+#: Comparisons in progress (no report; a grid-only one: no picks.json either): a later
+#: session continues them from their committed rows.
 IN_PROGRESS = sorted(
     d
     for d in glob.glob(os.path.join(ROOT, "fair-*"))
-    if _has(d, "config.json") and not (_has(d, "report.json") or _has(d, "picks.json"))
+    if _has(d, "config.json") and not (_has(d, "report.json") or _grid_done(d))
 )
 
 
