@@ -192,26 +192,25 @@ def _brax_files(d) -> list[str]:
     return sorted(n for n in os.listdir(d) if n.startswith("seed=") and n.endswith(".json"))
 
 
+def _copy_parts(src, dst, ours: bool) -> int:
+    # Our sweep's files (when ``ours``) and every finished Brax seed's file, src to dst.
+    copied = _kept(os.path.join(src, "ours"), os.path.join(dst, "ours"), OUR_FILES) if ours else 0
+    brax = os.path.join(src, "brax")
+    if os.path.isdir(brax):
+        copied += _kept(brax, os.path.join(dst, "brax"), _brax_files(brax))
+    return copied
+
+
 def restore(keep_dir, out) -> int:
     """Copies what ``keep_dir`` kept into ``out`` where ``out`` lacks it; returns how many
     files were copied."""
-    copied = _kept(os.path.join(keep_dir, "ours"), os.path.join(out, "ours"), OUR_FILES)
-    brax = os.path.join(keep_dir, "brax")
-    if os.path.isdir(brax):
-        copied += _kept(brax, os.path.join(out, "brax"), _brax_files(brax))
-    return copied
+    return _copy_parts(keep_dir, out, ours=True)
 
 
 def keep(out, keep_dir, ours_done: bool) -> int:
     """Copies the finished parts of ``out`` (our sweep's files once ``ours_done``, the Brax
     seeds' files, the report) into ``keep_dir``; returns how many files were copied."""
-    copied = 0
-    if ours_done:
-        copied += _kept(os.path.join(out, "ours"), os.path.join(keep_dir, "ours"), OUR_FILES)
-    brax = os.path.join(out, "brax")
-    if os.path.isdir(brax):
-        copied += _kept(brax, os.path.join(keep_dir, "brax"), _brax_files(brax))
-    return copied + _kept(out, keep_dir, ["report.json"])
+    return _copy_parts(out, keep_dir, ours=ours_done) + _kept(out, keep_dir, ["report.json"])
 
 
 def compare(ours: dict, brax: dict, margin: float) -> dict:
